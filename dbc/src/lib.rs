@@ -1,0 +1,6 @@
+//! The tractor's CAN contract.
+//!
+//! `tractor.dbc` is the single source of truth for every frame; `build.rs` turns it into typed
+//! messages. Around them: J1939 identifier helpers, the bus trait with its SocketCAN and
+//! in-process implementations, the candump log format, and the tractor profile (geometry,
+//! steering limits, drivetrain lookup table) that both the gateway and the plant read.
