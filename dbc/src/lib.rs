@@ -4,3 +4,16 @@
 //! messages. Around them: J1939 identifier helpers, the bus trait with its SocketCAN and
 //! in-process implementations, the candump log format, and the tractor profile (geometry,
 //! steering limits, drivetrain lookup table) that both the gateway and the plant read.
+
+pub mod codec;
+pub mod error;
+pub mod frame;
+pub mod j1939;
+pub mod messages;
+pub mod signal;
+pub mod tsc1_checksum;
+
+pub use error::DbcError;
+pub use frame::Frame;
+pub use messages::*;
+pub use signal::{Convention, MessageDef, Sig, SignalDef};
