@@ -78,31 +78,39 @@ fn to_signed(raw: u64, len: u8) -> i64 {
     }
 }
 
-/// Decode one signal.
+/// Decode one signal. Order: an indicator named in the signal's value table; a raw value inside
+/// the declared range is a value; then the convention's indicators; anything else is `Special`.
 pub fn decode_signal(msg: &MessageDef, def: &SignalDef, data: &[u8]) -> Sig {
     let raw = read_bits(data, def.start, def.len);
+    let named = |n: &str| def.values.iter().any(|(r, name)| *r == raw && *name == n);
+    if named("NotAvailable") {
+        return Sig::NotAvailable;
+    }
+    if named("Error") {
+        return Sig::Error;
+    }
+    let r = if def.signed { to_signed(raw, def.len) } else { raw as i64 };
+    let (lo, hi) = raw_range(def);
+    if (lo..=hi).contains(&r) {
+        return Sig::Value(r as f64 * def.factor + def.offset);
+    }
     let (err, na) = indicators(def, msg.convention);
     let banded = msg.convention == Convention::J1939 && def.values.is_empty() && def.len >= 8 && def.len % 8 == 0;
     let matches = |ind: Option<u64>| -> bool {
         match ind {
             None => false,
-            // J1939: the whole top-byte band is the indicator.
+            // J1939-71: the whole top-byte band is the indicator.
             Some(i) if banded => (raw >> (def.len - 8)) == (i >> (def.len - 8)),
             Some(i) => raw == i,
         }
     };
     if matches(na) {
-        return Sig::NotAvailable;
+        Sig::NotAvailable
+    } else if matches(err) {
+        Sig::Error
+    } else {
+        Sig::Special(raw)
     }
-    if matches(err) {
-        return Sig::Error;
-    }
-    let r = if def.signed { to_signed(raw, def.len) } else { raw as i64 };
-    let (lo, hi) = raw_range(def);
-    if r < lo || r > hi {
-        return Sig::Special(raw);
-    }
-    Sig::Value(r as f64 * def.factor + def.offset)
 }
 
 /// Encode one signal into `data`.

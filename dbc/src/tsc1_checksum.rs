@@ -43,12 +43,12 @@ mod tests {
 
     #[test]
     fn hand_computed() {
-        // Id 0x0C000080: bytes 80 00 00 0C -> 0x98. Data 01 80 3E FF FF FF FF: 0x01+0x80+0x3E+4*0xFF = 0x4BB.
-        // Counter 3: cs = 0x4BB + 3 + 0x98 = 0x556 = 1366. ((1366>>6)&3)=1, 1366>>3=170, sum 1537, &7 = 1.
+        // Id 0x0C000080: bytes 80 00 00 0C sum to 140. Data 01 80 3E FF FF FF FF sum to 1211.
+        // Counter 3: cs = 1211 + 3 + 140 = 1354. ((1354>>6)&3) = 1, 1354>>3 = 169, 1 + 169 + 1354 = 1524, &7 = 4.
         let data = [0x01, 0x80, 0x3E, 0xFF, 0xFF, 0xFF, 0xFF];
-        assert_eq!(checksum(0x0C00_0080, &data, 3), 1);
+        assert_eq!(checksum(0x0C00_0080, &data, 3), 4);
         let mut full = data.to_vec();
-        full.push((1 << 4) | 3);
+        full.push((4 << 4) | 3);
         assert_eq!(verify(0x0C00_0080, &full), Ok(3));
         full[7] = (2 << 4) | 3;
         assert!(verify(0x0C00_0080, &full).is_err());

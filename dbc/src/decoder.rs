@@ -1,0 +1,105 @@
+//! The generic decoder: any frame plus tractor.dbc -> message name and named physical values.
+//! Used by tools that print what is on the bus.
+
+use crate::codec::{check_frame, decode_signal};
+use crate::error::DbcError;
+use crate::frame::Frame;
+use crate::j1939::{J1939Id, pgn_of};
+use crate::messages::MESSAGES;
+use crate::signal::{MessageDef, Sig, SignalDef};
+use std::fmt;
+
+/// One decoded signal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecodedSignal {
+    /// Its definition.
+    pub def: &'static SignalDef,
+    /// Its value.
+    pub value: Sig,
+}
+
+/// A decoded frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decoded {
+    /// The message definition matched by PGN.
+    pub message: &'static MessageDef,
+    /// The identifier's fields.
+    pub id: J1939Id,
+    /// Signals in DBC order.
+    pub signals: Vec<DecodedSignal>,
+}
+
+/// The message of tractor.dbc with this PGN.
+pub fn message_by_pgn(pgn: u32) -> Option<&'static MessageDef> {
+    MESSAGES.iter().copied().find(|m| m.pgn == pgn)
+}
+
+/// The message of tractor.dbc with this name.
+pub fn message_by_name(name: &str) -> Option<&'static MessageDef> {
+    MESSAGES.iter().copied().find(|m| m.name == name)
+}
+
+/// Decode any frame through tractor.dbc.
+pub fn decode(frame: &Frame) -> Result<Decoded, DbcError> {
+    if !frame.is_extended() {
+        return Err(DbcError::NotExtended(frame.id()));
+    }
+    let pgn = pgn_of(frame.id());
+    let message = message_by_pgn(pgn).ok_or(DbcError::UnknownPgn { pgn, id: frame.id() })?;
+    check_frame(message, frame.id(), true, frame.len())?;
+    let signals = message
+        .signals
+        .iter()
+        .map(|def| DecodedSignal {
+            def,
+            value: decode_signal(message, def, frame.data()),
+        })
+        .collect();
+    Ok(Decoded {
+        message,
+        id: J1939Id::from_raw(frame.id()),
+        signals,
+    })
+}
+
+impl Decoded {
+    /// The value of the named signal.
+    pub fn get(&self, name: &str) -> Option<Sig> {
+        self.signals.iter().find(|s| s.def.name == name).map(|s| s.value)
+    }
+}
+
+impl fmt::Display for DecodedSignal {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let name = self.def.name;
+        match self.value {
+            Sig::Value(v) => {
+                let raw = ((v - self.def.offset) / self.def.factor).round();
+                match self.def.value_name(raw as u64).filter(|_| raw >= 0.0) {
+                    Some(label) => write!(f, "{name}={label}"),
+                    None if self.def.unit.is_empty() => write!(f, "{name}={v}"),
+                    None => write!(f, "{name}={v} {}", self.def.unit),
+                }
+            }
+            Sig::NotAvailable => write!(f, "{name}=n/a"),
+            Sig::Error => write!(f, "{name}=error"),
+            Sig::Special(raw) => match self.def.value_name(raw) {
+                Some(label) => write!(f, "{name}={label}"),
+                None => write!(f, "{name}=raw:{raw}"),
+            },
+        }
+    }
+}
+
+impl fmt::Display for Decoded {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} SA=0x{:02X}", self.message.name, self.id.source)?;
+        if let Some(da) = self.id.destination {
+            write!(f, " DA=0x{da:02X}")?;
+        }
+        for s in &self.signals {
+            write!(f, " {s}")?;
+        }
+        Ok(())
+    }
+}
