@@ -1,1 +1,2 @@
 //! Gateway library.
+pub mod control;

@@ -1,0 +1,430 @@
+//! The GOTO path: a third-order (cubic Hermite) spline from the slave's pose to the commanded
+//! target pose (paper section 2.2, after Noguchi et al. 2000b), sampled to a polyline with arc
+//! length, and the projection of the vehicle onto it.
+//!
+//! `P(u) = h00(u) p0 + h10(u) m0 + h01(u) p1 + h11(u) m1`, `u` in [0, 1], with the end tangents
+//! along the start and target headings. Tangent magnitude: `tangent_scale * |p1 - p0|`, default
+//! 1.0 x the straight-line distance. A magnitude equal to the chord keeps the curve close to a
+//! circular arc for moderate heading changes; much larger magnitudes make loops, much smaller
+//! ones sharp corners near the ends. A target behind the slave facing the same way produces a
+//! cusp (the curve reverses): the master should not command that.
+
+use nalgebra::Vector2;
+
+use super::error::{ControlError, ensure_finite, ensure_positive};
+use super::pose::{Pose, forward_unit, heading_of, right_unit, wrap_angle};
+
+/// Default spacing between polyline samples, m.
+pub const DEFAULT_SAMPLE_SPACING_M: f64 = 0.1;
+/// Default tangent magnitude as a multiple of the straight-line distance.
+pub const DEFAULT_TANGENT_SCALE: f64 = 1.0;
+/// Default arc length ahead of the last projection searched by [`SplinePath::project`], m.
+pub const DEFAULT_SEARCH_WINDOW_M: f64 = 10.0;
+/// Shortest start -> target distance accepted, m.
+pub const MIN_PATH_LENGTH_M: f64 = 0.05;
+const MIN_SAMPLES: usize = 16;
+const MAX_SAMPLES: usize = 50_000;
+
+/// Where a point lies relative to the path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathProjection {
+    /// Arc length of the closest point from the start, m.
+    pub s: f64,
+    /// Signed distance to the path, m: positive = the point is to the RIGHT of the path.
+    pub lateral_error: f64,
+    /// Path heading at the closest point (from north, clockwise), rad.
+    pub path_heading: f64,
+    /// Arc length left to the end, m.
+    pub remaining_m: f64,
+    /// The closest point on the path `(east, north)`.
+    pub closest_point: Vector2<f64>,
+    /// Signed distance past the end along the end heading, m (positive = beyond the target).
+    pub beyond_end_m: f64,
+}
+
+/// A sampled cubic Hermite path with a monotone projection cursor.
+#[derive(Debug, Clone)]
+pub struct SplinePath {
+    start: Pose,
+    target: Pose,
+    points: Vec<Vector2<f64>>,
+    headings: Vec<f64>,
+    arc: Vec<f64>,
+    cursor_s: f64,
+    search_window_m: f64,
+}
+
+fn hermite(
+    p0: Vector2<f64>,
+    m0: Vector2<f64>,
+    p1: Vector2<f64>,
+    m1: Vector2<f64>,
+    u: f64,
+) -> Vector2<f64> {
+    let u2 = u * u;
+    let u3 = u2 * u;
+    p0 * (2.0 * u3 - 3.0 * u2 + 1.0)
+        + m0 * (u3 - 2.0 * u2 + u)
+        + p1 * (-2.0 * u3 + 3.0 * u2)
+        + m1 * (u3 - u2)
+}
+
+fn hermite_derivative(
+    p0: Vector2<f64>,
+    m0: Vector2<f64>,
+    p1: Vector2<f64>,
+    m1: Vector2<f64>,
+    u: f64,
+) -> Vector2<f64> {
+    let u2 = u * u;
+    p0 * (6.0 * u2 - 6.0 * u)
+        + m0 * (3.0 * u2 - 4.0 * u + 1.0)
+        + p1 * (-6.0 * u2 + 6.0 * u)
+        + m1 * (3.0 * u2 - 2.0 * u)
+}
+
+impl SplinePath {
+    /// The path from `start` to `target` with the default tangent scale and sample spacing.
+    pub fn new(start: Pose, target: Pose) -> Result<Self, ControlError> {
+        Self::with_options(
+            start,
+            target,
+            DEFAULT_TANGENT_SCALE,
+            DEFAULT_SAMPLE_SPACING_M,
+        )
+    }
+
+    /// The path with an explicit tangent scale (x straight-line distance) and sample spacing, m.
+    pub fn with_options(
+        start: Pose,
+        target: Pose,
+        tangent_scale: f64,
+        sample_spacing_m: f64,
+    ) -> Result<Self, ControlError> {
+        start.validate("path start pose")?;
+        target.validate("path target pose")?;
+        ensure_positive("tangent_scale", tangent_scale)?;
+        ensure_positive("sample_spacing_m", sample_spacing_m)?;
+        let p0 = start.position();
+        let p1 = target.position();
+        let chord = (p1 - p0).norm();
+        if chord < MIN_PATH_LENGTH_M {
+            return Err(ControlError::DegeneratePath {
+                distance_m: chord,
+                min_m: MIN_PATH_LENGTH_M,
+            });
+        }
+        let m0 = forward_unit(start.heading) * (tangent_scale * chord);
+        let m1 = forward_unit(target.heading) * (tangent_scale * chord);
+
+        // Coarse pass for the length, then sample at the requested spacing.
+        let coarse = 64;
+        let mut length = 0.0;
+        let mut prev = p0;
+        for i in 1..=coarse {
+            let q = hermite(p0, m0, p1, m1, f64::from(i) / f64::from(coarse));
+            length += (q - prev).norm();
+            prev = q;
+        }
+        let wanted = (length / sample_spacing_m).ceil();
+        let n = if wanted.is_finite() && wanted > 0.0 {
+            // The clamp bounds the value, so the conversion cannot truncate.
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let w = wanted.min(MAX_SAMPLES as f64) as usize;
+            w.clamp(MIN_SAMPLES, MAX_SAMPLES)
+        } else {
+            MIN_SAMPLES
+        };
+
+        let mut points: Vec<Vector2<f64>> = Vec::with_capacity(n + 1);
+        let mut headings = Vec::with_capacity(n + 1);
+        let mut arc = Vec::with_capacity(n + 1);
+        let mut s = 0.0;
+        for i in 0..=n {
+            #[allow(clippy::cast_precision_loss)]
+            let u = i as f64 / n as f64;
+            let q = if i == 0 {
+                p0
+            } else if i == n {
+                p1
+            } else {
+                hermite(p0, m0, p1, m1, u)
+            };
+            if let Some(last) = points.last() {
+                s += (q - *last).norm();
+            }
+            let d = hermite_derivative(p0, m0, p1, m1, u);
+            let h = if d.norm() > 1e-9 {
+                heading_of(d)
+            } else if let Some(last) = points.last() {
+                heading_of(q - *last) // cusp: fall back to the chord of the neighbours
+            } else {
+                start.heading
+            };
+            points.push(q);
+            headings.push(h);
+            arc.push(s);
+        }
+        Ok(Self {
+            start,
+            target,
+            points,
+            headings,
+            arc,
+            cursor_s: 0.0,
+            search_window_m: DEFAULT_SEARCH_WINDOW_M,
+        })
+    }
+
+    /// Sets the arc length ahead of the cursor searched by [`SplinePath::project`], m.
+    pub fn set_search_window(&mut self, window_m: f64) -> Result<(), ControlError> {
+        self.search_window_m = ensure_positive("search_window_m", window_m)?;
+        Ok(())
+    }
+
+    /// The slave's pose when the path was built.
+    #[must_use]
+    pub fn start(&self) -> Pose {
+        self.start
+    }
+
+    /// The commanded target pose.
+    #[must_use]
+    pub fn target(&self) -> Pose {
+        self.target
+    }
+
+    /// Total arc length, m.
+    #[must_use]
+    pub fn length(&self) -> f64 {
+        self.arc.last().copied().unwrap_or(0.0)
+    }
+
+    /// The polyline samples `(east, north)`.
+    #[must_use]
+    pub fn points(&self) -> &[Vector2<f64>] {
+        &self.points
+    }
+
+    /// Path heading of each sample (from the spline's derivative), rad.
+    #[must_use]
+    pub fn headings(&self) -> &[f64] {
+        &self.headings
+    }
+
+    /// The arc length reached by the projection so far, m.
+    #[must_use]
+    pub fn cursor_s(&self) -> f64 {
+        self.cursor_s
+    }
+
+    /// Moves the projection cursor back to the start.
+    pub fn reset_projection(&mut self) {
+        self.cursor_s = 0.0;
+    }
+
+    /// Projects `(x, y)` onto the path, searching only from the last projection's arc length
+    /// forward by the search window, so the projection never jumps back (nor to a far part of
+    /// a curved path); then advances the cursor.
+    pub fn project(&mut self, x: f64, y: f64) -> Result<PathProjection, ControlError> {
+        let p = self.project_window(x, y, self.cursor_s, self.search_window_m)?;
+        self.cursor_s = self.cursor_s.max(p.s);
+        Ok(p)
+    }
+
+    /// Projects `(x, y)` onto the part of the path with arc length in `[s_from, s_from + window_m]`.
+    /// Pure: does not move the cursor.
+    pub fn project_window(
+        &self,
+        x: f64,
+        y: f64,
+        s_from: f64,
+        window_m: f64,
+    ) -> Result<PathProjection, ControlError> {
+        ensure_finite("projected x", x)?;
+        ensure_finite("projected y", y)?;
+        ensure_finite("s_from", s_from)?;
+        ensure_positive("window_m", window_m)?;
+        let q = Vector2::new(x, y);
+        let len = self.length();
+        let s_lo = s_from.clamp(0.0, len);
+        let s_hi = (s_lo + window_m).min(len);
+        // First segment whose end lies at or after s_lo.
+        let first = self.arc.partition_point(|&s| s < s_lo).saturating_sub(1);
+        let last_seg = self.points.len().saturating_sub(2);
+
+        let mut best: Option<(f64, usize, f64)> = None; // (distance^2, segment, s)
+        let mut i = first.min(last_seg);
+        while i <= last_seg {
+            let a = self.points[i];
+            let b = self.points[i + 1];
+            let (sa, sb) = (self.arc[i], self.arc[i + 1]);
+            if sa > s_hi {
+                break;
+            }
+            let ab = b - a;
+            let seg_len2 = ab.norm_squared();
+            let t = if seg_len2 > 0.0 {
+                ((q - a).dot(&ab) / seg_len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let s = (sa + t * (sb - sa)).clamp(s_lo, s_hi);
+            let t = if sb > sa {
+                ((s - sa) / (sb - sa)).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let c = a + ab * t;
+            let d2 = (q - c).norm_squared();
+            if best.is_none_or(|(bd, _, _)| d2 < bd) {
+                best = Some((d2, i, s));
+            }
+            i += 1;
+        }
+        let (_, seg, s) = best.unwrap_or((0.0, 0, s_lo));
+        let (a, b) = (
+            self.points[seg],
+            self.points[(seg + 1).min(self.points.len() - 1)],
+        );
+        let (sa, sb) = (self.arc[seg], self.arc[(seg + 1).min(self.arc.len() - 1)]);
+        let t = if sb > sa {
+            ((s - sa) / (sb - sa)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let closest = a + (b - a) * t;
+        let (ha, hb) = (
+            self.headings[seg],
+            self.headings[(seg + 1).min(self.headings.len() - 1)],
+        );
+        let path_heading = wrap_angle(ha + wrap_angle(hb - ha) * t);
+        // The offset measured across the path heading (its along-track part drops out).
+        let lateral_error = right_unit(path_heading).dot(&(q - closest));
+        let beyond_end_m = forward_unit(self.target.heading).dot(&(q - self.target.position()));
+        Ok(PathProjection {
+            s,
+            lateral_error,
+            path_heading,
+            remaining_m: (len - s).max(0.0),
+            closest_point: closest,
+            beyond_end_m,
+        })
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::panic)] // tests may unwrap (CONVENTIONS.md)
+mod tests {
+    use super::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    #[test]
+    fn endpoints_and_end_headings_match() {
+        let start = Pose::new(0.0, 0.0, 0.0);
+        let target = Pose::new(20.0, 30.0, FRAC_PI_2);
+        let path = SplinePath::new(start, target).unwrap();
+        let pts = path.points();
+        assert!((pts[0] - start.position()).norm() < 1e-12);
+        assert!((pts[pts.len() - 1] - target.position()).norm() < 1e-12);
+        assert!(wrap_angle(path.headings()[0] - start.heading).abs() < 1e-9);
+        assert!(wrap_angle(path.headings()[pts.len() - 1] - target.heading).abs() < 1e-9);
+        // The polyline's first and last segments point the same way, within the sampling.
+        let first = heading_of(pts[1] - pts[0]);
+        let last = heading_of(pts[pts.len() - 1] - pts[pts.len() - 2]);
+        assert!(wrap_angle(first - start.heading).abs() < 0.02);
+        assert!(wrap_angle(last - target.heading).abs() < 0.02);
+        assert!(path.length() > (target.position() - start.position()).norm());
+    }
+
+    #[test]
+    fn straight_case_is_a_line() {
+        let path = SplinePath::new(Pose::new(5.0, 0.0, 0.0), Pose::new(5.0, 50.0, 0.0)).unwrap();
+        for p in path.points() {
+            assert!((p.x - 5.0).abs() < 1e-9);
+        }
+        assert!((path.length() - 50.0).abs() < 1e-9);
+        assert!(path.headings().iter().all(|h| h.abs() < 1e-9));
+    }
+
+    #[test]
+    fn projection_signs_follow_the_convention() {
+        // Path north along x = 0: a point east of it is to the RIGHT (positive).
+        let mut path =
+            SplinePath::new(Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 40.0, 0.0)).unwrap();
+        let right = path.project(1.5, 10.0).unwrap();
+        assert!((right.lateral_error - 1.5).abs() < 1e-9);
+        assert!((right.s - 10.0).abs() < 1e-9);
+        assert!((right.remaining_m - 30.0).abs() < 1e-9);
+        assert!(right.path_heading.abs() < 1e-9);
+        assert!((right.closest_point - Vector2::new(0.0, 10.0)).norm() < 1e-9);
+        let left = path.project(-2.0, 12.0).unwrap();
+        assert!((left.lateral_error + 2.0).abs() < 1e-9);
+        // Path heading east: a point south of it is to the right.
+        let mut east = SplinePath::new(
+            Pose::new(0.0, 0.0, FRAC_PI_2),
+            Pose::new(40.0, 0.0, FRAC_PI_2),
+        )
+        .unwrap();
+        let p = east.project(10.0, -1.0).unwrap();
+        assert!((p.lateral_error - 1.0).abs() < 1e-9);
+        assert!((p.path_heading - FRAC_PI_2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn projection_never_jumps_back() {
+        let mut path =
+            SplinePath::new(Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 40.0, 0.0)).unwrap();
+        let a = path.project(0.2, 8.0).unwrap();
+        let b = path.project(0.2, 5.0).unwrap();
+        assert!(b.s >= a.s);
+        assert!((b.s - 8.0).abs() < 1e-9);
+        // The search window (10 m by default) bounds how far one step can advance.
+        let c = path.project(0.0, 30.0).unwrap();
+        assert!((c.s - 18.0).abs() < 1e-9);
+        // Lateral error is still measured across the path.
+        assert!((b.lateral_error - 0.2).abs() < 1e-9);
+        path.reset_projection();
+        let d = path.project(0.2, 5.0).unwrap();
+        assert!((d.s - 5.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn window_keeps_a_hairpin_from_short_cutting() {
+        // A U-turn: out north, back south 6 m to the east. From the start, the return leg is
+        // closer in the plane for a point between the legs, but beyond the window in arc length.
+        let mut path = SplinePath::new(
+            Pose::new(0.0, 0.0, 0.0),
+            Pose::new(6.0, 0.0, std::f64::consts::PI),
+        )
+        .unwrap();
+        path.set_search_window(3.0).unwrap();
+        let p = path.project(4.5, 0.5).unwrap();
+        assert!(p.s <= 3.0 + 1e-9);
+    }
+
+    #[test]
+    fn past_the_end_is_reported() {
+        let mut path =
+            SplinePath::new(Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 10.0, 0.0)).unwrap();
+        path.set_search_window(100.0).unwrap();
+        let p = path.project(0.0, 12.0).unwrap();
+        assert!((p.remaining_m).abs() < 1e-9);
+        assert!((p.beyond_end_m - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn degenerate_and_non_finite_inputs_are_rejected() {
+        assert!(matches!(
+            SplinePath::new(Pose::new(1.0, 1.0, 0.0), Pose::new(1.0, 1.0, 1.0)),
+            Err(ControlError::DegeneratePath { .. })
+        ));
+        assert!(matches!(
+            SplinePath::new(Pose::new(f64::NAN, 1.0, 0.0), Pose::new(1.0, 10.0, 1.0)),
+            Err(ControlError::NonFinite { .. })
+        ));
+        let mut path =
+            SplinePath::new(Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 10.0, 0.0)).unwrap();
+        assert!(path.project(f64::INFINITY, 0.0).is_err());
+    }
+}
