@@ -1,2 +1,3 @@
 //! Gateway library.
 pub mod control;
+pub mod link;

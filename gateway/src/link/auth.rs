@@ -1,0 +1,854 @@
+//! The authenticated envelope around every master-link datagram, the link key and its file.
+//!
+//! # Envelope
+//!
+//! ```text
+//! (* Printable ASCII, fields separated by single spaces, no terminator, <= 256 bytes. *)
+//! envelope = "AUTH1" , " " , sender , " " , seq , " " , message , " " , tag ;
+//! sender   = id-char , { id-char } ;            (* 1 to 16 characters *)
+//! id-char  = "A".."Z" | "a".."z" | "0".."9" | "_" | "-" ;
+//! seq      = "0" | nonzero , { digit } ;        (* canonical decimal u64, no leading zeros *)
+//! message  = (* see crate::link::message *) ;
+//! tag      = 64 * hex-lower ;                   (* HMAC-SHA256, lowercase hex *)
+//! hex-lower = digit | "a".."f" ;
+//! ```
+//!
+//! The tag is HMAC-SHA256 under the link key over every byte before the last space, that is
+//! over `AUTH1 <sender> <seq> <message>`. It is compared in constant time. The sequence number
+//! must strictly increase per sender; a verifier remembers the last one it accepted from each
+//! of at most [`MAX_SENDERS`] senders. A sender should start its sequence above anything it has
+//! used before (the binaries start from the wall clock in milliseconds), because a restarted
+//! verifier accepts any first sequence number from a sender.
+//!
+//! Example: `AUTH1 master 17 CS,12.000 3f9c...` (64 hex digits).
+//!
+//! # Key file
+//!
+//! ```text
+//! key-file = "tractor-link-key-v1" , " " , 64 * hex-digit , [ "\n" ] ;
+//! ```
+//!
+//! One line: the header, one space, the 32-byte key as 64 hex digits (the `keygen` tool writes
+//! lowercase from /dev/urandom), an optional final newline and nothing else. A short or long
+//! key, non-hex digits, a wrong header, extra lines and an all-zero key are rejected. A file
+//! that group or others may read or write is loaded with a warning (it should be mode 0600).
+//! There is no default key: a gateway without a key file runs only with `--insecure`.
+
+use std::fmt;
+use std::path::Path;
+
+use hmac::{Hmac, KeyInit, Mac};
+use sha2::Sha256;
+
+use crate::link::message::{check_chars, datagram_text};
+use crate::link::{LinkError, LinkMessage, MAX_DATAGRAM_LEN};
+
+/// First token of the envelope, naming its version.
+pub const ENVELOPE_VERSION: &str = "AUTH1";
+/// First token of a key file.
+pub const KEY_FILE_HEADER: &str = "tractor-link-key-v1";
+/// Key length in bytes.
+pub const KEY_LEN: usize = 32;
+/// Most senders a verifier tracks.
+pub const MAX_SENDERS: usize = 16;
+/// Longest sender id.
+pub const MAX_SENDER_LEN: usize = 16;
+/// The sender reported for datagrams accepted by an insecure verifier.
+pub const INSECURE_SENDER: &str = "insecure";
+
+type HmacSha256 = Hmac<Sha256>;
+
+/// The 32-byte link key shared by master and slave. Its `Debug` output never shows the bytes.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Key([u8; KEY_LEN]);
+
+impl fmt::Debug for Key {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("Key(<redacted>)")
+    }
+}
+
+impl Key {
+    /// A key from raw bytes; an all-zero key is rejected as a placeholder.
+    pub fn from_bytes(bytes: [u8; KEY_LEN]) -> Result<Self, LinkError> {
+        if bytes.iter().all(|&b| b == 0) {
+            return Err(LinkError::KeyFormat("all-zero key"));
+        }
+        Ok(Self(bytes))
+    }
+
+    /// Parse the contents of a key file (format in the module documentation).
+    pub fn from_file_contents(text: &str) -> Result<Self, LinkError> {
+        let line = text.strip_suffix('\n').unwrap_or(text);
+        if line.contains('\n') || line.contains('\r') {
+            return Err(LinkError::KeyFormat("a key file holds exactly one line"));
+        }
+        let Some((header, hex_key)) = line.split_once(' ') else {
+            return Err(LinkError::KeyFormat(
+                "expected `tractor-link-key-v1 <64 hex digits>`",
+            ));
+        };
+        if header != KEY_FILE_HEADER {
+            return Err(LinkError::KeyHeader(header.chars().take(32).collect()));
+        }
+        if hex_key.len() != 2 * KEY_LEN {
+            return Err(LinkError::KeyLength {
+                got: hex_key.len(),
+                expected: 2 * KEY_LEN,
+            });
+        }
+        let mut bytes = [0u8; KEY_LEN];
+        hex::decode_to_slice(hex_key, &mut bytes).map_err(|_| LinkError::KeyHex)?;
+        Self::from_bytes(bytes)
+    }
+
+    /// Load a key file. A file readable or writable by group or others is accepted with a
+    /// `tracing` warning.
+    pub fn load(path: &Path) -> Result<Self, LinkError> {
+        let io = |e: std::io::Error| LinkError::KeyIo {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        };
+        let meta = std::fs::metadata(path).map_err(io)?;
+        if let Some(warning) = key_file_mode_warning(permissions_mode(&meta)) {
+            tracing::warn!(path = %path.display(), "{warning}");
+        }
+        let text = std::fs::read_to_string(path).map_err(io)?;
+        Self::from_file_contents(&text)
+    }
+
+    /// A fresh HMAC-SHA256 instance under this key (HMAC accepts any key length, so the
+    /// error is unreachable in practice).
+    fn mac(&self) -> Result<HmacSha256, LinkError> {
+        <HmacSha256 as KeyInit>::new_from_slice(&self.0)
+            .map_err(|_| LinkError::KeyFormat("key rejected by HMAC-SHA256"))
+    }
+}
+
+#[cfg(unix)]
+fn permissions_mode(meta: &std::fs::Metadata) -> u32 {
+    use std::os::unix::fs::PermissionsExt;
+    meta.permissions().mode()
+}
+
+#[cfg(not(unix))]
+fn permissions_mode(_meta: &std::fs::Metadata) -> u32 {
+    0o600
+}
+
+/// The warning for a key file's Unix mode, if group or others have any access to it.
+pub fn key_file_mode_warning(mode: u32) -> Option<String> {
+    if mode & 0o077 == 0 {
+        return None;
+    }
+    Some(format!(
+        "key file mode {:04o} gives group/others access; use chmod 600",
+        mode & 0o7777
+    ))
+}
+
+/// The text of a key file for 32 random bytes (read them from /dev/urandom). Fails only for
+/// an all-zero input, which a working random source does not produce.
+pub fn generate_key_file_contents(random: &[u8; KEY_LEN]) -> Result<String, LinkError> {
+    let key = Key::from_bytes(*random)?;
+    Ok(format!("{KEY_FILE_HEADER} {}\n", hex::encode(key.0)))
+}
+
+fn check_sender(sender: &str) -> Result<(), LinkError> {
+    let ok = !sender.is_empty()
+        && sender.len() <= MAX_SENDER_LEN
+        && sender
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(LinkError::BadSender(sender.chars().take(32).collect()))
+    }
+}
+
+fn parse_seq(text: &str) -> Result<u64, LinkError> {
+    let canonical = !text.is_empty()
+        && text.bytes().all(|b| b.is_ascii_digit())
+        && (text == "0" || !text.starts_with('0'));
+    if !canonical {
+        return Err(LinkError::BadSeq(text.chars().take(32).collect()));
+    }
+    text.parse::<u64>()
+        .map_err(|_| LinkError::BadSeq(text.chars().take(32).collect()))
+}
+
+/// Signs outgoing messages as one sender, with strictly increasing sequence numbers.
+#[derive(Debug, Clone)]
+pub struct Signer {
+    sender: String,
+    key: Key,
+    next_seq: Option<u64>,
+}
+
+impl Signer {
+    /// A signer for `sender` (`[A-Za-z0-9_-]{1,16}`) whose first datagram carries `first_seq`.
+    pub fn new(sender: &str, key: Key, first_seq: u64) -> Result<Self, LinkError> {
+        check_sender(sender)?;
+        Ok(Self {
+            sender: sender.to_owned(),
+            key,
+            next_seq: Some(first_seq),
+        })
+    }
+
+    /// The sender id.
+    pub fn sender(&self) -> &str {
+        &self.sender
+    }
+
+    /// The sequence number the next datagram will carry (`None` once exhausted).
+    pub fn next_seq(&self) -> Option<u64> {
+        self.next_seq
+    }
+
+    /// The authenticated datagram for `message`; uses up one sequence number.
+    pub fn sign(&mut self, message: &LinkMessage) -> Result<String, LinkError> {
+        let seq = self.next_seq.ok_or(LinkError::SeqExhausted)?;
+        let payload = message.format()?;
+        let signed = format!("{ENVELOPE_VERSION} {} {seq} {payload}", self.sender);
+        let mut mac = self.key.mac()?;
+        mac.update(signed.as_bytes());
+        let tag = hex::encode(mac.finalize().into_bytes());
+        let datagram = format!("{signed} {tag}");
+        if datagram.len() > MAX_DATAGRAM_LEN {
+            return Err(LinkError::TooLong(datagram.len()));
+        }
+        self.next_seq = seq.checked_add(1);
+        Ok(datagram)
+    }
+}
+
+/// An accepted datagram.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verified {
+    /// Sender id ([`INSECURE_SENDER`] in insecure mode).
+    pub sender: String,
+    /// Sequence number (in insecure mode: the count of datagrams accepted before this one).
+    pub seq: u64,
+    /// The message.
+    pub message: LinkMessage,
+}
+
+/// Datagrams accepted and rejected, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RejectCounts {
+    /// Datagrams accepted.
+    pub accepted: u64,
+    /// Longer than [`MAX_DATAGRAM_LEN`].
+    pub too_long: u64,
+    /// Not UTF-8.
+    pub not_utf8: u64,
+    /// Empty, bad characters, not `AUTH1 sender seq message tag`, bad sender id or seq syntax.
+    pub bad_envelope: u64,
+    /// Tag malformed or not matching.
+    pub bad_tag: u64,
+    /// Sender not allowed, or new sender with the table full.
+    pub unknown_sender: u64,
+    /// Sequence number not above the sender's last accepted one.
+    pub replayed: u64,
+    /// Authentic envelope around a message that does not parse (or, insecure, a bad message).
+    pub malformed: u64,
+}
+
+impl RejectCounts {
+    /// All rejections.
+    pub fn rejected(&self) -> u64 {
+        self.too_long
+            + self.not_utf8
+            + self.bad_envelope
+            + self.bad_tag
+            + self.unknown_sender
+            + self.replayed
+            + self.malformed
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Mode {
+    Authenticated {
+        key: Key,
+        allowed: Option<Vec<String>>,
+    },
+    Insecure,
+}
+
+/// Checks incoming datagrams: envelope, tag, sender, sequence, message.
+///
+/// A rejected datagram never changes the verifier's sequence state; a sender's sequence
+/// number is recorded only after its tag and its message have both been accepted.
+#[derive(Debug, Clone)]
+pub struct Verifier {
+    mode: Mode,
+    last_seq: Vec<(String, u64)>,
+    counts: RejectCounts,
+}
+
+impl Verifier {
+    /// Accept authenticated datagrams from any sender, tracking the first [`MAX_SENDERS`]
+    /// that send an accepted datagram; further senders are rejected as unknown.
+    pub fn new(key: Key) -> Self {
+        Self {
+            mode: Mode::Authenticated { key, allowed: None },
+            last_seq: Vec::new(),
+            counts: RejectCounts::default(),
+        }
+    }
+
+    /// Accept authenticated datagrams only from the listed senders (at most [`MAX_SENDERS`]).
+    pub fn with_allowed_senders(key: Key, senders: &[&str]) -> Result<Self, LinkError> {
+        let mut allowed = Vec::new();
+        for s in senders {
+            check_sender(s)?;
+            if allowed.len() == MAX_SENDERS {
+                return Err(LinkError::UnknownSender((*s).to_owned()));
+            }
+            allowed.push((*s).to_owned());
+        }
+        Ok(Self {
+            mode: Mode::Authenticated {
+                key,
+                allowed: Some(allowed),
+            },
+            last_seq: Vec::new(),
+            counts: RejectCounts::default(),
+        })
+    }
+
+    /// Accept plain, unauthenticated messages (the bare grammar of `crate::link::message`).
+    ///
+    /// Only for the gateway's `--insecure` flag on a closed test bench: anyone who can send a
+    /// datagram can then command the tractor.
+    pub fn insecure() -> Self {
+        Self {
+            mode: Mode::Insecure,
+            last_seq: Vec::new(),
+            counts: RejectCounts::default(),
+        }
+    }
+
+    /// True for a verifier made by [`Verifier::insecure`].
+    pub fn is_insecure(&self) -> bool {
+        matches!(self.mode, Mode::Insecure)
+    }
+
+    /// Counters of accepted and rejected datagrams.
+    pub fn counts(&self) -> RejectCounts {
+        self.counts
+    }
+
+    /// The last sequence number accepted from `sender`.
+    pub fn last_seq(&self, sender: &str) -> Option<u64> {
+        self.last_seq
+            .iter()
+            .find(|(s, _)| s == sender)
+            .map(|&(_, seq)| seq)
+    }
+
+    /// Check one datagram; on success the sender's sequence number is recorded.
+    pub fn verify(&mut self, datagram: &[u8]) -> Result<Verified, LinkError> {
+        let result = match &self.mode {
+            Mode::Insecure => LinkMessage::parse(datagram).map(|message| Verified {
+                sender: INSECURE_SENDER.to_owned(),
+                seq: self.counts.accepted,
+                message,
+            }),
+            Mode::Authenticated { key, allowed } => {
+                check_authenticated(key, allowed.as_deref(), &self.last_seq, datagram)
+            }
+        };
+        match result {
+            Ok(v) => {
+                self.counts.accepted += 1;
+                if !self.is_insecure() {
+                    match self.last_seq.iter_mut().find(|(s, _)| *s == v.sender) {
+                        Some(entry) => entry.1 = v.seq,
+                        None => self.last_seq.push((v.sender.clone(), v.seq)),
+                    }
+                }
+                Ok(v)
+            }
+            Err(e) => {
+                let insecure = self.is_insecure();
+                let c = &mut self.counts;
+                let counter = match e {
+                    LinkError::TooLong(_) => &mut c.too_long,
+                    LinkError::NotUtf8 { .. } => &mut c.not_utf8,
+                    LinkError::BadTag => &mut c.bad_tag,
+                    LinkError::UnknownSender(_) => &mut c.unknown_sender,
+                    LinkError::Replayed { .. } => &mut c.replayed,
+                    LinkError::Empty
+                    | LinkError::BadChar { .. }
+                    | LinkError::BadEnvelope { .. }
+                    | LinkError::BadSender(_)
+                    | LinkError::BadSeq(_)
+                        if !insecure =>
+                    {
+                        &mut c.bad_envelope
+                    }
+                    _ => &mut c.malformed,
+                };
+                *counter += 1;
+                Err(e)
+            }
+        }
+    }
+}
+
+/// The pure part of [`Verifier::verify`] in authenticated mode: no state is touched.
+fn check_authenticated(
+    key: &Key,
+    allowed: Option<&[String]>,
+    last_seq: &[(String, u64)],
+    datagram: &[u8],
+) -> Result<Verified, LinkError> {
+    let text = datagram_text(datagram)?;
+    check_chars(text, true)?;
+    let parts: Vec<&str> = text.split(' ').collect();
+    let &[version, sender, seq_text, payload, tag_text] = parts.as_slice() else {
+        return Err(LinkError::BadEnvelope {
+            reason: "expected `AUTH1 <sender> <seq> <message> <tag>`",
+        });
+    };
+    if version != ENVELOPE_VERSION {
+        return Err(LinkError::BadEnvelope {
+            reason: "does not start with AUTH1",
+        });
+    }
+    check_sender(sender)?;
+    let seq = parse_seq(seq_text)?;
+    let tag_ok = tag_text.len() == 64
+        && tag_text
+            .bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b));
+    let mut tag = [0u8; 32];
+    if !tag_ok || hex::decode_to_slice(tag_text, &mut tag).is_err() {
+        return Err(LinkError::BadTag);
+    }
+    let last = last_seq
+        .iter()
+        .find(|(s, _)| s == sender)
+        .map(|&(_, seq)| seq);
+    let known = match allowed {
+        Some(list) => list.iter().any(|s| s == sender),
+        None => last.is_some() || last_seq.len() < MAX_SENDERS,
+    };
+    if !known {
+        return Err(LinkError::UnknownSender(sender.to_owned()));
+    }
+    let signed_len = text.len() - tag_text.len() - 1;
+    let mut mac = key.mac()?;
+    mac.update(&datagram[..signed_len]);
+    mac.verify_slice(&tag).map_err(|_| LinkError::BadTag)?;
+    if let Some(last) = last
+        && seq <= last
+    {
+        return Err(LinkError::Replayed {
+            sender: sender.to_owned(),
+            seq,
+            last,
+        });
+    }
+    let message = LinkMessage::parse_str(payload)?;
+    Ok(Verified {
+        sender: sender.to_owned(),
+        seq,
+        message,
+    })
+}
+
+#[cfg(test)]
+#[allow(clippy::panic)] // tests fail by panicking
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Test-only keys derived from a seed; the code has no default key.
+    fn test_key(seed: u8) -> Key {
+        let mut b = [0u8; KEY_LEN];
+        for (i, x) in b.iter_mut().enumerate() {
+            *x = seed.wrapping_mul(31).wrapping_add(i as u8).wrapping_mul(97) | 1;
+        }
+        Key(b)
+    }
+
+    fn stop(t: f64) -> LinkMessage {
+        LinkMessage::StopCommand { t }
+    }
+
+    fn goto() -> LinkMessage {
+        LinkMessage::GotoCommand {
+            t: 12.5,
+            lat_deg: 43.0712345,
+            lon_deg: 141.3456789,
+            heading_deg: 90.0,
+        }
+    }
+
+    fn signer(sender: &str, seed: u8, first: u64) -> Signer {
+        match Signer::new(sender, test_key(seed), first) {
+            Ok(s) => s,
+            Err(e) => panic!("{e}"),
+        }
+    }
+
+    fn sign(s: &mut Signer, m: &LinkMessage) -> String {
+        match s.sign(m) {
+            Ok(d) => d,
+            Err(e) => panic!("{e}"),
+        }
+    }
+
+    #[test]
+    fn signed_message_round_trips() -> Result<(), LinkError> {
+        let mut s = signer("master", 1, 41);
+        let mut v = Verifier::new(test_key(1));
+        let d = sign(&mut s, &goto());
+        assert!(d.starts_with("AUTH1 master 41 CG,12.500,43.0712345,141.3456789,90.00 "));
+        assert_eq!(
+            d.len(),
+            "AUTH1 master 41 CG,12.500,43.0712345,141.3456789,90.00 ".len() + 64
+        );
+        let got = v.verify(d.as_bytes())?;
+        assert_eq!(
+            got,
+            Verified {
+                sender: "master".into(),
+                seq: 41,
+                message: goto()
+            }
+        );
+        assert_eq!(s.next_seq(), Some(42));
+        assert_eq!(v.last_seq("master"), Some(41));
+        let d2 = sign(&mut s, &stop(13.0));
+        assert_eq!(v.verify(d2.as_bytes())?.seq, 42);
+        assert_eq!(v.counts().accepted, 2);
+        assert_eq!(v.counts().rejected(), 0);
+        Ok(())
+    }
+
+    #[test]
+    fn hmac_sha256_matches_rfc4231_case_2() {
+        // HMAC-SHA256 test case 2 of RFC 4231 checks the primitive wiring.
+        let mut mac = match <HmacSha256 as KeyInit>::new_from_slice(b"Jefe") {
+            Ok(m) => m,
+            Err(e) => panic!("{e}"),
+        };
+        mac.update(b"what do ya want for nothing?");
+        assert_eq!(
+            hex::encode(mac.finalize().into_bytes()),
+            "5bdcc146bf60754e6a042426089575c75a003f089d2739839dec58b964ec3843"
+        );
+    }
+
+    #[test]
+    fn forged_tag_is_rejected_and_state_unchanged() {
+        let mut s = signer("master", 1, 5);
+        let mut v = Verifier::new(test_key(1));
+        let d = sign(&mut s, &stop(1.0));
+        let mut forged = d.clone().into_bytes();
+        let last = forged.len() - 1;
+        forged[last] = if forged[last] == b'0' { b'1' } else { b'0' };
+        assert_eq!(v.verify(&forged), Err(LinkError::BadTag));
+        // Payload changed, tag kept.
+        let tampered = d.replace("CS,1.000", "CS,2.000");
+        assert_eq!(v.verify(tampered.as_bytes()), Err(LinkError::BadTag));
+        // Uppercase hex is not the canonical tag.
+        let upper = format!(
+            "{} {}",
+            &d[..d.len() - 65],
+            d[d.len() - 64..].to_uppercase()
+        );
+        assert_eq!(v.verify(upper.as_bytes()), Err(LinkError::BadTag));
+        assert_eq!(v.counts().bad_tag, 3);
+        assert_eq!(v.last_seq("master"), None);
+        assert!(v.verify(d.as_bytes()).is_ok());
+    }
+
+    #[test]
+    fn wrong_key_is_rejected() {
+        let mut s = signer("master", 2, 0);
+        let mut v = Verifier::new(test_key(1));
+        assert_eq!(
+            v.verify(sign(&mut s, &stop(0.0)).as_bytes()),
+            Err(LinkError::BadTag)
+        );
+    }
+
+    #[test]
+    fn truncated_datagrams_are_rejected() {
+        let mut s = signer("master", 1, 0);
+        let mut v = Verifier::new(test_key(1));
+        let d = sign(&mut s, &goto());
+        for cut in 1..d.len() {
+            assert!(v.verify(&d.as_bytes()[..cut]).is_err(), "cut at {cut}");
+        }
+        assert_eq!(v.verify(b""), Err(LinkError::Empty));
+        assert_eq!(v.counts().accepted, 0);
+        assert_eq!(v.last_seq("master"), None);
+        assert!(v.verify(d.as_bytes()).is_ok());
+    }
+
+    #[test]
+    fn replayed_and_reordered_sequences_are_rejected() -> Result<(), LinkError> {
+        let mut s = signer("master", 1, 10);
+        let mut v = Verifier::new(test_key(1));
+        let d10 = sign(&mut s, &stop(1.0));
+        let d11 = sign(&mut s, &stop(1.5));
+        let d12 = sign(&mut s, &stop(2.0));
+        v.verify(d10.as_bytes())?;
+        v.verify(d12.as_bytes())?;
+        assert_eq!(
+            v.verify(d12.as_bytes()),
+            Err(LinkError::Replayed {
+                sender: "master".into(),
+                seq: 12,
+                last: 12
+            })
+        );
+        assert_eq!(
+            v.verify(d11.as_bytes()),
+            Err(LinkError::Replayed {
+                sender: "master".into(),
+                seq: 11,
+                last: 12
+            })
+        );
+        assert_eq!(v.counts().replayed, 2);
+        assert_eq!(v.last_seq("master"), Some(12));
+        // Sequences are per sender.
+        let mut other = signer("master-2", 1, 0);
+        assert_eq!(v.verify(sign(&mut other, &stop(3.0)).as_bytes())?.seq, 0);
+        Ok(())
+    }
+
+    #[test]
+    fn unknown_and_invalid_senders_are_rejected() -> Result<(), LinkError> {
+        let mut v = Verifier::with_allowed_senders(test_key(1), &["master"])?;
+        let mut stranger = signer("intruder", 1, 0);
+        assert_eq!(
+            v.verify(sign(&mut stranger, &stop(0.0)).as_bytes()),
+            Err(LinkError::UnknownSender("intruder".into()))
+        );
+        // Learning verifier: full after MAX_SENDERS.
+        let mut v = Verifier::new(test_key(1));
+        for i in 0..MAX_SENDERS {
+            let mut s = signer(&format!("m{i}"), 1, 0);
+            v.verify(sign(&mut s, &stop(0.0)).as_bytes())?;
+        }
+        let mut late = signer("late", 1, 0);
+        assert_eq!(
+            v.verify(sign(&mut late, &stop(0.0)).as_bytes()),
+            Err(LinkError::UnknownSender("late".into()))
+        );
+        assert_eq!(v.counts().unknown_sender, 1);
+        // A known sender still gets through with the table full.
+        let mut m0 = signer("m0", 1, 1);
+        assert!(v.verify(sign(&mut m0, &stop(0.5)).as_bytes()).is_ok());
+        // Invalid sender syntax.
+        for bad in ["", "seventeen-chars-x", "has.dot", "ümlaut"] {
+            assert!(Signer::new(bad, test_key(1), 0).is_err(), "{bad:?}");
+        }
+        let forged = format!("AUTH1 bad.id 1 CS,0 {}", "0".repeat(64));
+        assert_eq!(
+            v.verify(forged.as_bytes()),
+            Err(LinkError::BadSender("bad.id".into()))
+        );
+        Ok(())
+    }
+
+    #[test]
+    fn oversize_and_non_utf8_are_rejected() {
+        let mut v = Verifier::new(test_key(1));
+        let big = vec![b'A'; MAX_DATAGRAM_LEN + 1];
+        assert_eq!(
+            v.verify(&big),
+            Err(LinkError::TooLong(MAX_DATAGRAM_LEN + 1))
+        );
+        assert_eq!(
+            v.verify(b"AUTH1 master 1 CS,0 \xff\xfe"),
+            Err(LinkError::NotUtf8 { valid_up_to: 20 })
+        );
+        let c = v.counts();
+        assert_eq!((c.too_long, c.not_utf8), (1, 1));
+    }
+
+    #[test]
+    fn envelope_structure_errors() {
+        let mut v = Verifier::new(test_key(1));
+        let tag = "a".repeat(64);
+        for d in [
+            format!("AUTH2 master 1 CS,0 {tag}"),
+            "AUTH1 master 1 CS,0".to_owned(),
+            format!("AUTH1  master 1 CS,0 {tag}"),
+            format!("AUTH1 master 1 CS,0 {tag} "),
+            format!("AUTH1 master 1 CS, 0 {tag}"),
+        ] {
+            assert!(
+                matches!(v.verify(d.as_bytes()), Err(LinkError::BadEnvelope { .. })),
+                "{d}"
+            );
+        }
+        for seq in ["01", "-1", "18446744073709551616", "1e3", "x"] {
+            let d = format!("AUTH1 master {seq} CS,0 {tag}");
+            assert_eq!(v.verify(d.as_bytes()), Err(LinkError::BadSeq(seq.into())));
+        }
+        let d = format!("AUTH1 master 1 CS,0 {}", "a".repeat(63));
+        assert_eq!(v.verify(d.as_bytes()), Err(LinkError::BadTag));
+        assert_eq!(
+            v.verify(b"AUTH1 master 1 CS,0\tx"),
+            Err(LinkError::BadChar {
+                index: 19,
+                ch: '\t'
+            })
+        );
+        assert_eq!(v.counts().bad_envelope, 11);
+    }
+
+    #[test]
+    fn authentic_but_malformed_message_does_not_record_seq() {
+        let key = test_key(1);
+        let signed = "AUTH1 master 7 CS,nan";
+        let Ok(mut mac) = key.mac() else {
+            panic!("HMAC key")
+        };
+        mac.update(signed.as_bytes());
+        let d = format!("{signed} {}", hex::encode(mac.finalize().into_bytes()));
+        let mut v = Verifier::new(key);
+        assert!(matches!(
+            v.verify(d.as_bytes()),
+            Err(LinkError::BadNumber { field: "time", .. })
+        ));
+        assert_eq!(v.counts().malformed, 1);
+        assert_eq!(v.last_seq("master"), None);
+    }
+
+    #[test]
+    fn insecure_mode_accepts_plain_messages_only() -> Result<(), LinkError> {
+        let mut v = Verifier::insecure();
+        assert!(v.is_insecure());
+        let got = v.verify(b"CS,1.000")?;
+        assert_eq!(got.message, stop(1.0));
+        assert_eq!(got.sender, INSECURE_SENDER);
+        assert_eq!(v.verify(b"R,2")?.seq, 1);
+        let mut s = signer("master", 1, 0);
+        assert!(v.verify(sign(&mut s, &stop(0.0)).as_bytes()).is_err());
+        assert_eq!(v.counts().malformed, 1);
+        assert!(!Verifier::new(test_key(1)).is_insecure());
+        Ok(())
+    }
+
+    #[test]
+    fn signer_exhausts_at_u64_max() {
+        let mut s = signer("master", 1, u64::MAX);
+        assert!(s.sign(&stop(0.0)).is_ok());
+        assert_eq!(s.sign(&stop(0.0)), Err(LinkError::SeqExhausted));
+        // An invalid message uses up no sequence number.
+        let mut s = signer("master", 1, 3);
+        assert!(s.sign(&stop(-1.0)).is_err());
+        assert_eq!(s.next_seq(), Some(3));
+    }
+
+    #[test]
+    fn key_file_round_trip_and_rejections() -> Result<(), LinkError> {
+        let random: [u8; 32] = std::array::from_fn(|i| (i as u8).wrapping_mul(37) ^ 0x5A);
+        let text = generate_key_file_contents(&random)?;
+        assert_eq!(text.len(), KEY_FILE_HEADER.len() + 1 + 64 + 1);
+        assert!(text.starts_with("tractor-link-key-v1 5a7f"));
+        assert_eq!(Key::from_file_contents(&text)?, Key(random));
+        assert_eq!(Key::from_file_contents(text.trim_end())?, Key(random));
+        let hexkey = hex::encode(random);
+        assert_eq!(
+            Key::from_file_contents(&format!("tractor-link-key-v2 {hexkey}")),
+            Err(LinkError::KeyHeader("tractor-link-key-v2".into()))
+        );
+        assert_eq!(
+            Key::from_file_contents(&format!("{KEY_FILE_HEADER} {}", &hexkey[..62])),
+            Err(LinkError::KeyLength {
+                got: 62,
+                expected: 64
+            })
+        );
+        assert_eq!(
+            Key::from_file_contents(&format!("{KEY_FILE_HEADER} {}zz", &hexkey[..62])),
+            Err(LinkError::KeyHex)
+        );
+        assert!(matches!(
+            Key::from_file_contents(&format!("{text}extra\n")),
+            Err(LinkError::KeyFormat(_))
+        ));
+        assert!(matches!(
+            Key::from_file_contents(&hexkey),
+            Err(LinkError::KeyFormat(_))
+        ));
+        assert!(matches!(
+            Key::from_file_contents(&format!("{KEY_FILE_HEADER} {}", "0".repeat(64))),
+            Err(LinkError::KeyFormat(_))
+        ));
+        assert!(generate_key_file_contents(&[0; 32]).is_err());
+        assert_eq!(format!("{:?}", Key(random)), "Key(<redacted>)");
+        Ok(())
+    }
+
+    #[test]
+    fn key_file_mode_warnings() {
+        assert_eq!(key_file_mode_warning(0o100600), None);
+        assert_eq!(key_file_mode_warning(0o400), None);
+        assert!(key_file_mode_warning(0o644).is_some_and(|w| w.contains("0644")));
+        assert!(key_file_mode_warning(0o640).is_some());
+    }
+
+    #[test]
+    fn load_reads_a_key_file() -> Result<(), LinkError> {
+        let dir = std::env::temp_dir().join(format!("link-key-test-{}", std::process::id()));
+        let _ = std::fs::create_dir_all(&dir);
+        let path = dir.join("link.key");
+        let random = [0x42u8; 32];
+        let text = generate_key_file_contents(&random)?;
+        std::fs::write(&path, text).map_err(|e| LinkError::KeyIo {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        assert_eq!(Key::load(&path)?, Key(random));
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(matches!(
+            Key::load(&dir.join("missing")),
+            Err(LinkError::KeyIo { .. })
+        ));
+        Ok(())
+    }
+
+    proptest! {
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
+            let mut v = Verifier::new(test_key(1));
+            let before = v.counts();
+            prop_assert!(v.verify(&bytes).is_err());
+            prop_assert_eq!(v.counts().rejected(), before.rejected() + 1);
+            prop_assert_eq!(v.last_seq("master"), None);
+            let _ = Verifier::insecure().verify(&bytes);
+            let _ = Key::from_file_contents(&String::from_utf8_lossy(&bytes));
+        }
+
+        #[test]
+        fn arbitrary_envelopes_never_verify(s in "AUTH1 [a-z]{1,6} [0-9]{1,4} [A-Z,0-9.]{1,20} [0-9a-f]{64}") {
+            let mut v = Verifier::new(test_key(1));
+            prop_assert!(v.verify(s.as_bytes()).is_err());
+        }
+
+        #[test]
+        fn signed_messages_verify(m in crate::link::message::tests::arb_message(), first in 0u64..1_000_000) {
+            let mut s = signer("master", 3, first);
+            let mut v = Verifier::new(test_key(3));
+            let d = s.sign(&m).map_err(|e| TestCaseError::fail(e.to_string()))?;
+            let got = v.verify(d.as_bytes()).map_err(|e| TestCaseError::fail(e.to_string()))?;
+            prop_assert_eq!(got.message, m.rounded());
+            prop_assert_eq!(got.seq, first);
+        }
+    }
+}

@@ -1,0 +1,838 @@
+//! The master-link messages: the paper's Table 1 as text datagrams, plus the master's state.
+//!
+//! # Grammar (EBNF, ISO 14977)
+//!
+//! ```text
+//! (* A message is printable ASCII (0x21..0x7E): no spaces, no tabs, no line terminator.   *)
+//! (* Fields are separated by single commas; the header decides the exact field count.     *)
+//! (* The whole datagram (message or authenticated envelope) is at most 256 bytes.         *)
+//! message           = goto-command | goto-status | follow-command | follow-status
+//!                   | stop-command | stop-status | situation-request | situation
+//!                   | master-state ;
+//! goto-command      = "CG" , "," , time , "," , latitude , "," , longitude , "," , heading ;
+//! goto-status       = "SG" , "," , time , "," , latitude , "," , longitude , "," , heading ;
+//! follow-command    = "CF" , "," , time , "," , distance , "," , offset-angle ;
+//! follow-status     = "SF" , "," , time , "," , distance , "," , offset-angle ;
+//! stop-command      = "CS" , "," , time ;
+//! stop-status       = "SS" , "," , time ;
+//! situation-request = "R"  , "," , time ;
+//! situation         = "S"  , "," , time , "," , latitude , "," , longitude , "," , heading ;
+//! master-state      = "M"  , "," , time , "," , latitude , "," , longitude , "," , heading ,
+//!                     "," , speed ;                     (* extension, not in Table 1 *)
+//! time              = decimal ;  (* s, master clock,           0 <= t <= 1e10,  written .3f *)
+//! latitude          = decimal ;  (* deg WGS 84, north > 0,   -90 <= lat <= 90,  written .7f *)
+//! longitude         = decimal ;  (* deg WGS 84, east > 0,   -180 <= lon <= 180, written .7f *)
+//! heading           = decimal ;  (* deg from north, clockwise, 0 <= h < 360,    written .2f *)
+//! distance          = decimal ;  (* m, master to slave,        0 < d <= 100,    written .3f *)
+//! offset-angle      = decimal ;  (* deg, relative angle,    -180 <= g <= 180,   written .2f *)
+//! speed             = decimal ;  (* m/s, master speed V_m,   -10 <= v <= 10,    written .3f *)
+//! decimal           = [ "-" ] , digit , { digit } , [ "." , digit , { digit } ] ;
+//! digit             = "0" | "1" | "2" | "3" | "4" | "5" | "6" | "7" | "8" | "9" ;
+//! ```
+//!
+//! Rejected, among others: empty fields, a leading `+`, exponents, `nan`, `inf`, hex, `.5`,
+//! `5.`, whitespace anywhere, a trailing comma or newline. (A decimal long enough to overflow to
+//! infinity does not fit in a datagram; it would be rejected as not finite.)
+//!
+//! Example: `CG,12.500,43.0712345,141.3456789,90.00`.
+//!
+//! Table 1 of the paper defines the eight headers CG, SG, CF, SF, CS, SS, R and S. `M` extends
+//! it: the master's own state broadcast at 2 Hz ("the master continuously broadcasts its state
+//! information, consisting of the current location, orientation, and operating condition",
+//! Sec. 2.2), which also carries the master speed V_m that Eq. 13 reads "coded in a status
+//! string from the master".
+
+use crate::link::LinkError;
+use crate::link::MAX_DATAGRAM_LEN;
+
+/// One master-link message (Table 1 of the paper, plus `M`). Angles in degrees and positions in
+/// WGS 84 degrees, as on the wire; the controllers convert to SI at their edge.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LinkMessage {
+    /// `CG` GOTO command, master to slave: drive to this pose.
+    GotoCommand {
+        /// Master clock, s.
+        t: f64,
+        /// Target latitude, deg.
+        lat_deg: f64,
+        /// Target longitude, deg.
+        lon_deg: f64,
+        /// Target heading, deg clockwise from north, [0, 360).
+        heading_deg: f64,
+    },
+    /// `SG` GOTO status, slave to master.
+    GotoStatus {
+        /// Master clock, s.
+        t: f64,
+        /// Latitude, deg.
+        lat_deg: f64,
+        /// Longitude, deg.
+        lon_deg: f64,
+        /// Heading, deg clockwise from north, [0, 360).
+        heading_deg: f64,
+    },
+    /// `CF` FOLLOW command, master to slave: follow at distance d and angle gamma (Fig. 1).
+    FollowCommand {
+        /// Master clock, s.
+        t: f64,
+        /// Relative distance d, m, (0, 100].
+        distance_m: f64,
+        /// Relative angle gamma, deg, [-180, 180].
+        offset_angle_deg: f64,
+    },
+    /// `SF` FOLLOW status, slave to master.
+    FollowStatus {
+        /// Master clock, s.
+        t: f64,
+        /// Relative distance, m, (0, 100].
+        distance_m: f64,
+        /// Relative angle, deg, [-180, 180].
+        offset_angle_deg: f64,
+    },
+    /// `CS` STOP command, master to slave.
+    StopCommand {
+        /// Master clock, s.
+        t: f64,
+    },
+    /// `SS` STOP status, slave to master.
+    StopStatus {
+        /// Master clock, s.
+        t: f64,
+    },
+    /// `R` situation request, master to slave.
+    SituationRequest {
+        /// Master clock, s.
+        t: f64,
+    },
+    /// `S` situation, slave to master: the slave's pose.
+    Situation {
+        /// Master clock, s.
+        t: f64,
+        /// Latitude, deg.
+        lat_deg: f64,
+        /// Longitude, deg.
+        lon_deg: f64,
+        /// Heading, deg clockwise from north, [0, 360).
+        heading_deg: f64,
+    },
+    /// `M` master state broadcast, 2 Hz (extends Table 1; Sec. 2.2 and Eq. 13's V_m).
+    MasterState {
+        /// Master clock, s.
+        t: f64,
+        /// Latitude, deg.
+        lat_deg: f64,
+        /// Longitude, deg.
+        lon_deg: f64,
+        /// Heading, deg clockwise from north, [0, 360).
+        heading_deg: f64,
+        /// Master speed V_m, m/s, [-10, 10] (negative = reversing).
+        speed_mps: f64,
+    },
+}
+
+/// Range, bound kind and wire precision of one field.
+#[derive(Debug, Clone, Copy)]
+struct FieldSpec {
+    name: &'static str,
+    min: f64,
+    max: f64,
+    min_exclusive: bool,
+    max_exclusive: bool,
+    decimals: usize,
+}
+
+const TIME: FieldSpec = FieldSpec {
+    name: "time",
+    min: 0.0,
+    max: 1e10,
+    min_exclusive: false,
+    max_exclusive: false,
+    decimals: 3,
+};
+const LATITUDE: FieldSpec = FieldSpec {
+    name: "latitude",
+    min: -90.0,
+    max: 90.0,
+    min_exclusive: false,
+    max_exclusive: false,
+    decimals: 7,
+};
+const LONGITUDE: FieldSpec = FieldSpec {
+    name: "longitude",
+    min: -180.0,
+    max: 180.0,
+    min_exclusive: false,
+    max_exclusive: false,
+    decimals: 7,
+};
+const HEADING: FieldSpec = FieldSpec {
+    name: "heading",
+    min: 0.0,
+    max: 360.0,
+    min_exclusive: false,
+    max_exclusive: true,
+    decimals: 2,
+};
+const DISTANCE: FieldSpec = FieldSpec {
+    name: "distance",
+    min: 0.0,
+    max: 100.0,
+    min_exclusive: true,
+    max_exclusive: false,
+    decimals: 3,
+};
+const OFFSET_ANGLE: FieldSpec = FieldSpec {
+    name: "offset angle",
+    min: -180.0,
+    max: 180.0,
+    min_exclusive: false,
+    max_exclusive: false,
+    decimals: 2,
+};
+const SPEED: FieldSpec = FieldSpec {
+    name: "speed",
+    min: -10.0,
+    max: 10.0,
+    min_exclusive: false,
+    max_exclusive: false,
+    decimals: 3,
+};
+
+/// Round to the field's wire precision exactly as `format` then `parse` would.
+fn quantize(spec: FieldSpec, v: f64) -> f64 {
+    let text = format!("{:.*}", spec.decimals, v);
+    // `{:.N}` of a finite f64 is always a valid f64 literal; a non-finite value stays as is.
+    let q = text.parse::<f64>().unwrap_or(v) + 0.0; // + 0.0 turns -0.0 into +0.0
+    if spec.max_exclusive && spec.name == HEADING.name && q >= HEADING.max {
+        0.0 // 359.996 deg rounds to 360.00 = 0.00
+    } else {
+        q
+    }
+}
+
+fn write_field(out: &mut String, spec: FieldSpec, v: f64) -> Result<(), LinkError> {
+    if !v.is_finite() {
+        return Err(LinkError::NotFinite { field: spec.name });
+    }
+    out.push(',');
+    out.push_str(&format!("{:.*}", spec.decimals, quantize(spec, v)));
+    Ok(())
+}
+
+fn check_range(spec: FieldSpec, value: f64) -> Result<f64, LinkError> {
+    let below = if spec.min_exclusive {
+        value <= spec.min
+    } else {
+        value < spec.min
+    };
+    let above = if spec.max_exclusive {
+        value >= spec.max
+    } else {
+        value > spec.max
+    };
+    if below || above {
+        return Err(LinkError::OutOfRange {
+            field: spec.name,
+            value,
+            min: spec.min,
+            max: spec.max,
+        });
+    }
+    Ok(value)
+}
+
+fn all_digits(b: &[u8]) -> bool {
+    !b.is_empty() && b.iter().all(u8::is_ascii_digit)
+}
+
+/// `decimal = [ "-" ] , digit , { digit } , [ "." , digit , { digit } ]`, then range-checked.
+fn parse_field(spec: FieldSpec, text: &str) -> Result<f64, LinkError> {
+    let bytes = text.as_bytes();
+    let unsigned = bytes.strip_prefix(b"-").unwrap_or(bytes);
+    let well_formed = match unsigned.iter().position(|&b| b == b'.') {
+        Some(dot) => all_digits(&unsigned[..dot]) && all_digits(&unsigned[dot + 1..]),
+        None => all_digits(unsigned),
+    };
+    let bad = || LinkError::BadNumber {
+        field: spec.name,
+        text: text.to_owned(),
+    };
+    if !well_formed {
+        return Err(bad());
+    }
+    let value = text.parse::<f64>().map_err(|_| bad())?;
+    if !value.is_finite() {
+        return Err(LinkError::NotFinite { field: spec.name });
+    }
+    check_range(spec, value)
+}
+
+/// Check that every byte is printable ASCII without space (0x21..=0x7E).
+pub(crate) fn check_chars(text: &str, allow_space: bool) -> Result<(), LinkError> {
+    for (index, ch) in text.char_indices() {
+        let ok = ch.is_ascii_graphic() || (allow_space && ch == ' ');
+        if !ok {
+            return Err(LinkError::BadChar { index, ch });
+        }
+    }
+    Ok(())
+}
+
+/// Length, UTF-8 and emptiness checks shared by message and envelope.
+pub(crate) fn datagram_text(bytes: &[u8]) -> Result<&str, LinkError> {
+    if bytes.is_empty() {
+        return Err(LinkError::Empty);
+    }
+    if bytes.len() > MAX_DATAGRAM_LEN {
+        return Err(LinkError::TooLong(bytes.len()));
+    }
+    std::str::from_utf8(bytes).map_err(|e| LinkError::NotUtf8 {
+        valid_up_to: e.valid_up_to(),
+    })
+}
+
+impl LinkMessage {
+    /// The header (first field) of this message.
+    pub fn header(&self) -> &'static str {
+        match self {
+            Self::GotoCommand { .. } => "CG",
+            Self::GotoStatus { .. } => "SG",
+            Self::FollowCommand { .. } => "CF",
+            Self::FollowStatus { .. } => "SF",
+            Self::StopCommand { .. } => "CS",
+            Self::StopStatus { .. } => "SS",
+            Self::SituationRequest { .. } => "R",
+            Self::Situation { .. } => "S",
+            Self::MasterState { .. } => "M",
+        }
+    }
+
+    /// The master-clock time stamp, s.
+    pub fn t(&self) -> f64 {
+        match *self {
+            Self::GotoCommand { t, .. }
+            | Self::GotoStatus { t, .. }
+            | Self::FollowCommand { t, .. }
+            | Self::FollowStatus { t, .. }
+            | Self::StopCommand { t }
+            | Self::StopStatus { t }
+            | Self::SituationRequest { t }
+            | Self::Situation { t, .. }
+            | Self::MasterState { t, .. } => t,
+        }
+    }
+
+    /// The message's field values with their specs, in wire order (header excluded).
+    fn fields(&self) -> Vec<(FieldSpec, f64)> {
+        match *self {
+            Self::GotoCommand {
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+            }
+            | Self::GotoStatus {
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+            }
+            | Self::Situation {
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+            } => vec![
+                (TIME, t),
+                (LATITUDE, lat_deg),
+                (LONGITUDE, lon_deg),
+                (HEADING, heading_deg),
+            ],
+            Self::FollowCommand {
+                t,
+                distance_m,
+                offset_angle_deg,
+            }
+            | Self::FollowStatus {
+                t,
+                distance_m,
+                offset_angle_deg,
+            } => vec![
+                (TIME, t),
+                (DISTANCE, distance_m),
+                (OFFSET_ANGLE, offset_angle_deg),
+            ],
+            Self::StopCommand { t } | Self::StopStatus { t } | Self::SituationRequest { t } => {
+                vec![(TIME, t)]
+            }
+            Self::MasterState {
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+                speed_mps,
+            } => vec![
+                (TIME, t),
+                (LATITUDE, lat_deg),
+                (LONGITUDE, lon_deg),
+                (HEADING, heading_deg),
+                (SPEED, speed_mps),
+            ],
+        }
+    }
+
+    /// Rebuild a message of header `header` from values in wire order.
+    fn from_values(header: &'static str, v: &[f64]) -> Option<Self> {
+        Some(match (header, v) {
+            ("CG", &[t, lat_deg, lon_deg, heading_deg]) => Self::GotoCommand {
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+            },
+            ("SG", &[t, lat_deg, lon_deg, heading_deg]) => Self::GotoStatus {
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+            },
+            ("S", &[t, lat_deg, lon_deg, heading_deg]) => Self::Situation {
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+            },
+            ("CF", &[t, distance_m, offset_angle_deg]) => Self::FollowCommand {
+                t,
+                distance_m,
+                offset_angle_deg,
+            },
+            ("SF", &[t, distance_m, offset_angle_deg]) => Self::FollowStatus {
+                t,
+                distance_m,
+                offset_angle_deg,
+            },
+            ("CS", &[t]) => Self::StopCommand { t },
+            ("SS", &[t]) => Self::StopStatus { t },
+            ("R", &[t]) => Self::SituationRequest { t },
+            ("M", &[t, lat_deg, lon_deg, heading_deg, speed_mps]) => Self::MasterState {
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+                speed_mps,
+            },
+            _ => return None,
+        })
+    }
+
+    /// The field specs of a header, in wire order; `None` for an unknown header.
+    fn specs_of(header: &str) -> Option<(&'static str, &'static [FieldSpec])> {
+        const POSE: &[FieldSpec] = &[TIME, LATITUDE, LONGITUDE, HEADING];
+        const FOLLOW: &[FieldSpec] = &[TIME, DISTANCE, OFFSET_ANGLE];
+        const TIME_ONLY: &[FieldSpec] = &[TIME];
+        const STATE: &[FieldSpec] = &[TIME, LATITUDE, LONGITUDE, HEADING, SPEED];
+        Some(match header {
+            "CG" => ("CG", POSE),
+            "SG" => ("SG", POSE),
+            "S" => ("S", POSE),
+            "CF" => ("CF", FOLLOW),
+            "SF" => ("SF", FOLLOW),
+            "CS" => ("CS", TIME_ONLY),
+            "SS" => ("SS", TIME_ONLY),
+            "R" => ("R", TIME_ONLY),
+            "M" => ("M", STATE),
+            _ => return None,
+        })
+    }
+
+    /// The message with every field rounded to its wire precision (heading 360.00 becomes
+    /// 0.00): what `parse(format(m))` returns for a valid `m`.
+    pub fn rounded(&self) -> Self {
+        let values: Vec<f64> = self.fields().iter().map(|&(s, v)| quantize(s, v)).collect();
+        Self::from_values(self.header(), &values).unwrap_or(*self)
+    }
+
+    /// Write the message text (see the grammar above) with each field's fixed precision.
+    ///
+    /// Fails when a field is not finite or lies outside its range after rounding (for
+    /// example a distance of 0.0004 m, which would be written as the invalid `0.000`), so the
+    /// output always parses back.
+    pub fn format(&self) -> Result<String, LinkError> {
+        let mut out = String::from(self.header());
+        for (spec, v) in self.fields() {
+            write_field(&mut out, spec, v)?;
+        }
+        Self::parse_str(&out)?;
+        Ok(out)
+    }
+
+    /// Parse one datagram holding a plain message (total: every input gives a message or a
+    /// typed error).
+    pub fn parse(bytes: &[u8]) -> Result<Self, LinkError> {
+        Self::parse_str(datagram_text(bytes)?)
+    }
+
+    /// Parse message text (the grammar above; at most [`MAX_DATAGRAM_LEN`] bytes).
+    pub fn parse_str(text: &str) -> Result<Self, LinkError> {
+        if text.is_empty() {
+            return Err(LinkError::Empty);
+        }
+        if text.len() > MAX_DATAGRAM_LEN {
+            return Err(LinkError::TooLong(text.len()));
+        }
+        check_chars(text, false)?;
+        let mut parts = text.split(',');
+        let header_text = parts.next().unwrap_or_default();
+        let (header, specs) = Self::specs_of(header_text)
+            .ok_or_else(|| LinkError::UnknownHeader(header_text.to_owned()))?;
+        let fields: Vec<&str> = parts.collect();
+        if fields.len() != specs.len() {
+            return Err(LinkError::WrongFieldCount {
+                header,
+                expected: specs.len(),
+                got: fields.len(),
+            });
+        }
+        let values = specs
+            .iter()
+            .zip(&fields)
+            .map(|(&spec, text)| parse_field(spec, text))
+            .collect::<Result<Vec<f64>, LinkError>>()?;
+        Self::from_values(header, &values).ok_or(LinkError::WrongFieldCount {
+            header,
+            expected: specs.len(),
+            got: values.len(),
+        })
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::panic)] // tests fail by panicking
+pub(crate) mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn ok(text: &str) -> LinkMessage {
+        match LinkMessage::parse(text.as_bytes()) {
+            Ok(m) => m,
+            Err(e) => panic!("{text:?} rejected: {e}"),
+        }
+    }
+
+    fn err(text: &str) -> LinkError {
+        match LinkMessage::parse(text.as_bytes()) {
+            Ok(m) => panic!("{text:?} accepted as {m:?}"),
+            Err(e) => e,
+        }
+    }
+
+    #[test]
+    fn parses_every_header_of_table_1_and_m() {
+        assert_eq!(
+            ok("CG,12.500,43.0712345,141.3456789,90.00"),
+            LinkMessage::GotoCommand {
+                t: 12.5,
+                lat_deg: 43.0712345,
+                lon_deg: 141.3456789,
+                heading_deg: 90.0
+            }
+        );
+        assert_eq!(ok("SG,1,-43.5,-141,0").header(), "SG");
+        assert_eq!(
+            ok("CF,3.000,10.000,-90.00"),
+            LinkMessage::FollowCommand {
+                t: 3.0,
+                distance_m: 10.0,
+                offset_angle_deg: -90.0
+            }
+        );
+        assert_eq!(ok("SF,3,0.001,180").header(), "SF");
+        assert_eq!(ok("CS,0"), LinkMessage::StopCommand { t: 0.0 });
+        assert_eq!(ok("SS,7.25"), LinkMessage::StopStatus { t: 7.25 });
+        assert_eq!(ok("R,1.5"), LinkMessage::SituationRequest { t: 1.5 });
+        assert_eq!(ok("S,2,90,180,359.99").header(), "S");
+        assert_eq!(
+            ok("M,0.500,43.0000000,141.0000000,45.00,-1.250"),
+            LinkMessage::MasterState {
+                t: 0.5,
+                lat_deg: 43.0,
+                lon_deg: 141.0,
+                heading_deg: 45.0,
+                speed_mps: -1.25
+            }
+        );
+    }
+
+    #[test]
+    fn formats_with_fixed_precision() -> Result<(), LinkError> {
+        let m = LinkMessage::GotoCommand {
+            t: 12.5,
+            lat_deg: 43.07123454,
+            lon_deg: 141.3456789,
+            heading_deg: 90.0,
+        };
+        assert_eq!(m.format()?, "CG,12.500,43.0712345,141.3456789,90.00");
+        let m = LinkMessage::MasterState {
+            t: 1.0,
+            lat_deg: -0.00000001,
+            lon_deg: 0.0,
+            heading_deg: 359.996,
+            speed_mps: 2.0,
+        };
+        assert_eq!(m.format()?, "M,1.000,0.0000000,0.0000000,0.00,2.000");
+        assert_eq!(
+            LinkMessage::FollowStatus {
+                t: 0.0,
+                distance_m: 5.0,
+                offset_angle_deg: 30.0
+            }
+            .format()?,
+            "SF,0.000,5.000,30.00"
+        );
+        Ok(())
+    }
+
+    #[test]
+    fn format_rejects_values_that_would_not_parse_back() {
+        let tiny = LinkMessage::FollowCommand {
+            t: 0.0,
+            distance_m: 0.0004,
+            offset_angle_deg: 0.0,
+        };
+        assert!(matches!(
+            tiny.format(),
+            Err(LinkError::OutOfRange {
+                field: "distance",
+                ..
+            })
+        ));
+        let nan = LinkMessage::StopCommand { t: f64::NAN };
+        assert_eq!(nan.format(), Err(LinkError::NotFinite { field: "time" }));
+        let far = LinkMessage::Situation {
+            t: 0.0,
+            lat_deg: 91.0,
+            lon_deg: 0.0,
+            heading_deg: 0.0,
+        };
+        assert!(matches!(far.format(), Err(LinkError::OutOfRange { .. })));
+    }
+
+    #[test]
+    fn rejects_malformed_numbers() {
+        for text in [
+            "CS,nan", "CS,inf", "CS,NaN", "CS,+1", "CS,0x10", "CS,", "CS,.5", "CS,5.", "CS,1e3",
+            "CS,1.2.3", "CS,--1", "CS,-", "CS,1_0",
+        ] {
+            assert!(
+                matches!(err(text), LinkError::BadNumber { field: "time", .. }),
+                "{text}"
+            );
+        }
+        // The longest decimal that fits a datagram is finite (~1e252) and out of range.
+        let huge = format!("CS,1{}", "0".repeat(MAX_DATAGRAM_LEN - 4));
+        assert!(matches!(
+            err(&huge),
+            LinkError::OutOfRange { field: "time", .. }
+        ));
+    }
+
+    #[test]
+    fn rejects_out_of_range_with_the_value() {
+        assert_eq!(
+            err("CS,-1"),
+            LinkError::OutOfRange {
+                field: "time",
+                value: -1.0,
+                min: 0.0,
+                max: 1e10
+            }
+        );
+        assert!(matches!(
+            err("CG,1,90.0000001,0,0"),
+            LinkError::OutOfRange {
+                field: "latitude",
+                ..
+            }
+        ));
+        assert!(matches!(
+            err("CG,1,0,-180.5,0"),
+            LinkError::OutOfRange {
+                field: "longitude",
+                ..
+            }
+        ));
+        assert!(matches!(
+            err("CG,1,0,0,360"),
+            LinkError::OutOfRange {
+                field: "heading",
+                ..
+            }
+        ));
+        assert!(matches!(
+            err("CF,1,0,0"),
+            LinkError::OutOfRange {
+                field: "distance",
+                ..
+            }
+        ));
+        assert!(matches!(
+            err("CF,1,100.001,0"),
+            LinkError::OutOfRange {
+                field: "distance",
+                ..
+            }
+        ));
+        assert!(matches!(
+            err("SF,1,1,-180.01"),
+            LinkError::OutOfRange {
+                field: "offset angle",
+                ..
+            }
+        ));
+        assert!(matches!(
+            err("M,1,0,0,0,10.5"),
+            LinkError::OutOfRange { field: "speed", .. }
+        ));
+    }
+
+    #[test]
+    fn rejects_structure_errors() {
+        assert_eq!(err(""), LinkError::Empty);
+        assert_eq!(err("XX,1"), LinkError::UnknownHeader("XX".into()));
+        assert_eq!(err("cg,1,0,0,0"), LinkError::UnknownHeader("cg".into()));
+        assert_eq!(
+            err("CG,1,0,0"),
+            LinkError::WrongFieldCount {
+                header: "CG",
+                expected: 4,
+                got: 3
+            }
+        );
+        assert_eq!(
+            err("CS,1,"),
+            LinkError::WrongFieldCount {
+                header: "CS",
+                expected: 1,
+                got: 2
+            }
+        );
+        assert_eq!(
+            err("R"),
+            LinkError::WrongFieldCount {
+                header: "R",
+                expected: 1,
+                got: 0
+            }
+        );
+        assert_eq!(err("CS, 1"), LinkError::BadChar { index: 3, ch: ' ' });
+        assert_eq!(err("CS,1\n"), LinkError::BadChar { index: 4, ch: '\n' });
+        assert_eq!(err("CS,1é"), LinkError::BadChar { index: 4, ch: 'é' });
+        assert_eq!(
+            LinkMessage::parse(b"CS,\xff"),
+            Err(LinkError::NotUtf8 { valid_up_to: 3 })
+        );
+        let long = format!("CS,{}", "1".repeat(MAX_DATAGRAM_LEN));
+        assert_eq!(err(&long), LinkError::TooLong(MAX_DATAGRAM_LEN + 3));
+    }
+
+    pub(crate) fn arb_message() -> impl Strategy<Value = LinkMessage> {
+        let t = 0.0..1e6f64;
+        let lat = -90.0..=90.0f64;
+        let lon = -180.0..=180.0f64;
+        let hdg = 0.0..360.0f64;
+        let dist = 0.001..=100.0f64;
+        let ang = -180.0..=180.0f64;
+        let v = -10.0..=10.0f64;
+        prop_oneof![
+            (t.clone(), lat.clone(), lon.clone(), hdg.clone()).prop_map(|(t, a, o, h)| {
+                LinkMessage::GotoCommand {
+                    t,
+                    lat_deg: a,
+                    lon_deg: o,
+                    heading_deg: h,
+                }
+            }),
+            (t.clone(), lat.clone(), lon.clone(), hdg.clone()).prop_map(|(t, a, o, h)| {
+                LinkMessage::GotoStatus {
+                    t,
+                    lat_deg: a,
+                    lon_deg: o,
+                    heading_deg: h,
+                }
+            }),
+            (t.clone(), dist.clone(), ang.clone()).prop_map(|(t, d, g)| {
+                LinkMessage::FollowCommand {
+                    t,
+                    distance_m: d,
+                    offset_angle_deg: g,
+                }
+            }),
+            (t.clone(), dist, ang).prop_map(|(t, d, g)| LinkMessage::FollowStatus {
+                t,
+                distance_m: d,
+                offset_angle_deg: g,
+            }),
+            t.clone().prop_map(|t| LinkMessage::StopCommand { t }),
+            t.clone().prop_map(|t| LinkMessage::StopStatus { t }),
+            t.clone().prop_map(|t| LinkMessage::SituationRequest { t }),
+            (t.clone(), lat.clone(), lon.clone(), hdg.clone()).prop_map(|(t, a, o, h)| {
+                LinkMessage::Situation {
+                    t,
+                    lat_deg: a,
+                    lon_deg: o,
+                    heading_deg: h,
+                }
+            }),
+            (t, lat, lon, hdg, v).prop_map(|(t, a, o, h, v)| LinkMessage::MasterState {
+                t,
+                lat_deg: a,
+                lon_deg: o,
+                heading_deg: h,
+                speed_mps: v,
+            }),
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn round_trip_after_rounding(m in arb_message()) {
+            let text = m.format().map_err(|e| TestCaseError::fail(e.to_string()))?;
+            prop_assert!(text.len() <= MAX_DATAGRAM_LEN);
+            let back = LinkMessage::parse(text.as_bytes())
+                .map_err(|e| TestCaseError::fail(e.to_string()))?;
+            prop_assert_eq!(back, m.rounded());
+            // Rounding moves each field by at most half a unit in the last written digit
+            // (heading: or wraps 360 to 0).
+            for ((spec, a), (_, b)) in m.fields().into_iter().zip(back.fields()) {
+                let half = 0.5 * 10f64.powi(-(spec.decimals as i32)) + 1e-9;
+                let wrapped = spec.name == "heading" && b == 0.0 && a > 359.0;
+                prop_assert!((a - b).abs() <= half || wrapped, "{} {} -> {}", spec.name, a, b);
+            }
+            prop_assert_eq!(back.format().ok(), Some(text));
+        }
+
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
+            let _ = LinkMessage::parse(&bytes);
+        }
+
+        #[test]
+        fn arbitrary_near_miss_text_never_panics(s in "[CGSFRM,0-9.+-]{0,64}") {
+            if let Ok(m) = LinkMessage::parse(s.as_bytes()) {
+                // Whatever is accepted formats and re-parses to itself after rounding.
+                // The one exception: a distance below half a millimetre rounds to 0.000.
+                match m.format() {
+                    Ok(again) => prop_assert_eq!(
+                        LinkMessage::parse(again.as_bytes()).ok(),
+                        Some(m.rounded())
+                    ),
+                    Err(e) => prop_assert!(
+                        matches!(e, LinkError::OutOfRange { field: "distance", .. }),
+                        "{}", e
+                    ),
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,19 @@
+//! The master link: the text messages of the paper's Table 1 (plus the master's state `M`),
+//! inside an authenticated envelope (HMAC-SHA256, per-sender sequence numbers).
+//!
+//! [`message`] holds the message grammar, [`auth`] the envelope, the key file and the
+//! verifier. Transport (UDP) lives in the gateway binary.
+
+pub mod auth;
+pub mod error;
+pub mod message;
+
+pub use auth::{
+    Key, RejectCounts, Signer, Verified, Verifier, generate_key_file_contents,
+    key_file_mode_warning,
+};
+pub use error::LinkError;
+pub use message::LinkMessage;
+
+/// Longest datagram accepted or produced, bytes (message or envelope).
+pub const MAX_DATAGRAM_LEN: usize = 256;
