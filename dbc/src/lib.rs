@@ -17,3 +17,6 @@ pub use error::DbcError;
 pub use frame::Frame;
 pub use messages::*;
 pub use signal::{Convention, MessageDef, Sig, SignalDef};
+pub mod drivetrain;
+pub mod geo;
+pub mod profile;

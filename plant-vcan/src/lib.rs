@@ -1,1 +1,15 @@
 //! Plant: the virtual tractor.
+//!
+//! Pure physical model (no I/O): the paper's two-degree-of-freedom vehicle model (section 3.1),
+//! the steering, engine and transmission actuators, and the [`tractor::Tractor`] aggregate that
+//! the ECU simulators drive from CAN.
+
+pub mod engine_governor;
+pub mod error;
+pub mod steering_actuator;
+pub mod tractor;
+pub mod transmission;
+pub mod vehicle;
+
+pub use error::PlantError;
+pub use tractor::{PlantCommands, Tractor, TractorState};
