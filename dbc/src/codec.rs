@@ -52,7 +52,7 @@ fn indicators(def: &SignalDef, conv: Convention) -> (Option<u64>, Option<u64>) {
             (Some(max - 1), Some(max))
         }
         Convention::J1939 => {
-            if def.len >= 8 && def.len % 8 == 0 {
+            if def.len >= 8 && def.len.is_multiple_of(8) {
                 // J1939-71: top byte 0xFE = error indicator, 0xFF = not available.
                 (Some(0xFE << (def.len - 8)), Some(mask(def.len)))
             } else if def.len >= 2 {
@@ -95,7 +95,7 @@ pub fn decode_signal(msg: &MessageDef, def: &SignalDef, data: &[u8]) -> Sig {
         return Sig::Value(r as f64 * def.factor + def.offset);
     }
     let (err, na) = indicators(def, msg.convention);
-    let banded = msg.convention == Convention::J1939 && def.values.is_empty() && def.len >= 8 && def.len % 8 == 0;
+    let banded = msg.convention == Convention::J1939 && def.values.is_empty() && def.len >= 8 && def.len.is_multiple_of(8);
     let matches = |ind: Option<u64>| -> bool {
         match ind {
             None => false,
