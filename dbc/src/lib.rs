@@ -26,3 +26,4 @@ pub mod drivetrain;
 pub mod geo;
 pub mod profile;
 pub mod bench_sync;
+pub mod address_claim;
