@@ -1,6 +1,8 @@
 //! Generates the typed messages from `tractor.dbc` (the one source of truth for every frame).
 
-use can_dbc::{AttributeValue, ByteOrder, Dbc, MessageId, NumericValue, ValueDescription, ValueType};
+use can_dbc::{
+    AttributeValue, ByteOrder, Dbc, MessageId, NumericValue, ValueDescription, ValueType,
+};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -17,7 +19,8 @@ fn snake(name: &str) -> String {
     let chars: Vec<char> = name.chars().collect();
     for (i, c) in chars.iter().enumerate() {
         if c.is_uppercase() {
-            let prev_lower = i > 0 && (chars[i - 1].is_lowercase() || chars[i - 1].is_ascii_digit());
+            let prev_lower =
+                i > 0 && (chars[i - 1].is_lowercase() || chars[i - 1].is_ascii_digit());
             let next_lower = i + 1 < chars.len() && chars[i + 1].is_lowercase();
             let prev_upper = i > 0 && chars[i - 1].is_uppercase();
             if i > 0 && (prev_lower || (prev_upper && next_lower)) {
@@ -59,13 +62,21 @@ fn attr_u64(v: Option<&AttributeValue>) -> u64 {
 
 fn lit(x: f64) -> String {
     let s = format!("{x:?}");
-    if s.contains('.') || s.contains('e') || s.contains("inf") || s.contains("NaN") { s } else { format!("{s}.0") }
+    if s.contains('.') || s.contains('e') || s.contains("inf") || s.contains("NaN") {
+        s
+    } else {
+        format!("{s}.0")
+    }
 }
 
 fn pgn_of(id: u32) -> u32 {
     let pf = (id >> 16) & 0xFF;
     let dp = (id >> 24) & 0x3;
-    if pf < 240 { (dp << 16) | (pf << 8) } else { (dp << 16) | (pf << 8) | ((id >> 8) & 0xFF) }
+    if pf < 240 {
+        (dp << 16) | (pf << 8)
+    } else {
+        (dp << 16) | (pf << 8) | ((id >> 8) & 0xFF)
+    }
 }
 
 fn main() {
@@ -91,7 +102,10 @@ fn main() {
         let id = match msg.id {
             MessageId::Extended(id) => id,
             MessageId::Standard(id) => {
-                println!("cargo:error=message {} uses an 11-bit id {id}; J1939 needs 29-bit", msg.name);
+                println!(
+                    "cargo:error=message {} uses an 11-bit id {id}; J1939 needs 29-bit",
+                    msg.name
+                );
                 std::process::exit(1);
             }
         };
@@ -111,7 +125,10 @@ fn main() {
         let mut field_names = Vec::new();
         for s in &msg.signals {
             if s.byte_order != ByteOrder::LittleEndian {
-                println!("cargo:error={}.{} is big-endian; J1939 signals are little-endian", msg.name, s.name);
+                println!(
+                    "cargo:error={}.{} is big-endian; J1939 signals are little-endian",
+                    msg.name, s.name
+                );
                 std::process::exit(1);
             }
             let fname = snake(&s.name);
@@ -122,33 +139,72 @@ fn main() {
                 for vd in vds {
                     let _ = write!(values, "({}, {:?}), ", vd.id, vd.description);
                     let phys = vd.id as f64 * s.factor + s.offset;
-                    let cname = format!("{}_{}", fname.to_uppercase(), snake(&vd.description).to_uppercase());
+                    let cname = format!(
+                        "{}_{}",
+                        fname.to_uppercase(),
+                        snake(&vd.description).to_uppercase()
+                    );
                     let val = match vd.description.as_str() {
                         "Error" => "Sig::Error".to_string(),
                         "NotAvailable" => "Sig::NotAvailable".to_string(),
-                        _ if phys >= min - 1e-9 && phys <= max + 1e-9 => format!("Sig::Value({})", lit(phys)),
+                        _ if phys >= min - 1e-9 && phys <= max + 1e-9 => {
+                            format!("Sig::Value({})", lit(phys))
+                        }
                         _ => format!("Sig::Special({})", vd.id),
                     };
-                    let _ = writeln!(consts, "    /// `{}` = {:?} (raw {}).\n    pub const {cname}: Sig = {val};", s.name, vd.description, vd.id);
+                    let _ = writeln!(
+                        consts,
+                        "    /// `{}` = {:?} (raw {}).\n    pub const {cname}: Sig = {val};",
+                        s.name, vd.description, vd.id
+                    );
                 }
             }
-            let sc = dbc.signal_comment(msg.id, &s.name).unwrap_or("").replace('"', "'");
+            let sc = dbc
+                .signal_comment(msg.id, &s.name)
+                .unwrap_or("")
+                .replace('"', "'");
             let _ = writeln!(
                 sigdefs,
                 "        SignalDef {{ name: {:?}, start: {}, len: {}, signed: {}, factor: {}, offset: {}, min: {}, max: {}, unit: {:?}, spn: {spn}, values: &[{values}] }},",
-                s.name, s.start_bit, s.size, s.value_type == ValueType::Signed, lit(s.factor), lit(s.offset), lit(min), lit(max), s.unit
+                s.name,
+                s.start_bit,
+                s.size,
+                s.value_type == ValueType::Signed,
+                lit(s.factor),
+                lit(s.offset),
+                lit(min),
+                lit(max),
+                s.unit
             );
-            let doc = if sc.is_empty() { format!("`{}` [{}..{}] {}", s.name, min, max, s.unit) } else { format!("{sc} [{min}..{max}] {}", s.unit) };
+            let doc = if sc.is_empty() {
+                format!("`{}` [{}..{}] {}", s.name, min, max, s.unit)
+            } else {
+                format!("{sc} [{min}..{max}] {}", s.unit)
+            };
             let _ = writeln!(fields, "    /// {doc}\n    pub {fname}: Sig,");
             field_names.push(fname);
         }
         let n = field_names.len();
-        let enc_list = field_names.iter().map(|f| format!("self.{f}")).collect::<Vec<_>>().join(", ");
-        let dec_list = field_names.iter().enumerate().map(|(i, f)| format!("{f}: codec::decode_signal(&{konst}_DEF, &{konst}_DEF.signals[{i}], data)")).collect::<Vec<_>>().join(",\n            ");
+        let enc_list = field_names
+            .iter()
+            .map(|f| format!("self.{f}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let dec_list = field_names
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                format!("{f}: codec::decode_signal(&{konst}_DEF, &{konst}_DEF.signals[{i}], data)")
+            })
+            .collect::<Vec<_>>()
+            .join(",\n            ");
         let _ = writeln!(
             out,
             "/// Definition of `{name}` from tractor.dbc.\npub const {konst}_DEF: MessageDef = MessageDef {{ name: {name:?}, id: 0x{id:08X}, pgn: {pgn}, len: {len}, cycle_ms: {cycle}, stale_ms: {stale}, convention: Convention::{conv}, sender: {sender:?}, signals: &[\n{sigdefs}    ] }};\n",
-            name = msg.name, pgn = pgn_of(id), len = msg.size, sender = msg.transmitter.clone().unwrap_or_default()
+            name = msg.name,
+            pgn = pgn_of(id),
+            len = msg.size,
+            sender = msg.transmitter.clone().unwrap_or_default()
         );
         let _ = writeln!(
             out,
@@ -202,22 +258,48 @@ impl {ty} {{
     }}
 }}
 "#,
-            name = msg.name, pgn = pgn_of(id), len = msg.size
+            name = msg.name,
+            pgn = pgn_of(id),
+            len = msg.size
         );
         names.push((ty, konst));
     }
-    let _ = writeln!(out, "/// Every message of tractor.dbc.\npub static MESSAGES: &[&MessageDef] = &[{}];\n", names.iter().map(|(_, k)| format!("&{k}_DEF")).collect::<Vec<_>>().join(", "));
-    let _ = writeln!(out, "/// Any typed message of tractor.dbc.\n#[derive(Debug, Clone, Copy, PartialEq)]\npub enum Message {{");
+    let _ = writeln!(
+        out,
+        "/// Every message of tractor.dbc.\npub static MESSAGES: &[&MessageDef] = &[{}];\n",
+        names
+            .iter()
+            .map(|(_, k)| format!("&{k}_DEF"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let _ = writeln!(
+        out,
+        "/// Any typed message of tractor.dbc.\n#[derive(Debug, Clone, Copy, PartialEq)]\npub enum Message {{"
+    );
     for (ty, _) in &names {
         let _ = writeln!(out, "    /// `{ty}`.\n    {ty}({ty}),");
     }
-    let _ = writeln!(out, "}}\n\nimpl Message {{\n    /// Decode any frame of tractor.dbc by its PGN.\n    pub fn from_frame(frame: &Frame) -> Result<Self, DbcError> {{\n        if !frame.is_extended() {{ return Err(DbcError::NotExtended(frame.id())); }}\n        match crate::j1939::pgn_of(frame.id()) {{");
+    let _ = writeln!(
+        out,
+        "}}\n\nimpl Message {{\n    /// Decode any frame of tractor.dbc by its PGN.\n    pub fn from_frame(frame: &Frame) -> Result<Self, DbcError> {{\n        if !frame.is_extended() {{ return Err(DbcError::NotExtended(frame.id())); }}\n        match crate::j1939::pgn_of(frame.id()) {{"
+    );
     for (ty, _) in &names {
-        let _ = writeln!(out, "            {ty}::PGN => Ok(Message::{ty}({ty}::from_frame(frame)?)),");
+        let _ = writeln!(
+            out,
+            "            {ty}::PGN => Ok(Message::{ty}({ty}::from_frame(frame)?)),"
+        );
     }
-    let _ = writeln!(out, "            pgn => Err(DbcError::UnknownPgn {{ pgn, id: frame.id() }}),\n        }}\n    }}\n}}");
-    let _ = ValueDescription::EnvironmentVariable { name: String::new(), value_descriptions: Vec::new() };
-    let dest = PathBuf::from(std::env::var("OUT_DIR").unwrap_or_else(|_| ".".into())).join("messages.rs");
+    let _ = writeln!(
+        out,
+        "            pgn => Err(DbcError::UnknownPgn {{ pgn, id: frame.id() }}),\n        }}\n    }}\n}}"
+    );
+    let _ = ValueDescription::EnvironmentVariable {
+        name: String::new(),
+        value_descriptions: Vec::new(),
+    };
+    let dest =
+        PathBuf::from(std::env::var("OUT_DIR").unwrap_or_else(|_| ".".into())).join("messages.rs");
     if let Err(e) = std::fs::write(&dest, out) {
         println!("cargo:error=cannot write {}: {e}", dest.display());
         std::process::exit(1);

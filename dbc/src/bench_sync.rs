@@ -69,7 +69,10 @@ mod tests {
     #[test]
     fn round_trip() {
         for s in [
-            Sync::Tick { step: 19_999, datagrams: 401 },
+            Sync::Tick {
+                step: 19_999,
+                datagrams: 401,
+            },
             Sync::PlantDone(7),
             Sync::GatewayDone(u32::MAX),
             Sync::End(3),

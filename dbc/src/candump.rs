@@ -50,7 +50,12 @@ pub struct LogRecord {
 /// Format one record exactly as `candump -L` does.
 pub fn format_record(time_s: f64, iface: &str, frame: &Frame) -> String {
     let micros = (time_s * 1e6).round().max(0.0) as u64;
-    let mut s = format!("({}.{:06}) {} ", micros / 1_000_000, micros % 1_000_000, iface);
+    let mut s = format!(
+        "({}.{:06}) {} ",
+        micros / 1_000_000,
+        micros % 1_000_000,
+        iface
+    );
     if frame.is_extended() {
         let _ = write!(s, "{:08X}#", frame.id());
     } else {
@@ -73,13 +78,20 @@ pub fn parse_record(line_no: usize, line: &str) -> Result<LogRecord, LogError> {
         (Some(t), Some(i), Some(f), None) => (t, i, f),
         _ => return Err(shape()),
     };
-    let t_inner = t.strip_prefix('(').and_then(|x| x.strip_suffix(')')).ok_or_else(shape)?;
+    let t_inner = t
+        .strip_prefix('(')
+        .and_then(|x| x.strip_suffix(')'))
+        .ok_or_else(shape)?;
     let time_err = || LogError::Time {
         line: line_no,
         text: t_inner.to_string(),
     };
     let (secs, frac) = t_inner.split_once('.').ok_or_else(time_err)?;
-    if secs.is_empty() || frac.is_empty() || !secs.bytes().all(|b| b.is_ascii_digit()) || !frac.bytes().all(|b| b.is_ascii_digit()) {
+    if secs.is_empty()
+        || frac.is_empty()
+        || !secs.bytes().all(|b| b.is_ascii_digit())
+        || !frac.bytes().all(|b| b.is_ascii_digit())
+    {
         return Err(time_err());
     }
     let time_s: f64 = t_inner.parse().map_err(|_| time_err())?;
@@ -128,7 +140,11 @@ mod tests {
 
     #[test]
     fn round_trip() {
-        let f = Frame::extended(0x0CF0_0400, &[0xFF, 0xFF, 0x7D, 0x20, 0x12, 0xFF, 0xFF, 0xFF]).unwrap();
+        let f = Frame::extended(
+            0x0CF0_0400,
+            &[0xFF, 0xFF, 0x7D, 0x20, 0x12, 0xFF, 0xFF, 0xFF],
+        )
+        .unwrap();
         let line = format_record(1_700_000_000.123_456, "vcan0", &f);
         assert_eq!(line, "(1700000000.123456) vcan0 0CF00400#FFFF7D2012FFFFFF");
         let r = parse_record(1, &line).unwrap();

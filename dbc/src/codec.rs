@@ -7,7 +7,11 @@ use crate::error::DbcError;
 use crate::signal::{Convention, MessageDef, Sig, SignalDef};
 
 fn mask(len: u8) -> u64 {
-    if len >= 64 { u64::MAX } else { (1u64 << len) - 1 }
+    if len >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << len) - 1
+    }
 }
 
 /// Read `len` bits from little-endian bit position `start`.
@@ -39,7 +43,12 @@ pub fn write_bits(data: &mut [u8], start: u8, len: u8, v: u64) {
 
 /// Indicator raw values (error, not available) of a signal under a convention.
 fn indicators(def: &SignalDef, conv: Convention) -> (Option<u64>, Option<u64>) {
-    let named = |n: &str| def.values.iter().find(|(_, name)| *name == n).map(|(r, _)| *r);
+    let named = |n: &str| {
+        def.values
+            .iter()
+            .find(|(_, name)| *name == n)
+            .map(|(r, _)| *r)
+    };
     let (e, na) = (named("Error"), named("NotAvailable"));
     if !def.values.is_empty() {
         // A value table governs the signal: only its named indicators count.
@@ -48,7 +57,11 @@ fn indicators(def: &SignalDef, conv: Convention) -> (Option<u64>, Option<u64>) {
     match conv {
         Convention::Plain => (None, None),
         Convention::Nmea2000 => {
-            let max = if def.signed { mask(def.len - 1) } else { mask(def.len) };
+            let max = if def.signed {
+                mask(def.len - 1)
+            } else {
+                mask(def.len)
+            };
             (Some(max - 1), Some(max))
         }
         Convention::J1939 => {
@@ -89,13 +102,20 @@ pub fn decode_signal(msg: &MessageDef, def: &SignalDef, data: &[u8]) -> Sig {
     if named("Error") {
         return Sig::Error;
     }
-    let r = if def.signed { to_signed(raw, def.len) } else { raw as i64 };
+    let r = if def.signed {
+        to_signed(raw, def.len)
+    } else {
+        raw as i64
+    };
     let (lo, hi) = raw_range(def);
     if (lo..=hi).contains(&r) {
         return Sig::Value(r as f64 * def.factor + def.offset);
     }
     let (err, na) = indicators(def, msg.convention);
-    let banded = msg.convention == Convention::J1939 && def.values.is_empty() && def.len >= 8 && def.len.is_multiple_of(8);
+    let banded = msg.convention == Convention::J1939
+        && def.values.is_empty()
+        && def.len >= 8
+        && def.len.is_multiple_of(8);
     let matches = |ind: Option<u64>| -> bool {
         match ind {
             None => false,
@@ -114,7 +134,12 @@ pub fn decode_signal(msg: &MessageDef, def: &SignalDef, data: &[u8]) -> Sig {
 }
 
 /// Encode one signal into `data`.
-pub fn encode_signal(msg: &MessageDef, def: &SignalDef, sig: Sig, data: &mut [u8]) -> Result<(), DbcError> {
+pub fn encode_signal(
+    msg: &MessageDef,
+    def: &SignalDef,
+    sig: Sig,
+    data: &mut [u8],
+) -> Result<(), DbcError> {
     let (err, na) = indicators(def, msg.convention);
     let raw: u64 = match sig {
         Sig::Value(v) => {

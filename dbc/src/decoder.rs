@@ -45,7 +45,10 @@ pub fn decode(frame: &Frame) -> Result<Decoded, DbcError> {
         return Err(DbcError::NotExtended(frame.id()));
     }
     let pgn = pgn_of(frame.id());
-    let message = message_by_pgn(pgn).ok_or(DbcError::UnknownPgn { pgn, id: frame.id() })?;
+    let message = message_by_pgn(pgn).ok_or(DbcError::UnknownPgn {
+        pgn,
+        id: frame.id(),
+    })?;
     check_frame(message, frame.id(), true, frame.len())?;
     let signals = message
         .signals
@@ -65,7 +68,10 @@ pub fn decode(frame: &Frame) -> Result<Decoded, DbcError> {
 impl Decoded {
     /// The value of the named signal.
     pub fn get(&self, name: &str) -> Option<Sig> {
-        self.signals.iter().find(|s| s.def.name == name).map(|s| s.value)
+        self.signals
+            .iter()
+            .find(|s| s.def.name == name)
+            .map(|s| s.value)
     }
 }
 

@@ -104,10 +104,16 @@ impl EmbeddedEndpoint {
 
 impl Bus for EmbeddedEndpoint {
     fn transmit(&mut self, frame: &Frame) -> Result<(), BusError> {
-        let mut s = self.shared.lock().map_err(|_| BusError::Io("embedded bus poisoned".into()))?;
+        let mut s = self
+            .shared
+            .lock()
+            .map_err(|_| BusError::Io("embedded bus poisoned".into()))?;
         let cap = s.capacity;
         let Shared {
-            queues, dropped, log, ..
+            queues,
+            dropped,
+            log,
+            ..
         } = &mut *s;
         for (i, q) in queues.iter_mut().enumerate() {
             if i == self.index {
@@ -128,7 +134,10 @@ impl Bus for EmbeddedEndpoint {
     }
 
     fn receive(&mut self) -> Result<Option<Frame>, BusError> {
-        let mut s = self.shared.lock().map_err(|_| BusError::Io("embedded bus poisoned".into()))?;
+        let mut s = self
+            .shared
+            .lock()
+            .map_err(|_| BusError::Io("embedded bus poisoned".into()))?;
         Ok(s.queues.get_mut(self.index).and_then(VecDeque::pop_front))
     }
 }
@@ -144,14 +153,19 @@ mod tests {
         let mut b = bus.endpoint();
         let mut c = bus.endpoint();
         for i in 0..5u8 {
-            a.transmit(&Frame::extended(0x100 + u32::from(i), &[i]).unwrap()).unwrap();
+            a.transmit(&Frame::extended(0x100 + u32::from(i), &[i]).unwrap())
+                .unwrap();
         }
         b.transmit(&Frame::extended(0x200, &[9]).unwrap()).unwrap();
         assert_eq!(a.receive().unwrap().map(|f| f.id()), Some(0x200));
         assert_eq!(a.receive().unwrap(), None);
-        let ids: Vec<u32> = std::iter::from_fn(|| c.receive().unwrap()).map(|f| f.id()).collect();
+        let ids: Vec<u32> = std::iter::from_fn(|| c.receive().unwrap())
+            .map(|f| f.id())
+            .collect();
         assert_eq!(ids, vec![0x100, 0x101, 0x102, 0x103, 0x104, 0x200]);
-        let ids_b: Vec<u32> = std::iter::from_fn(|| b.receive().unwrap()).map(|f| f.id()).collect();
+        let ids_b: Vec<u32> = std::iter::from_fn(|| b.receive().unwrap())
+            .map(|f| f.id())
+            .collect();
         assert_eq!(ids_b, vec![0x100, 0x101, 0x102, 0x103, 0x104]);
     }
 
@@ -164,7 +178,9 @@ mod tests {
             a.transmit(&Frame::extended(i, &[]).unwrap()).unwrap();
         }
         assert_eq!(b.dropped(), 2);
-        let ids: Vec<u32> = std::iter::from_fn(|| b.receive().unwrap()).map(|f| f.id()).collect();
+        let ids: Vec<u32> = std::iter::from_fn(|| b.receive().unwrap())
+            .map(|f| f.id())
+            .collect();
         assert_eq!(ids, vec![2, 3, 4]);
     }
 }

@@ -82,7 +82,13 @@ mod tests {
                 bits: 29
             })
         );
-        assert_eq!(Frame::standard(0x800, &[]).err(), Some(DbcError::BadIdentifier { id: 0x800, bits: 11 }));
+        assert_eq!(
+            Frame::standard(0x800, &[]).err(),
+            Some(DbcError::BadIdentifier {
+                id: 0x800,
+                bits: 11
+            })
+        );
         assert_eq!(Frame::extended(1, &[0; 9]), Err(DbcError::TooLong(9)));
         let f = Frame::extended(0x0CF00400, &[1, 2, 3]).unwrap();
         assert_eq!(f.data(), &[1, 2, 3]);

@@ -134,7 +134,13 @@ mod tests {
 
     #[test]
     fn round_trip_and_readdressing() {
-        for id in [0x0C00_0080u32, 0x0CF0_0400, 0x18EA_FFFE, 0x09F8_021C, 0x1CFF_F0F9] {
+        for id in [
+            0x0C00_0080u32,
+            0x0CF0_0400,
+            0x18EA_FFFE,
+            0x09F8_021C,
+            0x1CFF_F0F9,
+        ] {
             assert_eq!(J1939Id::from_raw(id).to_raw(), Ok(id));
         }
         assert_eq!(with_addresses(0x0C00_0080, 0x81, 0x00), 0x0C00_0081);

@@ -4,7 +4,12 @@
 //! `to_frame` (range-checked, rounded to nearest) and `decode` / `from_frame` (length- and
 //! PGN-checked; J1939 / NMEA 2000 indicators reported as such).
 
-#![allow(missing_docs, clippy::unreadable_literal, clippy::excessive_precision, clippy::approx_constant)]
+#![allow(
+    missing_docs,
+    clippy::unreadable_literal,
+    clippy::excessive_precision,
+    clippy::approx_constant
+)]
 
 use crate::codec;
 use crate::error::DbcError;

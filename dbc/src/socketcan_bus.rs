@@ -7,7 +7,8 @@
 use crate::bus::{Bus, BusError};
 use crate::frame::Frame;
 use socketcan::{
-    CanFrame, CanSocket, EmbeddedFrame, ExtendedId, Frame as _, Id, Socket, SocketOptions, StandardId,
+    CanFrame, CanSocket, EmbeddedFrame, ExtendedId, Frame as _, Id, Socket, SocketOptions,
+    StandardId,
 };
 use std::io;
 
@@ -21,7 +22,8 @@ pub fn to_socketcan(frame: &Frame) -> Result<CanFrame, BusError> {
             .map(Id::Extended)
             .ok_or_else(|| BusError::Io(format!("bad extended id 0x{:X}", frame.id())))?
     } else {
-        let sid = u16::try_from(frame.id()).map_err(|_| BusError::Io(format!("bad standard id 0x{:X}", frame.id())))?;
+        let sid = u16::try_from(frame.id())
+            .map_err(|_| BusError::Io(format!("bad standard id 0x{:X}", frame.id())))?;
         StandardId::new(sid)
             .map(Id::Standard)
             .ok_or_else(|| BusError::Io(format!("bad standard id 0x{:X}", frame.id())))?
@@ -77,8 +79,12 @@ impl SocketCanBus {
     /// Open `iface` non-blocking, with every error frame class enabled.
     pub fn open(iface: &str) -> Result<Self, BusError> {
         let socket = CanSocket::open(iface).map_err(|e| classify_io(iface, &e))?;
-        socket.set_nonblocking(true).map_err(|e| classify_io(iface, &e))?;
-        socket.set_error_filter_accept_all().map_err(|e| classify_io(iface, &e))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|e| classify_io(iface, &e))?;
+        socket
+            .set_error_filter_accept_all()
+            .map_err(|e| classify_io(iface, &e))?;
         Ok(Self {
             socket,
             iface: iface.to_string(),
@@ -91,10 +97,17 @@ impl SocketCanBus {
     }
 
     /// Block until a frame arrives or `timeout` passes (used by bench tools, not in control code).
-    pub fn receive_timeout(&mut self, timeout: std::time::Duration) -> Result<Option<Frame>, BusError> {
+    pub fn receive_timeout(
+        &mut self,
+        timeout: std::time::Duration,
+    ) -> Result<Option<Frame>, BusError> {
         match self.socket.read_frame_timeout(timeout) {
             Ok(f) => from_socketcan(&f),
-            Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::TimedOut => Ok(None),
+            Err(e)
+                if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::TimedOut =>
+            {
+                Ok(None)
+            }
             Err(e) => Err(classify_io(&self.iface, &e)),
         }
     }
@@ -103,7 +116,9 @@ impl SocketCanBus {
 impl Bus for SocketCanBus {
     fn transmit(&mut self, frame: &Frame) -> Result<(), BusError> {
         let f = to_socketcan(frame)?;
-        self.socket.write_frame(&f).map_err(|e| classify_io(&self.iface, &e))
+        self.socket
+            .write_frame(&f)
+            .map_err(|e| classify_io(&self.iface, &e))
     }
 
     fn receive(&mut self) -> Result<Option<Frame>, BusError> {

@@ -37,6 +37,23 @@ pub fn verify(id: u32, data: &[u8]) -> Result<u8, crate::DbcError> {
     }
 }
 
+/// Encode a TSC1 from `source` to `destination` with `counter` (0..7) and its checksum.
+pub fn sealed_frame(
+    msg: &crate::messages::Tsc1,
+    source: u8,
+    destination: u8,
+    counter: u8,
+) -> Result<crate::Frame, crate::DbcError> {
+    let mut m = *msg;
+    m.msg_counter = crate::Sig::Value(f64::from(counter & 0x07));
+    m.msg_checksum = crate::Sig::Value(0.0);
+    let id = crate::j1939::with_addresses(crate::messages::Tsc1::ID, source, destination);
+    let mut data = m.encode()?;
+    let cs = checksum(id, &data[..7], counter & 0x07);
+    data[7] = (cs << 4) | (counter & 0x07);
+    crate::Frame::extended(id, &data)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -55,21 +72,4 @@ mod tests {
         assert_eq!(next_counter(7), 0);
         assert_eq!(next_counter(3), 4);
     }
-}
-
-/// Encode a TSC1 from `source` to `destination` with `counter` (0..7) and its checksum.
-pub fn sealed_frame(
-    msg: &crate::messages::Tsc1,
-    source: u8,
-    destination: u8,
-    counter: u8,
-) -> Result<crate::Frame, crate::DbcError> {
-    let mut m = *msg;
-    m.msg_counter = crate::Sig::Value(f64::from(counter & 0x07));
-    m.msg_checksum = crate::Sig::Value(0.0);
-    let id = crate::j1939::with_addresses(crate::messages::Tsc1::ID, source, destination);
-    let mut data = m.encode()?;
-    let cs = checksum(id, &data[..7], counter & 0x07);
-    data[7] = (cs << 4) | (counter & 0x07);
-    crate::Frame::extended(id, &data)
 }

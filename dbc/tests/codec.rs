@@ -146,10 +146,25 @@ fn out_of_range_and_non_finite_are_rejected() {
         eng_starter_mode: NA,
         eng_demand_torque: NA,
     };
-    assert!(matches!(mk(8100.0).encode(), Err(DbcError::OutOfRange { signal: "EngSpeed", .. })));
-    assert!(matches!(mk(-1.0).encode(), Err(DbcError::OutOfRange { .. })));
-    assert!(matches!(mk(f64::NAN).encode(), Err(DbcError::NotFinite { .. })));
-    assert!(matches!(mk(f64::INFINITY).encode(), Err(DbcError::NotFinite { .. })));
+    assert!(matches!(
+        mk(8100.0).encode(),
+        Err(DbcError::OutOfRange {
+            signal: "EngSpeed",
+            ..
+        })
+    ));
+    assert!(matches!(
+        mk(-1.0).encode(),
+        Err(DbcError::OutOfRange { .. })
+    ));
+    assert!(matches!(
+        mk(f64::NAN).encode(),
+        Err(DbcError::NotFinite { .. })
+    ));
+    assert!(matches!(
+        mk(f64::INFINITY).encode(),
+        Err(DbcError::NotFinite { .. })
+    ));
     let g = Tc1 {
         gear_shift_inhibit_req: NA,
         torq_conv_lockup_disable_req: NA,
@@ -158,7 +173,10 @@ fn out_of_range_and_non_finite_are_rejected() {
         req_percent_clutch_slip: NA,
         req_gear: Sig::Special(240),
     };
-    assert!(matches!(g.encode(), Err(DbcError::UnknownSpecial { raw: 240, .. })));
+    assert!(matches!(
+        g.encode(),
+        Err(DbcError::UnknownSpecial { raw: 240, .. })
+    ));
 }
 
 #[test]
@@ -173,12 +191,25 @@ fn wrong_length_and_identifier_are_rejected() {
         })
     );
     let other = Frame::extended(0x18F0_0503, &[0xFF; 8]).unwrap();
-    assert!(matches!(Eec1::from_frame(&other), Err(DbcError::WrongIdentifier { got: 61445, expected: 61444, .. })));
+    assert!(matches!(
+        Eec1::from_frame(&other),
+        Err(DbcError::WrongIdentifier {
+            got: 61445,
+            expected: 61444,
+            ..
+        })
+    ));
     let std = Frame::standard(0x123, &[0; 8]).unwrap();
     assert_eq!(Eec1::from_frame(&std), Err(DbcError::NotExtended(0x123)));
     let unknown = Frame::extended(0x18FE_EE00, &[0; 8]).unwrap();
-    assert!(matches!(decoder::decode(&unknown), Err(DbcError::UnknownPgn { pgn: 0xFEEE, .. })));
-    assert!(matches!(Message::from_frame(&unknown), Err(DbcError::UnknownPgn { .. })));
+    assert!(matches!(
+        decoder::decode(&unknown),
+        Err(DbcError::UnknownPgn { pgn: 0xFEEE, .. })
+    ));
+    assert!(matches!(
+        Message::from_frame(&unknown),
+        Err(DbcError::UnknownPgn { .. })
+    ));
 }
 
 #[test]
@@ -193,7 +224,10 @@ fn indicators_are_reported_as_such() {
     assert_eq!(Eec1::from_frame(&f).unwrap().eng_speed, Sig::Error);
     d[4] = 0xFB;
     let f = Frame::extended(Eec1::ID, &d).unwrap();
-    assert_eq!(Eec1::from_frame(&f).unwrap().eng_speed, Sig::Special(0xFB12));
+    assert_eq!(
+        Eec1::from_frame(&f).unwrap().eng_speed,
+        Sig::Special(0xFB12)
+    );
     // NMEA 2000: latitude 0x7FFFFFFF = not available.
     let mut p = [0u8; 8];
     p[..4].copy_from_slice(&0x7FFF_FFFFu32.to_le_bytes());
@@ -241,7 +275,10 @@ fn tsc1_with_a_wrong_checksum_fails_verification() {
         assert_eq!(tsc1_checksum::verify(f.id(), f.data()), Ok(c));
         let mut d = f.data().to_vec();
         d[1] ^= 0x01;
-        assert!(tsc1_checksum::verify(f.id(), &d).is_err(), "flipped bit passed with counter {c}");
+        assert!(
+            tsc1_checksum::verify(f.id(), &d).is_err(),
+            "flipped bit passed with counter {c}"
+        );
     }
 }
 
@@ -276,8 +313,15 @@ fn check_round_trip(msg: &'static MessageDef, fracs: &[f64]) -> Result<(), TestC
         let got = decode_signal(msg, def, &data[..msg.len]);
         match expect[i] {
             Some(x) => {
-                let back = got.value().ok_or_else(|| TestCaseError::fail(format!("{}.{} gave {got:?}", msg.name, def.name)))?;
-                prop_assert!((back - x).abs() <= def.factor.abs() / 2.0 + 1e-9 * x.abs().max(1.0), "{}.{}: {x} -> {back}", msg.name, def.name);
+                let back = got.value().ok_or_else(|| {
+                    TestCaseError::fail(format!("{}.{} gave {got:?}", msg.name, def.name))
+                })?;
+                prop_assert!(
+                    (back - x).abs() <= def.factor.abs() / 2.0 + 1e-9 * x.abs().max(1.0),
+                    "{}.{}: {x} -> {back}",
+                    msg.name,
+                    def.name
+                );
             }
             None => prop_assert_eq!(got, Sig::NotAvailable),
         }

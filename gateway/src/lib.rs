@@ -1,3 +1,10 @@
 //! Gateway library.
+pub mod config;
 pub mod control;
+pub mod error;
+pub mod feedback;
 pub mod link;
+pub mod lockstep;
+pub mod recorder;
+pub mod safety_gate;
+pub mod slave;

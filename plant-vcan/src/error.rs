@@ -39,6 +39,33 @@ pub enum PlantError {
     /// The tractor profile is invalid.
     #[error(transparent)]
     Profile(#[from] dbc::profile::ProfileError),
+    /// A fault setting outside its range.
+    #[error("fault {what} = {value} is out of range ({range})")]
+    FaultOutOfRange {
+        /// Which setting.
+        what: &'static str,
+        /// The rejected value.
+        value: f64,
+        /// The allowed range.
+        range: &'static str,
+    },
+    /// The CAN bus failed in a way the plant cannot carry on from.
+    #[error("CAN bus: {0}")]
+    Bus(#[from] dbc::bus::BusError),
+    /// No frame arrived in lockstep for too long (the bench clock is gone).
+    #[error("lockstep: no frame received for {waited_s} s")]
+    LockstepSilent {
+        /// How long the plant waited, s.
+        waited_s: f64,
+    },
+    /// Writing an output file failed.
+    #[error("writing {path}: {detail}")]
+    Output {
+        /// The file.
+        path: String,
+        /// OS detail.
+        detail: String,
+    },
 }
 
 /// Checks a simulation time step.

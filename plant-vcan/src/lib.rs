@@ -13,3 +13,9 @@ pub mod vehicle;
 
 pub use error::PlantError;
 pub use tractor::{PlantCommands, Tractor, TractorState};
+pub mod ecus;
+pub mod faults;
+
+pub use ecus::{PlantConfig, PlantCounts, PlantEcus};
+pub use faults::{EcuRole, FaultConfig};
+pub mod lockstep;

@@ -1,1 +1,9 @@
-//! Tools library.
+//! The tools: the scenario runner (the project's main job), the master simulator, and the
+//! bench helpers. `scenario` and `master` describe a run; `runner` closes the loop over the
+//! embedded bus; `metrics` turns the ground truth into the paper's figures.
+
+pub mod master;
+pub mod metrics;
+pub mod report;
+pub mod runner;
+pub mod scenario;

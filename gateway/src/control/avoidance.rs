@@ -26,6 +26,8 @@ pub enum Operation {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AvoidanceMode {
+    /// No avoidance: the risk is computed and reported only (Fig. 8's static-obstacle run).
+    None,
     /// Reduce speed with the risk (Eq. 26).
     SlowDown,
     /// Blend in a feed-forward turn with the risk (Eqs. 27-28).
@@ -37,7 +39,7 @@ impl Operation {
     #[must_use]
     pub fn allows(self, mode: AvoidanceMode) -> bool {
         match mode {
-            AvoidanceMode::SlowDown => true,
+            AvoidanceMode::None | AvoidanceMode::SlowDown => true,
             AvoidanceMode::ChangePathway => self == Operation::Transport,
         }
     }

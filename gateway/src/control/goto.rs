@@ -212,6 +212,7 @@ impl GotoController {
         let cruise = self.config.cruise_speed_mps;
         let mut speed_target = cruise;
         match self.config.avoidance_mode {
+            AvoidanceMode::None => self.turn_side = None,
             AvoidanceMode::SlowDown => {
                 speed_target = slow_down_speed(cruise, risk, self.config.avoidance.slow_down_slope);
                 self.turn_side = None;

@@ -1,0 +1,41 @@
+//! The gateway library's error type.
+
+use thiserror::Error;
+
+/// What can go wrong in the gateway's own logic (configuration, codecs, control).
+#[derive(Debug, Error)]
+pub enum GatewayError {
+    /// A configuration value is invalid.
+    #[error("configuration: {field} = {value}: {why}")]
+    Config {
+        /// Which field.
+        field: &'static str,
+        /// The offending value, printed.
+        value: String,
+        /// Why it is rejected.
+        why: &'static str,
+    },
+    /// The configuration file does not parse.
+    #[error("configuration file {path}: {detail}")]
+    ConfigFile {
+        /// Path.
+        path: String,
+        /// Parser message.
+        detail: String,
+    },
+    /// A frame could not be encoded or decoded.
+    #[error(transparent)]
+    Dbc(#[from] dbc::DbcError),
+    /// The tractor profile is invalid.
+    #[error(transparent)]
+    Profile(#[from] dbc::profile::ProfileError),
+    /// Field origin invalid.
+    #[error(transparent)]
+    Geo(#[from] dbc::geo::GeoError),
+    /// A controller rejected its input.
+    #[error(transparent)]
+    Control(#[from] crate::control::ControlError),
+    /// The master link rejected a datagram.
+    #[error(transparent)]
+    Link(#[from] crate::link::LinkError),
+}

@@ -1,0 +1,282 @@
+//! The freshest feedback from the tractor's ECUs, each with its arrival time and sender.
+//!
+//! A frame is applied only when it decodes whole (length, PGN) and comes from the address of
+//! the ECU configured for it; a frame from any other source address is reported to the safety
+//! gate, never applied. Staleness is 3x the message's period (ISO 11783 practice).
+
+use crate::config::EcuAddresses;
+use dbc::geo::LocalTangentPlane;
+use dbc::j1939::{J1939Id, pgn_of};
+use dbc::messages::*;
+use dbc::{DbcError, Frame, Sig};
+
+/// One kind of feedback message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FeedbackKind {
+    /// EEC1 engine speed.
+    EngineSpeed,
+    /// ETC2 gears.
+    Gear,
+    /// Guidance machine info (steering controller).
+    Steering,
+    /// Wheel-based speed.
+    WheelSpeed,
+    /// Ground-based speed.
+    GroundSpeed,
+    /// GNSS position.
+    Position,
+    /// GNSS COG/SOG.
+    CogSog,
+    /// GNSS heading.
+    Heading,
+}
+
+impl FeedbackKind {
+    /// Every kind.
+    pub const ALL: [FeedbackKind; 8] = [
+        FeedbackKind::EngineSpeed,
+        FeedbackKind::Gear,
+        FeedbackKind::Steering,
+        FeedbackKind::WheelSpeed,
+        FeedbackKind::GroundSpeed,
+        FeedbackKind::Position,
+        FeedbackKind::CogSog,
+        FeedbackKind::Heading,
+    ];
+
+    /// Its message definition.
+    pub fn def(self) -> &'static dbc::MessageDef {
+        match self {
+            FeedbackKind::EngineSpeed => Eec1::DEF,
+            FeedbackKind::Gear => Etc2::DEF,
+            FeedbackKind::Steering => Agmi::DEF,
+            FeedbackKind::WheelSpeed => Wbsd::DEF,
+            FeedbackKind::GroundSpeed => Gbsd::DEF,
+            FeedbackKind::Position => PositionRapid::DEF,
+            FeedbackKind::CogSog => CogSogRapid::DEF,
+            FeedbackKind::Heading => VesselHeading::DEF,
+        }
+    }
+
+    /// The kind carried by a PGN.
+    pub fn of_pgn(pgn: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.def().pgn == pgn)
+    }
+
+    /// The ECU address expected to send it.
+    pub fn expected_source(self, ecus: &EcuAddresses) -> u8 {
+        match self {
+            FeedbackKind::EngineSpeed => ecus.engine,
+            FeedbackKind::Gear | FeedbackKind::WheelSpeed => ecus.transmission,
+            FeedbackKind::Steering => ecus.steering,
+            FeedbackKind::GroundSpeed
+            | FeedbackKind::Position
+            | FeedbackKind::CogSog
+            | FeedbackKind::Heading => ecus.gnss,
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// What happened to one received frame.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Intake {
+    /// Applied.
+    Applied(FeedbackKind),
+    /// Not a feedback PGN (commands, claims, bench frames, other traffic).
+    NotFeedback,
+    /// A feedback PGN from a source address other than its ECU's.
+    WrongSource {
+        /// Which feedback.
+        kind: FeedbackKind,
+        /// Source address seen.
+        source: u8,
+        /// Source address expected.
+        expected: u8,
+    },
+    /// A feedback PGN that does not decode (wrong length ...): dropped and counted.
+    Malformed(FeedbackKind, DbcError),
+    /// A GNSS fix that jumped further than allowed from the dead-reckoned position: rejected.
+    GnssJump {
+        /// Distance of the jump, m.
+        jump_m: f64,
+    },
+}
+
+/// The slave's view of its own tractor.
+#[derive(Debug, Clone, Default)]
+pub struct Feedback {
+    last_seen: [Option<f64>; 8],
+    /// Engine speed, rpm.
+    pub engine_rpm: Option<f64>,
+    /// Current gear (0 neutral).
+    pub current_gear: Option<i32>,
+    /// Selected gear.
+    pub selected_gear: Option<i32>,
+    /// Estimated curvature, 1/m.
+    pub curvature_per_m: Option<f64>,
+    /// Steering readiness reported.
+    pub steering_ready: bool,
+    /// Wheel-based speed, m/s, signed by the direction.
+    pub wheel_speed_mps: Option<f64>,
+    /// Ground-based speed, m/s.
+    pub ground_speed_mps: Option<f64>,
+    /// Position, local plane (x east, y north), m.
+    pub position: Option<(f64, f64)>,
+    /// Time of the position fix.
+    pub position_t: Option<f64>,
+    /// Heading, rad from north clockwise.
+    pub heading: Option<f64>,
+    /// Course over ground, rad.
+    pub cog: Option<f64>,
+    /// Speed over ground, m/s.
+    pub sog: Option<f64>,
+    /// Frames applied.
+    pub applied: u64,
+    /// Feedback frames dropped as malformed.
+    pub malformed: u64,
+    /// Feedback frames from a wrong source.
+    pub wrong_source: u64,
+    /// GNSS fixes rejected as jumps.
+    pub gnss_jumps: u64,
+}
+
+impl Feedback {
+    /// When `kind` last arrived.
+    pub fn last_seen(&self, kind: FeedbackKind) -> Option<f64> {
+        self.last_seen[kind.index()]
+    }
+
+    /// The first kind that is missing or older than `periods` x its period at time `t`.
+    pub fn first_stale(&self, t: f64, periods: f64) -> Option<FeedbackKind> {
+        FeedbackKind::ALL.into_iter().find(|k| {
+            let limit = periods * f64::from(k.def().cycle_ms) / 1000.0;
+            match self.last_seen(*k) {
+                None => true,
+                Some(seen) => t - seen > limit + 1e-9,
+            }
+        })
+    }
+
+    /// Take one frame in. `jump_limit_m` rejects GNSS fixes that jump too far.
+    pub fn intake(
+        &mut self,
+        frame: &Frame,
+        t: f64,
+        ecus: &EcuAddresses,
+        ltp: &LocalTangentPlane,
+        jump_limit_m: f64,
+    ) -> Intake {
+        if !frame.is_extended() {
+            return Intake::NotFeedback;
+        }
+        let id = J1939Id::from_raw(frame.id());
+        let Some(kind) = FeedbackKind::of_pgn(pgn_of(frame.id())) else {
+            return Intake::NotFeedback;
+        };
+        let expected = kind.expected_source(ecus);
+        if id.source != expected {
+            self.wrong_source += 1;
+            return Intake::WrongSource {
+                kind,
+                source: id.source,
+                expected,
+            };
+        }
+        match self.apply(kind, frame, t, ltp, jump_limit_m) {
+            Ok(Some(jump_m)) => {
+                self.gnss_jumps += 1;
+                Intake::GnssJump { jump_m }
+            }
+            Ok(None) => {
+                self.last_seen[kind.index()] = Some(t);
+                self.applied += 1;
+                Intake::Applied(kind)
+            }
+            Err(e) => {
+                self.malformed += 1;
+                Intake::Malformed(kind, e)
+            }
+        }
+    }
+
+    /// Decode first, then assign: a frame is applied whole or not at all. `Ok(Some(jump))` = rejected fix.
+    fn apply(
+        &mut self,
+        kind: FeedbackKind,
+        frame: &Frame,
+        t: f64,
+        ltp: &LocalTangentPlane,
+        jump_limit_m: f64,
+    ) -> Result<Option<f64>, DbcError> {
+        match kind {
+            FeedbackKind::EngineSpeed => {
+                let m = Eec1::from_frame(frame)?;
+                self.engine_rpm = m.eng_speed.value();
+            }
+            FeedbackKind::Gear => {
+                let m = Etc2::from_frame(frame)?;
+                self.current_gear = m.current_gear.value().map(|g| g.round() as i32);
+                self.selected_gear = m.selected_gear.value().map(|g| g.round() as i32);
+            }
+            FeedbackKind::Steering => {
+                let m = Agmi::from_frame(frame)?;
+                self.curvature_per_m = m.estimated_curvature.value().map(|k| k / 1000.0);
+                self.steering_ready = m.steering_readiness == Agmi::STEERING_READINESS_READY;
+            }
+            FeedbackKind::WheelSpeed => {
+                let m = Wbsd::from_frame(frame)?;
+                let sign = if m.machine_direction == Wbsd::MACHINE_DIRECTION_REVERSE {
+                    -1.0
+                } else {
+                    1.0
+                };
+                self.wheel_speed_mps = m.wheel_based_speed.value().map(|v| sign * v);
+            }
+            FeedbackKind::GroundSpeed => {
+                let m = Gbsd::from_frame(frame)?;
+                self.ground_speed_mps = m.ground_based_speed.value();
+            }
+            FeedbackKind::Position => {
+                let m = PositionRapid::from_frame(frame)?;
+                let (Sig::Value(lat), Sig::Value(lon)) = (m.latitude, m.longitude) else {
+                    self.position = None;
+                    return Ok(None);
+                };
+                let (x, y) = ltp.from_wgs84(lat, lon);
+                if let (Some((px, py)), Some(pt)) = (self.position, self.position_t) {
+                    // Dead-reckon the last fix with the wheel speed and heading to now.
+                    let dt = (t - pt).max(0.0);
+                    let v = self.wheel_speed_mps.unwrap_or(0.0);
+                    let h = self.heading.unwrap_or(0.0);
+                    let (ex, ey) = (px + v * dt * h.sin(), py + v * dt * h.cos());
+                    let jump = ((x - ex).powi(2) + (y - ey).powi(2)).sqrt();
+                    if jump > jump_limit_m && dt < 1.0 {
+                        return Ok(Some(jump));
+                    }
+                }
+                self.position = Some((x, y));
+                self.position_t = Some(t);
+            }
+            FeedbackKind::CogSog => {
+                let m = CogSogRapid::from_frame(frame)?;
+                self.cog = m.cog.value();
+                self.sog = m.sog.value();
+            }
+            FeedbackKind::Heading => {
+                let m = VesselHeading::from_frame(frame)?;
+                self.heading = m.heading.value().map(|h| {
+                    if h > std::f64::consts::PI {
+                        h - 2.0 * std::f64::consts::PI
+                    } else {
+                        h
+                    }
+                });
+            }
+        }
+        Ok(None)
+    }
+}

@@ -1,0 +1,376 @@
+//! The safety gate, modelled on openpilot's panda safety: silent until engaged by a fresh
+//! command; every outgoing frame passes a whitelist; every command passes absolute and rate
+//! limits; any fault disengages to the safe state (stopped, neutral, straight) and says why.
+
+use std::fmt;
+
+/// Why the gate is not engaged.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Reason {
+    /// The master sent CS.
+    StopCommand,
+    /// GOTO reached its target.
+    Arrived,
+    /// The master's status is older than the timeout.
+    MasterTimeout {
+        /// Age of the newest status, s (infinite if none).
+        age_s: f64,
+    },
+    /// A feedback message is missing or older than 3x its period.
+    FeedbackStale {
+        /// Message name.
+        message: &'static str,
+    },
+    /// A feedback frame came from a source other than the ECU that claimed that role.
+    WrongSource {
+        /// Message name.
+        message: &'static str,
+        /// Source address seen.
+        source: u8,
+    },
+    /// The controller reported bus-off.
+    BusOff,
+    /// The CAN interface went down or disappeared.
+    InterfaceLost,
+    /// GNSS position frozen while the wheels turn.
+    GnssFrozen {
+        /// Wheel speed, m/s.
+        wheel_speed_mps: f64,
+        /// Distance moved in the window, m.
+        moved_m: f64,
+    },
+    /// Our address claim does not stand (lost, contested, not yet 250 ms old).
+    NoAddress,
+    /// The controller rejected its input.
+    ControlFault(String),
+}
+
+impl fmt::Display for Reason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Reason::StopCommand => write!(f, "stop command (CS) from the master"),
+            Reason::Arrived => write!(f, "GOTO target reached"),
+            Reason::MasterTimeout { age_s } => write!(f, "master status {age_s:.2} s old"),
+            Reason::FeedbackStale { message } => write!(f, "feedback {message} stale"),
+            Reason::WrongSource { message, source } => {
+                write!(f, "{message} from unexpected source address 0x{source:02X}")
+            }
+            Reason::BusOff => write!(f, "CAN bus-off"),
+            Reason::InterfaceLost => write!(f, "CAN interface down or gone"),
+            Reason::GnssFrozen {
+                wheel_speed_mps,
+                moved_m,
+            } => {
+                write!(
+                    f,
+                    "GNSS frozen: moved {moved_m:.3} m while wheels at {wheel_speed_mps:.2} m/s"
+                )
+            }
+            Reason::NoAddress => write!(f, "J1939 address claim does not stand"),
+            Reason::ControlFault(e) => write!(f, "controller fault: {e}"),
+        }
+    }
+}
+
+/// The gate's state.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GateState {
+    /// Never engaged: nothing but network management goes out.
+    Silent,
+    /// Commands pass (within limits).
+    Engaged,
+    /// Released: the release frames go out (override disabled, neutral, not steering).
+    Disengaged(Reason),
+}
+
+/// A wished actuator command, before the gate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wish {
+    /// Engine speed, rpm.
+    pub rpm: f64,
+    /// Gear, 0 = neutral, 1..=8.
+    pub gear: i32,
+    /// Curvature, 1/m (> 0 right).
+    pub curvature_per_m: f64,
+}
+
+/// What goes on the bus.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// Control: TSC1 speed control, TC1 gear, guidance intended to steer.
+    Control {
+        /// Engine speed request, rpm.
+        rpm: f64,
+        /// Requested gear.
+        gear: i32,
+        /// Commanded curvature, 1/m.
+        curvature_per_m: f64,
+    },
+    /// Release: TSC1 override disabled, TC1 neutral, guidance not intended to steer, curvature 0.
+    Release,
+    /// Nothing at all.
+    Silent,
+}
+
+/// Absolute limits the gate enforces.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Lowest engine request (idle), rpm.
+    pub min_rpm: f64,
+    /// Highest engine request (rated), rpm.
+    pub max_rpm: f64,
+    /// Engine request rate limit, rpm/s.
+    pub rpm_rate: f64,
+    /// Highest gear.
+    pub max_gear: i32,
+    /// Largest |curvature|, 1/m (from the steering angle limit).
+    pub max_curvature: f64,
+    /// Curvature rate limit, 1/m/s.
+    pub curvature_rate: f64,
+    /// Shifts allowed only at standstill.
+    pub shift_only_stopped: bool,
+}
+
+/// Counters of everything the gate did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GateCounts {
+    /// Engagements.
+    pub engaged: u64,
+    /// Disengagements.
+    pub disengaged: u64,
+    /// Engage requests refused.
+    pub refused: u64,
+    /// Commands clipped by a limit.
+    pub clipped: u64,
+    /// Frames blocked by the whitelist.
+    pub blocked: u64,
+}
+
+/// The gate.
+#[derive(Debug, Clone)]
+pub struct SafetyGate {
+    state: GateState,
+    limits: Limits,
+    last: Option<(f64, f64, f64)>,
+    counts: GateCounts,
+    whitelist: Vec<u32>,
+    transitions: Vec<(f64, String)>,
+}
+
+/// Transitions kept for inspection (bounded).
+const MAX_TRANSITIONS: usize = 256;
+
+impl SafetyGate {
+    /// A silent gate with these limits, allowing exactly the identifiers in `whitelist`.
+    pub fn new(limits: Limits, whitelist: Vec<u32>) -> Self {
+        Self {
+            state: GateState::Silent,
+            limits,
+            last: None,
+            counts: GateCounts::default(),
+            whitelist,
+            transitions: Vec::new(),
+        }
+    }
+
+    /// Current state.
+    pub fn state(&self) -> &GateState {
+        &self.state
+    }
+
+    /// True when engaged.
+    pub fn is_engaged(&self) -> bool {
+        self.state == GateState::Engaged
+    }
+
+    /// Counters.
+    pub fn counts(&self) -> GateCounts {
+        self.counts
+    }
+
+    /// The last transitions (time, text), oldest first.
+    pub fn transitions(&self) -> &[(f64, String)] {
+        &self.transitions
+    }
+
+    /// Replace the whitelist (after the address claim changes our source address).
+    pub fn set_whitelist(&mut self, ids: Vec<u32>) {
+        self.whitelist = ids;
+    }
+
+    fn log(&mut self, t: f64, text: String) {
+        tracing::info!(t, "{text}");
+        if self.transitions.len() >= MAX_TRANSITIONS {
+            self.transitions.remove(0);
+        }
+        self.transitions.push((t, text));
+    }
+
+    /// A fresh command asks to engage; `fault` is the first failing precondition, if any.
+    pub fn request_engage(&mut self, t: f64, fault: Option<Reason>) -> Result<(), Reason> {
+        if let Some(r) = fault {
+            self.counts.refused += 1;
+            self.log(t, format!("engage refused: {r}"));
+            return Err(r);
+        }
+        if !self.is_engaged() {
+            self.counts.engaged += 1;
+            self.last = None;
+            self.state = GateState::Engaged;
+            self.log(t, "engaged".to_string());
+        }
+        Ok(())
+    }
+
+    /// Drop to the safe state for `reason` (no-op if already released or silent).
+    pub fn disengage(&mut self, t: f64, reason: Reason) {
+        if self.is_engaged() {
+            self.counts.disengaged += 1;
+            self.log(t, format!("disengaged: {reason}"));
+            self.state = GateState::Disengaged(reason);
+        }
+    }
+
+    /// Pass a wish through the limits. `dt` since the last call, `current_gear` from ETC2,
+    /// `speed_mps` the measured speed (for the standstill-only shift rule).
+    pub fn command(
+        &mut self,
+        wish: Option<Wish>,
+        dt: f64,
+        current_gear: i32,
+        speed_mps: f64,
+    ) -> Command {
+        match (&self.state, wish) {
+            (GateState::Silent, _) => Command::Silent,
+            (GateState::Disengaged(_), _) | (GateState::Engaged, None) => {
+                self.last = None;
+                Command::Release
+            }
+            (GateState::Engaged, Some(w)) => {
+                let l = self.limits;
+                let finite = w.rpm.is_finite() && w.curvature_per_m.is_finite();
+                let (mut rpm, mut kappa) = if finite {
+                    (w.rpm, w.curvature_per_m)
+                } else {
+                    (l.min_rpm, 0.0)
+                };
+                let mut clipped = !finite;
+                let r0 = rpm;
+                rpm = rpm.clamp(l.min_rpm, l.max_rpm);
+                let k0 = kappa;
+                kappa = kappa.clamp(-l.max_curvature, l.max_curvature);
+                // One gear step at a time from the gear the transmission reports.
+                let mut gear = w.gear.clamp(0, l.max_gear);
+                gear = gear
+                    .clamp(current_gear - 1, current_gear + 1)
+                    .clamp(0, l.max_gear);
+                if l.shift_only_stopped && gear != current_gear && speed_mps.abs() > 0.05 {
+                    gear = current_gear.clamp(0, l.max_gear);
+                }
+                if let Some((last_rpm, last_kappa, _)) = self.last {
+                    let dt = dt.max(0.0);
+                    rpm = rpm.clamp(last_rpm - l.rpm_rate * dt, last_rpm + l.rpm_rate * dt);
+                    kappa = kappa.clamp(
+                        last_kappa - l.curvature_rate * dt,
+                        last_kappa + l.curvature_rate * dt,
+                    );
+                }
+                clipped |= rpm != r0 || kappa != k0 || gear != w.gear;
+                if clipped {
+                    self.counts.clipped += 1;
+                }
+                self.last = Some((rpm, kappa, f64::from(gear)));
+                Command::Control {
+                    rpm,
+                    gear,
+                    curvature_per_m: kappa,
+                }
+            }
+        }
+    }
+
+    /// Whitelist check for an outgoing identifier.
+    pub fn allow(&mut self, id: u32) -> bool {
+        let ok = self.whitelist.contains(&id);
+        if !ok {
+            self.counts.blocked += 1;
+        }
+        ok
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gate() -> SafetyGate {
+        SafetyGate::new(
+            Limits {
+                min_rpm: 800.0,
+                max_rpm: 2600.0,
+                rpm_rate: 1000.0,
+                max_gear: 8,
+                max_curvature: 0.4,
+                curvature_rate: 0.5,
+                shift_only_stopped: false,
+            },
+            vec![0x0C00_0080],
+        )
+    }
+
+    #[test]
+    fn silent_until_engaged_then_limited_then_released() {
+        let mut g = gate();
+        let w = Wish {
+            rpm: 5000.0,
+            gear: 8,
+            curvature_per_m: 3.0,
+        };
+        assert_eq!(g.command(Some(w), 0.01, 0, 0.0), Command::Silent);
+        assert!(g.request_engage(0.0, Some(Reason::NoAddress)).is_err());
+        assert_eq!(g.state(), &GateState::Silent);
+        g.request_engage(0.0, None).unwrap();
+        assert_eq!(
+            g.command(Some(w), 0.01, 0, 0.0),
+            Command::Control {
+                rpm: 2600.0,
+                gear: 1,
+                curvature_per_m: 0.4
+            }
+        );
+        // Rate limits: curvature may move 0.5/s * 0.01 s per call.
+        let w2 = Wish {
+            rpm: 800.0,
+            gear: 1,
+            curvature_per_m: -0.4,
+        };
+        match g.command(Some(w2), 0.01, 1, 1.0) {
+            Command::Control {
+                rpm,
+                curvature_per_m,
+                ..
+            } => {
+                assert!((rpm - 2590.0).abs() < 1e-9);
+                assert!((curvature_per_m - 0.395).abs() < 1e-9);
+            }
+            other => panic!("{other:?}"),
+        }
+        let nan = Wish {
+            rpm: f64::NAN,
+            gear: 1,
+            curvature_per_m: f64::NAN,
+        };
+        assert!(matches!(
+            g.command(Some(nan), 0.01, 1, 1.0),
+            Command::Control { .. }
+        ));
+        assert!(g.counts().clipped >= 2);
+        g.disengage(1.0, Reason::StopCommand);
+        assert_eq!(g.command(Some(w), 0.01, 1, 1.0), Command::Release);
+        assert_eq!(g.state(), &GateState::Disengaged(Reason::StopCommand));
+        assert_eq!(g.counts().disengaged, 1);
+        assert!(g.allow(0x0C00_0080));
+        assert!(!g.allow(0x0C00_0081));
+        assert_eq!(g.counts().blocked, 1);
+    }
+}

@@ -1,0 +1,138 @@
+//! Injected faults for the plant's outgoing frames (scenario flags): frame loss, extra delay,
+//! a frozen sensor, GNSS noise and jumps, an ECU that stops. All randomness is seeded.
+
+use crate::error::PlantError;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Which ECU of the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EcuRole {
+    /// Engine (EEC1).
+    Engine,
+    /// Transmission (ETC2, wheel-based speed).
+    Transmission,
+    /// Steering controller (guidance machine info).
+    Steering,
+    /// GNSS (position, COG/SOG, heading, ground-based speed).
+    Gnss,
+}
+
+impl std::str::FromStr for EcuRole {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "engine" => Ok(Self::Engine),
+            "transmission" => Ok(Self::Transmission),
+            "steering" => Ok(Self::Steering),
+            "gnss" => Ok(Self::Gnss),
+            other => Err(format!(
+                "unknown ECU {other:?} (engine, transmission, steering, gnss)"
+            )),
+        }
+    }
+}
+
+/// Fault settings; the default injects nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct FaultConfig {
+    /// Fraction of outgoing feedback frames dropped, 0..1.
+    pub drop_fraction: f64,
+    /// Extra delay of every outgoing feedback frame, s.
+    pub extra_delay_s: f64,
+    /// GNSS position frozen from this time on, s.
+    pub freeze_gnss_at_s: Option<f64>,
+    /// Gaussian GNSS position noise (1 sigma, per axis), m.
+    pub gnss_noise_m: f64,
+    /// A GNSS jump: from `gnss_jump_at_s` on, the position is offset east by `gnss_jump_m`.
+    pub gnss_jump_at_s: Option<f64>,
+    /// Size of the jump, m.
+    pub gnss_jump_m: f64,
+    /// This ECU stops sending at `stop_ecu_at_s`.
+    pub stop_ecu: Option<EcuRole>,
+    /// When the ECU stops, s.
+    pub stop_ecu_at_s: f64,
+    /// RNG seed.
+    pub seed: u64,
+}
+
+impl FaultConfig {
+    /// Checks every setting.
+    ///
+    /// # Errors
+    /// [`PlantError::FaultOutOfRange`] for a drop fraction outside 0..=1, a negative or
+    /// non-finite delay, noise or stop time, or a non-finite freeze/jump time or jump size.
+    pub fn validate(&self) -> Result<(), PlantError> {
+        let bad = |what, value, range| Err(PlantError::FaultOutOfRange { what, value, range });
+        if !(0.0..=1.0).contains(&self.drop_fraction) {
+            return bad("drop fraction", self.drop_fraction, "0..=1");
+        }
+        for (what, v) in [
+            ("extra delay, s", self.extra_delay_s),
+            ("GNSS noise, m", self.gnss_noise_m),
+            ("ECU stop time, s", self.stop_ecu_at_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(what, v, "finite, >= 0");
+            }
+        }
+        for (what, v) in [
+            ("GNSS freeze time, s", self.freeze_gnss_at_s.unwrap_or(0.0)),
+            ("GNSS jump time, s", self.gnss_jump_at_s.unwrap_or(0.0)),
+            ("GNSS jump, m", self.gnss_jump_m),
+        ] {
+            if !v.is_finite() {
+                return bad(what, v, "finite");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Seeded fault state.
+#[derive(Debug, Clone)]
+pub struct Faults {
+    /// Settings.
+    pub cfg: FaultConfig,
+    rng: ChaCha8Rng,
+    /// Frames dropped.
+    pub dropped: u64,
+}
+
+impl Faults {
+    /// New fault state.
+    pub fn new(cfg: FaultConfig) -> Self {
+        Self {
+            cfg,
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            dropped: 0,
+        }
+    }
+
+    /// Whether to drop the next frame.
+    pub fn drop_frame(&mut self) -> bool {
+        if self.cfg.drop_fraction <= 0.0 {
+            return false;
+        }
+        let d = self.rng.random::<f64>() < self.cfg.drop_fraction;
+        if d {
+            self.dropped += 1;
+        }
+        d
+    }
+
+    /// One standard-normal sample (Box-Muller).
+    pub fn gauss(&mut self) -> f64 {
+        let u1: f64 = self.rng.random::<f64>().max(1e-12);
+        let u2: f64 = self.rng.random::<f64>();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+
+    /// Whether `role` has stopped at `t`.
+    pub fn stopped(&self, role: EcuRole, t: f64) -> bool {
+        self.cfg.stop_ecu == Some(role) && t >= self.cfg.stop_ecu_at_s
+    }
+}

@@ -1,0 +1,100 @@
+//! `scenario`: run the paper's scenarios closed-loop (gateway control loop + plant-vcan) in
+//! lockstep over the embedded bus, print our figures beside the paper's, write CSV and plots.
+
+use clap::{Parser, ValueEnum};
+use gateway::config::FollowLaw;
+use std::path::PathBuf;
+use tools::metrics::{follow_metrics, goto_metrics, samples};
+use tools::report::{borrow, follow_rows, goto_rows, samples_csv, table};
+use tools::runner::{RunOptions, bench_key, run_embedded};
+use tools::scenario::{Command, Scenario};
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum Law {
+    /// Sliding mode (Eqs. 5-13).
+    Smc,
+    /// PD baseline (Eqs. 29-30).
+    Pd,
+    /// Both, one after the other (the Fig. 13 comparison).
+    Both,
+}
+
+/// Run a scenario of the seed paper closed-loop and compare with the paper's figures.
+///
+/// Scenarios: follow (Fig. 13), goto-static (Fig. 8), goto-slowdown (Fig. 10),
+/// goto-pathchange (Fig. 12), or a scenario TOML file.
+#[derive(Debug, Parser)]
+#[command(name = "scenario", version, about, long_about)]
+struct Args {
+    /// Scenario name or TOML file.
+    scenario: String,
+    /// FOLLOW controller.
+    #[arg(long, value_enum, default_value = "both")]
+    controller: Law,
+    /// Output directory for CSV and plots.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+    /// Run over the embedded bus without link authentication (plain datagrams).
+    #[arg(long)]
+    insecure: bool,
+}
+
+fn main() {
+    let args = Args::parse();
+    if let Err(e) = run(&args) {
+        eprintln!("scenario: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let sc = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    let key = if args.insecure {
+        None
+    } else {
+        Some(bench_key().map_err(|e| e.to_string())?)
+    };
+    let laws: Vec<(&str, FollowLaw)> = match (sc.command, args.controller) {
+        (Command::Goto { .. }, _) => vec![("smc", FollowLaw::Smc)],
+        (_, Law::Smc) => vec![("smc", FollowLaw::Smc)],
+        (_, Law::Pd) => vec![("pd", FollowLaw::Pd)],
+        (_, Law::Both) => vec![("smc", FollowLaw::Smc), ("pd", FollowLaw::Pd)],
+    };
+    let mut rows = Vec::new();
+    for (name, law) in laws {
+        let opts = RunOptions {
+            law,
+            key: key.clone(),
+            ..RunOptions::default()
+        };
+        let started = std::time::Instant::now();
+        let out = run_embedded(&sc, &opts).map_err(|e| e.to_string())?;
+        let wall = started.elapsed().as_secs_f64();
+        let s = samples(&sc, &out);
+        let stem = match sc.command {
+            Command::Follow { .. } => format!("{}-{name}", sc.name),
+            Command::Goto { .. } => sc.name.clone(),
+        };
+        let csv = args.out.join(format!("{stem}.csv"));
+        std::fs::write(&csv, samples_csv(&s)).map_err(|e| format!("{}: {e}", csv.display()))?;
+        eprintln!(
+            "{stem}: {} steps in {wall:.2} s wall ({:.0} simulated s per wall s); series in {}",
+            out.plant.len(),
+            (sc.command_at_s + sc.duration_s) / wall.max(1e-9),
+            csv.display()
+        );
+        match sc.command {
+            Command::Follow { .. } => rows.extend(follow_rows(name, &follow_metrics(&s))),
+            Command::Goto { .. } => rows.extend(goto_rows(&sc.name, &goto_metrics(&sc, &s))),
+        }
+    }
+    println!(
+        "{}",
+        table(
+            &format!("{} ({}), ours beside the paper's", sc.name, sc.figure),
+            &borrow(&rows)
+        )
+    );
+    Ok(())
+}

@@ -1,0 +1,329 @@
+//! The master tractor as the bench sees it: it drives its straight path on its speed schedule,
+//! broadcasts its state (`M`) every status period, sends the scenario's command, asks for the
+//! slave's situation (`R`) now and then, and all of it reaches the slave after the link delay.
+//! In lockstep it is also the bench clock (see `dbc::bench_sync`).
+
+use crate::scenario::{Command, Scenario};
+use dbc::Frame;
+use dbc::bench_sync::{BENCH_ADDRESS, Sync};
+use dbc::geo::LocalTangentPlane;
+use gateway::link::{LinkMessage, Signer};
+use std::collections::VecDeque;
+
+/// How often the master asks for the slave's situation, s.
+pub const SITUATION_PERIOD_S: f64 = 10.0;
+
+/// One row of the master's truth log.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MasterRow {
+    /// Step.
+    pub step: u32,
+    /// Time, s.
+    pub t: f64,
+    /// East, m.
+    pub x: f64,
+    /// North, m.
+    pub y: f64,
+    /// Heading, rad.
+    pub heading: f64,
+    /// Speed, m/s.
+    pub speed: f64,
+}
+
+/// The master's motion and messages.
+#[derive(Debug)]
+pub struct MasterSim {
+    sc: Scenario,
+    ltp: LocalTangentPlane,
+    s: f64,
+    t: f64,
+    next_status: f64,
+    next_situation: f64,
+    command_sent: bool,
+    in_flight: VecDeque<(f64, LinkMessage)>,
+}
+
+impl MasterSim {
+    /// A master for `sc`, positions converted about the field origin `ltp`.
+    pub fn new(sc: &Scenario, ltp: LocalTangentPlane) -> Self {
+        Self {
+            sc: sc.clone(),
+            ltp,
+            s: 0.0,
+            t: 0.0,
+            next_status: 0.0,
+            next_situation: sc.command_at_s + SITUATION_PERIOD_S,
+            command_sent: false,
+            in_flight: VecDeque::new(),
+        }
+    }
+
+    fn tau(&self, t: f64) -> f64 {
+        (t - self.sc.command_at_s).max(0.0)
+    }
+
+    /// The speed at `t`: standing until the command, then the schedule.
+    pub fn speed_at(&self, t: f64) -> f64 {
+        if t < self.sc.command_at_s {
+            0.0
+        } else {
+            self.sc.master.speed.at(self.tau(t))
+        }
+    }
+
+    /// Current truth.
+    pub fn row(&self, step: u32) -> MasterRow {
+        let h = self.sc.master.heading_deg.to_radians();
+        MasterRow {
+            step,
+            t: self.t,
+            x: self.sc.master.x + self.s * h.sin(),
+            y: self.sc.master.y + self.s * h.cos(),
+            heading: h,
+            speed: self.speed_at(self.t),
+        }
+    }
+
+    /// Advance to `t` (straight path: exact midpoint integration of the speed).
+    pub fn advance(&mut self, t: f64) {
+        if t > self.t {
+            let mid = 0.5 * (self.t + t);
+            self.s += self.speed_at(mid) * (t - self.t);
+            self.t = t;
+        }
+    }
+
+    /// Messages whose delivery time has come at `t` (after `advance(t)`).
+    pub fn due(&mut self, t: f64) -> Vec<LinkMessage> {
+        let delay = self.sc.link_delay_s;
+        while self.next_status <= t + 1e-9 {
+            // The state at the status time, delivered `delay` later.
+            let r = self.row(0);
+            let (lat, lon) = self.ltp.to_wgs84(r.x, r.y);
+            let msg = LinkMessage::MasterState {
+                t: self.next_status,
+                lat_deg: lat,
+                lon_deg: lon,
+                heading_deg: r.heading.to_degrees().rem_euclid(360.0) % 360.0,
+                speed_mps: r.speed,
+            };
+            self.in_flight.push_back((self.next_status + delay, msg));
+            self.next_status += self.sc.status_period_s;
+        }
+        if !self.command_sent && t + 1e-9 >= self.sc.command_at_s {
+            self.command_sent = true;
+            let msg = match self.sc.command {
+                Command::Follow {
+                    distance_m,
+                    angle_deg,
+                } => LinkMessage::FollowCommand {
+                    t,
+                    distance_m,
+                    offset_angle_deg: angle_deg,
+                },
+                Command::Goto { x, y, heading_deg } => {
+                    let (lat, lon) = self.ltp.to_wgs84(x, y);
+                    LinkMessage::GotoCommand {
+                        t,
+                        lat_deg: lat,
+                        lon_deg: lon,
+                        heading_deg: heading_deg.rem_euclid(360.0) % 360.0,
+                    }
+                }
+            };
+            self.in_flight.push_back((t + delay, msg));
+        }
+        if t + 1e-9 >= self.next_situation {
+            self.in_flight
+                .push_back((t + delay, LinkMessage::SituationRequest { t }));
+            self.next_situation += SITUATION_PERIOD_S;
+        }
+        let mut out = Vec::new();
+        while let Some((at, _)) = self.in_flight.front() {
+            if *at <= t + 1e-9 {
+                if let Some((_, m)) = self.in_flight.pop_front() {
+                    out.push(m);
+                }
+            } else {
+                break;
+            }
+        }
+        out
+    }
+
+    /// A stop command to deliver now (fault tests).
+    pub fn stop(&self, t: f64) -> LinkMessage {
+        LinkMessage::StopCommand { t }
+    }
+}
+
+/// Signs (or, insecure, formats) the master's datagrams.
+#[derive(Debug)]
+pub enum MasterLink {
+    /// HMAC-SHA256 envelope.
+    Signed(Signer),
+    /// Plain text (gateway started with --insecure).
+    Plain,
+}
+
+impl MasterLink {
+    /// The datagram for `m`.
+    pub fn encode(&mut self, m: &LinkMessage) -> Option<String> {
+        match self {
+            MasterLink::Signed(s) => s.sign(m).ok(),
+            MasterLink::Plain => m.format().ok(),
+        }
+    }
+}
+
+/// The master as the lockstep bench clock.
+#[derive(Debug)]
+pub struct MasterNode {
+    /// The master.
+    pub sim: MasterSim,
+    link: MasterLink,
+    dt: f64,
+    sent: u16,
+    awaiting: Option<u32>,
+    truth: Vec<MasterRow>,
+    replies: u64,
+}
+
+impl MasterNode {
+    /// A clock of period `dt`.
+    pub fn new(sim: MasterSim, link: MasterLink, dt: f64) -> Self {
+        Self {
+            sim,
+            link,
+            dt,
+            sent: 0,
+            awaiting: None,
+            truth: Vec::new(),
+            replies: 0,
+        }
+    }
+
+    /// Start step `k`: the datagrams to send now, then the tick frame to put on the bus.
+    pub fn begin_step(&mut self, k: u32) -> (Vec<String>, Option<Frame>) {
+        self.begin_step_with(k, &[], false)
+    }
+
+    /// Start step `k` as [`Self::begin_step`] does, with `extra` messages (a stop command, say)
+    /// sent after the due ones; when `silent`, nothing is sent (fault tests) and the tick counts
+    /// only what really went out, so the gateway's step never waits for a datagram that never comes.
+    pub fn begin_step_with(
+        &mut self,
+        k: u32,
+        extra: &[LinkMessage],
+        silent: bool,
+    ) -> (Vec<String>, Option<Frame>) {
+        let t = f64::from(k) * self.dt;
+        self.sim.advance(t);
+        self.truth.push(self.sim.row(k));
+        let mut msgs = self.sim.due(t);
+        msgs.extend_from_slice(extra);
+        if silent {
+            msgs.clear();
+        }
+        let dgs: Vec<String> = msgs.iter().filter_map(|m| self.link.encode(m)).collect();
+        self.sent = self.sent.wrapping_add(dgs.len() as u16);
+        self.awaiting = Some(k);
+        let tick = Sync::Tick {
+            step: k,
+            datagrams: self.sent,
+        }
+        .to_frame(BENCH_ADDRESS)
+        .ok();
+        (dgs, tick)
+    }
+
+    /// A frame from the bus; true when it completes the step being awaited.
+    pub fn on_frame(&mut self, f: &Frame) -> bool {
+        match (Sync::from_frame(f), self.awaiting) {
+            (Some(Sync::GatewayDone(s)), Some(k)) if s == k => {
+                self.awaiting = None;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// A reply datagram from the slave.
+    pub fn on_reply(&mut self, _bytes: &[u8]) {
+        self.replies += 1;
+    }
+
+    /// Replies received.
+    pub fn replies(&self) -> u64 {
+        self.replies
+    }
+
+    /// The End frame.
+    pub fn end_frame(&self, k: u32) -> Option<Frame> {
+        Sync::End(k).to_frame(BENCH_ADDRESS).ok()
+    }
+
+    /// The truth log.
+    pub fn truth(&self) -> &[MasterRow] {
+        &self.truth
+    }
+}
+
+/// The master truth as CSV.
+pub fn master_csv(rows: &[MasterRow]) -> String {
+    let mut s = String::from("step,t,x,y,heading,speed\n");
+    for r in rows {
+        s.push_str(&format!(
+            "{},{:?},{:?},{:?},{:?},{:?}\n",
+            r.step, r.t, r.x, r.y, r.heading, r.speed
+        ));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn node() -> MasterNode {
+        let sc = Scenario::load("follow").unwrap();
+        let ltp = LocalTangentPlane::new(45.0, 7.0, 0.0).unwrap();
+        MasterNode::new(MasterSim::new(&sc, ltp), MasterLink::Plain, sc.dt_s)
+    }
+
+    #[test]
+    fn begin_step_with_nothing_extra_is_begin_step() {
+        let (mut a, mut b) = (node(), node());
+        for k in 0..300 {
+            assert_eq!(a.begin_step(k), b.begin_step_with(k, &[], false));
+        }
+        assert_eq!(a.truth(), b.truth());
+    }
+
+    #[test]
+    fn extra_messages_are_counted_and_silence_sends_nothing() {
+        let mut n = node();
+        let (d0, t0) = n.begin_step(0);
+        assert_eq!(d0.len(), 1); // the first M status
+        assert_eq!(
+            Sync::from_frame(&t0.unwrap()),
+            Some(Sync::Tick { step: 0, datagrams: 1 })
+        );
+        let stop = n.sim.stop(0.01);
+        let (d1, t1) = n.begin_step_with(1, &[stop], false);
+        assert_eq!(d1.len(), 1);
+        assert!(d1[0].starts_with("CS"), "{}", d1[0]);
+        assert_eq!(
+            Sync::from_frame(&t1.unwrap()),
+            Some(Sync::Tick { step: 1, datagrams: 2 })
+        );
+        // At 0.5 s a status is due: silent sends none and the count stays.
+        let (d2, t2) = n.begin_step_with(50, &[], true);
+        assert!(d2.is_empty());
+        assert_eq!(
+            Sync::from_frame(&t2.unwrap()),
+            Some(Sync::Tick { step: 50, datagrams: 2 })
+        );
+        assert_eq!(n.truth().len(), 3);
+    }
+}

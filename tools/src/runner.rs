@@ -1,0 +1,237 @@
+//! The scenario runner's lockstep loop over the embedded bus: master (bench clock), plant and
+//! gateway as three nodes exchanging real frames and real datagrams, exactly as the three
+//! processes do on vcan0.
+
+use crate::master::{MasterLink, MasterNode, MasterRow, MasterSim};
+use crate::scenario::{Avoid, Command, Scenario};
+use dbc::Frame;
+use dbc::bus::Bus;
+use dbc::embedded_bus::EmbeddedBus;
+use dbc::geo::LocalTangentPlane;
+use dbc::profile::TractorProfile;
+use gateway::config::{FollowLaw, GatewayConfig};
+use gateway::control::{AvoidanceMode, Operation};
+use gateway::link::{Key, Signer, Verifier};
+use gateway::lockstep::{GatewayNode, TraceRow};
+use gateway::slave::Slave;
+use plant_vcan::lockstep::{PlantNode, TruthRow};
+use plant_vcan::{FaultConfig, PlantConfig, PlantEcus};
+
+/// Address the plant's and gateway's sync frames carry.
+pub const PLANT_SYNC_SA: u8 = 0xF7;
+/// Address the gateway's sync frames carry.
+pub const GATEWAY_SYNC_SA: u8 = 0xF8;
+
+/// A run failure.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// Setting up a node failed.
+    #[error("setup: {0}")]
+    Setup(String),
+    /// The lockstep stalled (a node did not finish its step).
+    #[error("lockstep stalled at step {0}")]
+    Stalled(u32),
+}
+
+/// Options of one run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// FOLLOW law.
+    pub law: FollowLaw,
+    /// Faults injected in the plant.
+    pub faults: FaultConfig,
+    /// Key for the link (None = insecure plain text).
+    pub key: Option<Key>,
+    /// Keep every frame (for trace comparison).
+    pub capture: bool,
+    /// Gateway configuration to start from.
+    pub config: GatewayConfig,
+    /// Stop the master link (silence) from this time on (fault tests).
+    pub master_silent_from_s: Option<f64>,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            law: FollowLaw::Smc,
+            faults: FaultConfig::default(),
+            key: None,
+            capture: false,
+            config: GatewayConfig::default(),
+            master_silent_from_s: None,
+        }
+    }
+}
+
+/// Everything a run produced.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    /// Master truth per step.
+    pub master: Vec<MasterRow>,
+    /// Plant truth per step.
+    pub plant: Vec<TruthRow>,
+    /// Gateway trace per step.
+    pub gateway: Vec<TraceRow>,
+    /// Every frame on the bus, in order (if captured).
+    pub frames: Vec<Frame>,
+    /// Gate transitions (time, text).
+    pub transitions: Vec<(f64, String)>,
+    /// Replies the master received.
+    pub replies: u64,
+}
+
+/// The gateway configuration a scenario implies.
+pub fn gateway_config(sc: &Scenario, base: &GatewayConfig, law: FollowLaw) -> GatewayConfig {
+    let mut cfg = base.clone();
+    cfg.control_period_s = sc.dt_s;
+    cfg.link_latency_s = sc.link_delay_s;
+    cfg.follow.law = law;
+    if let Command::Goto { .. } = sc.command {
+        cfg.goto.cruise_speed_mps = sc.goto.cruise_mps;
+        cfg.goto.risk.sigma_x_m = sc.goto.sigma_x_m;
+        cfg.goto.risk.sigma_y_m = sc.goto.sigma_y_m;
+        match sc.goto.avoidance {
+            Avoid::None => {
+                cfg.goto.operation = Operation::Tillage;
+                cfg.goto.avoidance_mode = AvoidanceMode::None;
+            }
+            Avoid::SlowDown => {
+                cfg.goto.operation = Operation::Tillage;
+                cfg.goto.avoidance_mode = AvoidanceMode::SlowDown;
+            }
+            Avoid::ChangePathway => {
+                cfg.goto.operation = Operation::Transport;
+                cfg.goto.avoidance_mode = AvoidanceMode::ChangePathway;
+            }
+        }
+    }
+    cfg
+}
+
+/// The plant set-up a scenario implies (initial pose and speed, held until engaged).
+pub fn plant_for(
+    sc: &Scenario,
+    profile: &TractorProfile,
+    cfg: &GatewayConfig,
+    faults: FaultConfig,
+) -> Result<PlantEcus, RunError> {
+    let pc = PlantConfig {
+        origin_lat_deg: cfg.origin.lat_deg,
+        origin_lon_deg: cfg.origin.lon_deg,
+        faults,
+        hold_until_commanded: true,
+        ..PlantConfig::default()
+    };
+    let mut plant =
+        PlantEcus::new(profile.clone(), pc).map_err(|e| RunError::Setup(e.to_string()))?;
+    plant
+        .set_pose(sc.slave.x, sc.slave.y, sc.slave.heading_deg.to_radians())
+        .map_err(|e| RunError::Setup(e.to_string()))?;
+    if sc.slave.speed_mps > 0.0 {
+        let s = profile.drivetrain.nearest(sc.slave.speed_mps);
+        plant
+            .set_drive(s.rpm, s.gear)
+            .map_err(|e| RunError::Setup(e.to_string()))?;
+    }
+    Ok(plant)
+}
+
+/// The bench key of the scenario runner and the tests (never used by a real gateway, which
+/// refuses to start without a key file of its own).
+pub fn bench_key() -> Result<Key, RunError> {
+    let mut b = [0u8; 32];
+    for (i, x) in b.iter_mut().enumerate() {
+        *x = (i as u8).wrapping_mul(37).wrapping_add(11);
+    }
+    Key::from_bytes(b).map_err(|e| RunError::Setup(e.to_string()))
+}
+
+/// Run `sc` in lockstep over the embedded bus.
+pub fn run_embedded(sc: &Scenario, opts: &RunOptions) -> Result<RunOutput, RunError> {
+    let profile = TractorProfile::default_profile().map_err(|e| RunError::Setup(e.to_string()))?;
+    let cfg = gateway_config(sc, &opts.config, opts.law);
+    let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)
+        .map_err(|e| RunError::Setup(e.to_string()))?;
+    let (verifier, slave_signer, master_link) = match &opts.key {
+        Some(k) => (
+            Verifier::new(k.clone()),
+            Some(Signer::new("slave1", k.clone(), 1).map_err(|e| RunError::Setup(e.to_string()))?),
+            MasterLink::Signed(
+                Signer::new("master1", k.clone(), 1).map_err(|e| RunError::Setup(e.to_string()))?,
+            ),
+        ),
+        None => (Verifier::insecure(), None, MasterLink::Plain),
+    };
+    let slave = Slave::new(cfg.clone(), profile.clone(), verifier, slave_signer)
+        .map_err(|e| RunError::Setup(e.to_string()))?;
+    let plant = plant_for(sc, &profile, &cfg, opts.faults)?;
+    let bus = EmbeddedBus::new();
+    if opts.capture {
+        bus.start_capture();
+    }
+    let mut m_ep = bus.endpoint();
+    let mut p_ep = bus.endpoint();
+    let mut g_ep = bus.endpoint();
+    let mut master = MasterNode::new(MasterSim::new(sc, ltp), master_link, sc.dt_s);
+    let mut plant = PlantNode::new(plant, sc.dt_s, PLANT_SYNC_SA, true);
+    let mut gw = GatewayNode::new(slave, sc.dt_s, GATEWAY_SYNC_SA, true);
+    let steps = sc.steps();
+    let io = |e: dbc::bus::BusError| RunError::Setup(e.to_string());
+    for k in 0..=steps {
+        let (dgs, tick) = master.begin_step(k);
+        let silent = opts
+            .master_silent_from_s
+            .is_some_and(|s| f64::from(k) * sc.dt_s >= s);
+        for d in dgs {
+            if !silent {
+                for f in gw.on_datagram(d.as_bytes()) {
+                    g_ep.transmit(&f).map_err(io)?;
+                }
+            }
+        }
+        if let Some(t) = tick {
+            m_ep.transmit(&t).map_err(io)?;
+        }
+        // Each node drains its queue; repeat until quiet so every answer is delivered.
+        let mut done = false;
+        for _round in 0..8 {
+            let mut moved = false;
+            while let Some(f) = p_ep.receive().map_err(io)? {
+                moved = true;
+                for o in plant.on_frame(&f) {
+                    p_ep.transmit(&o).map_err(io)?;
+                }
+            }
+            while let Some(f) = g_ep.receive().map_err(io)? {
+                moved = true;
+                for o in gw.on_frame(&f) {
+                    g_ep.transmit(&o).map_err(io)?;
+                }
+            }
+            while let Some(f) = m_ep.receive().map_err(io)? {
+                moved = true;
+                done |= master.on_frame(&f);
+            }
+            if done || !moved {
+                break;
+            }
+        }
+        for r in gw.take_replies() {
+            master.on_reply(r.as_bytes());
+        }
+        if !done {
+            return Err(RunError::Stalled(k));
+        }
+    }
+    if let Some(e) = master.end_frame(steps) {
+        m_ep.transmit(&e).map_err(io)?;
+    }
+    Ok(RunOutput {
+        master: master.truth().to_vec(),
+        plant: plant.truth().to_vec(),
+        gateway: gw.trace().to_vec(),
+        frames: bus.take_capture(),
+        transitions: gw.slave().gate().transitions().to_vec(),
+        replies: master.replies(),
+    })
+}

@@ -1,0 +1,211 @@
+//! Scenario files: every parameter of a run, with the reason for each choice where the paper
+//! leaves it out. The built-in scenarios live in `tools/scenarios/*.toml`.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// What the slave is told to do.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Command {
+    /// CF: follow at distance d and angle gamma.
+    Follow {
+        /// d, m.
+        distance_m: f64,
+        /// gamma, deg.
+        angle_deg: f64,
+    },
+    /// CG: go to a pose (local plane).
+    Goto {
+        /// Target x (east), m.
+        x: f64,
+        /// Target y (north), m.
+        y: f64,
+        /// Target heading, deg.
+        heading_deg: f64,
+    },
+}
+
+/// The master's speed schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SpeedSchedule {
+    /// Constant speed.
+    Constant {
+        /// m/s.
+        mps: f64,
+    },
+    /// v(t) = mid - amp cos(2 pi t / period): starts at the minimum.
+    Sinusoid {
+        /// Lowest speed, m/s.
+        min_mps: f64,
+        /// Highest speed, m/s.
+        max_mps: f64,
+        /// Period, s.
+        period_s: f64,
+    },
+}
+
+impl SpeedSchedule {
+    /// Speed at scenario time `tau` (0 = the command).
+    pub fn at(&self, tau: f64) -> f64 {
+        match *self {
+            SpeedSchedule::Constant { mps } => mps,
+            SpeedSchedule::Sinusoid {
+                min_mps,
+                max_mps,
+                period_s,
+            } => {
+                let mid = 0.5 * (min_mps + max_mps);
+                let amp = 0.5 * (max_mps - min_mps);
+                mid - amp * (2.0 * std::f64::consts::PI * tau / period_s).cos()
+            }
+        }
+    }
+}
+
+/// The master tractor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MasterSpec {
+    /// Start x, m.
+    pub x: f64,
+    /// Start y, m.
+    pub y: f64,
+    /// Heading of its straight path, deg.
+    pub heading_deg: f64,
+    /// Speed schedule.
+    pub speed: SpeedSchedule,
+}
+
+/// The slave tractor's start.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlaveSpec {
+    /// Start x, m.
+    pub x: f64,
+    /// Start y, m.
+    pub y: f64,
+    /// Heading, deg.
+    pub heading_deg: f64,
+    /// Initial speed, m/s.
+    pub speed_mps: f64,
+}
+
+/// GOTO-specific settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct GotoSpec {
+    /// "none", "slow_down" or "change_pathway".
+    pub avoidance: Avoid,
+    /// Cruise speed, m/s.
+    pub cruise_mps: f64,
+    /// sigma_x, m.
+    pub sigma_x_m: f64,
+    /// sigma_y, m.
+    pub sigma_y_m: f64,
+}
+
+/// Avoidance choice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Avoid {
+    /// No avoidance (Fig. 8).
+    #[default]
+    None,
+    /// Slow down (Eq. 26, Fig. 10).
+    SlowDown,
+    /// Change pathway (Eqs. 27-28, Fig. 12).
+    ChangePathway,
+}
+
+/// A whole scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Name.
+    pub name: String,
+    /// Which paper figure it sets beside.
+    pub figure: String,
+    /// Simulated seconds after the command.
+    pub duration_s: f64,
+    /// Control / simulation step, s.
+    pub dt_s: f64,
+    /// Master status period, s (2 Hz in the paper).
+    pub status_period_s: f64,
+    /// Added link delay, s (0.1 s in the paper).
+    pub link_delay_s: f64,
+    /// When the master sends the command, s after the start (address claims need 0.5 s).
+    pub command_at_s: f64,
+    /// Centre distance under which the tractors touch, m.
+    pub contact_m: f64,
+    /// The master.
+    pub master: MasterSpec,
+    /// The slave.
+    pub slave: SlaveSpec,
+    /// The command.
+    pub command: Command,
+    /// GOTO settings.
+    #[serde(default)]
+    pub goto: GotoSpec,
+}
+
+/// The built-in scenarios, by name.
+pub const BUILTIN: [(&str, &str); 4] = [
+    ("follow", include_str!("../scenarios/follow.toml")),
+    ("goto-static", include_str!("../scenarios/goto-static.toml")),
+    (
+        "goto-slowdown",
+        include_str!("../scenarios/goto-slowdown.toml"),
+    ),
+    (
+        "goto-pathchange",
+        include_str!("../scenarios/goto-pathchange.toml"),
+    ),
+];
+
+/// A scenario error.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// Not a built-in name and not a readable file.
+    #[error(
+        "no scenario {0:?} (built-in: follow, goto-static, goto-slowdown, goto-pathchange, or a TOML file)"
+    )]
+    Unknown(String),
+    /// A file that does not parse.
+    #[error("scenario {name}: {detail}")]
+    Parse {
+        /// Name or path.
+        name: String,
+        /// Parser message.
+        detail: String,
+    },
+}
+
+impl Scenario {
+    /// A built-in scenario by name, or a TOML file by path.
+    pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
+        let text = match BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            Some((_, t)) => (*t).to_string(),
+            None => {
+                if Path::new(name_or_path).exists() {
+                    std::fs::read_to_string(name_or_path).map_err(|e| ScenarioError::Parse {
+                        name: name_or_path.into(),
+                        detail: e.to_string(),
+                    })?
+                } else {
+                    return Err(ScenarioError::Unknown(name_or_path.into()));
+                }
+            }
+        };
+        toml::from_str(&text).map_err(|e| ScenarioError::Parse {
+            name: name_or_path.into(),
+            detail: e.to_string(),
+        })
+    }
+
+    /// Number of lockstep steps in the whole run.
+    pub fn steps(&self) -> u32 {
+        ((self.command_at_s + self.duration_s) / self.dt_s).round() as u32
+    }
+}
