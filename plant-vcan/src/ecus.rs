@@ -492,7 +492,10 @@ impl PlantEcus {
             };
             frames.push((EcuRole::Gnss, m.to_frame(sa, 0xFF)));
         }
-        let heading = s.heading.rem_euclid(2.0 * std::f64::consts::PI).min(N2K_MAX_ANGLE_RAD);
+        let heading = s
+            .heading
+            .rem_euclid(2.0 * std::f64::consts::PI)
+            .min(N2K_MAX_ANGLE_RAD);
         let sid = self.sid;
         if self.due(6, t, CogSogRapid::CYCLE_MS)
             && let Some(sa) = sa_gnss
