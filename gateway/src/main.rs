@@ -280,8 +280,11 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
         .map_err(|e| format!("UDP {}: {e}", args.listen))?;
     let name = iface.clone().unwrap_or_else(|| "embedded".into());
     let mut rec = open_recorder(args, &name)?;
+    // Realtime runs on UNIX time: the master stamps its status with the same (GNSS) clock, so
+    // the slave can age it. Monotonic enough for a bench; a tractor's clock is GNSS-disciplined.
     let start = Instant::now();
-    let now = |s: &Instant| s.elapsed().as_secs_f64();
+    let t0 = wall_s();
+    let now = |s: &Instant| t0 + s.elapsed().as_secs_f64();
     let mut io = match &iface {
         Some(i) => match open_socket(i) {
             Ok(s) => CanIo::Socket(s),
@@ -308,9 +311,9 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
             }))
         }
     };
-    let mut pending: Vec<Frame> = slave.start(0.0);
+    let mut pending: Vec<Frame> = slave.start(t0);
     if let CanIo::Embedded(sim) = &mut io {
-        for f in sim.plant.start(0.0) {
+        for f in sim.plant.start(t0) {
             let _ = sim.plant_ep.transmit(&f);
         }
     }
@@ -324,7 +327,7 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
     loop {
         let t_now = now(&start);
         if let Some(d) = args.duration
-            && t_now >= d {
+            && t_now - t0 >= d {
                 break;
             }
         if args.insecure && last_insecure_warn.elapsed() >= Duration::from_secs(60) {

@@ -41,6 +41,7 @@ pub struct MasterSim {
     next_situation: f64,
     command_sent: bool,
     in_flight: VecDeque<(f64, LinkMessage)>,
+    epoch_s: f64,
 }
 
 impl MasterSim {
@@ -55,7 +56,14 @@ impl MasterSim {
             next_situation: sc.command_at_s + SITUATION_PERIOD_S,
             command_sent: false,
             in_flight: VecDeque::new(),
+            epoch_s: 0.0,
         }
+    }
+
+    /// Stamp messages with `epoch_s + t` instead of `t` (realtime: both tractors share GNSS /
+    /// UNIX time, so the slave can age the master's status; lockstep keeps 0).
+    pub fn set_epoch(&mut self, epoch_s: f64) {
+        self.epoch_s = epoch_s;
     }
 
     fn tau(&self, t: f64) -> f64 {
@@ -101,7 +109,7 @@ impl MasterSim {
             let r = self.row(0);
             let (lat, lon) = self.ltp.to_wgs84(r.x, r.y);
             let msg = LinkMessage::MasterState {
-                t: self.next_status,
+                t: self.epoch_s + self.next_status,
                 lat_deg: lat,
                 lon_deg: lon,
                 heading_deg: r.heading.to_degrees().rem_euclid(360.0) % 360.0,
@@ -117,14 +125,14 @@ impl MasterSim {
                     distance_m,
                     angle_deg,
                 } => LinkMessage::FollowCommand {
-                    t,
+                    t: self.epoch_s + t,
                     distance_m,
                     offset_angle_deg: angle_deg,
                 },
                 Command::Goto { x, y, heading_deg } => {
                     let (lat, lon) = self.ltp.to_wgs84(x, y);
                     LinkMessage::GotoCommand {
-                        t,
+                        t: self.epoch_s + t,
                         lat_deg: lat,
                         lon_deg: lon,
                         heading_deg: heading_deg.rem_euclid(360.0) % 360.0,
@@ -135,7 +143,7 @@ impl MasterSim {
         }
         if t + 1e-9 >= self.next_situation {
             self.in_flight
-                .push_back((t + delay, LinkMessage::SituationRequest { t }));
+                .push_back((t + delay, LinkMessage::SituationRequest { t: self.epoch_s + t }));
             self.next_situation += SITUATION_PERIOD_S;
         }
         let mut out = Vec::new();
@@ -153,7 +161,7 @@ impl MasterSim {
 
     /// A stop command to deliver now (fault tests).
     pub fn stop(&self, t: f64) -> LinkMessage {
-        LinkMessage::StopCommand { t }
+        LinkMessage::StopCommand { t: self.epoch_s + t }
     }
 }
 
