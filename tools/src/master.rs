@@ -142,8 +142,12 @@ impl MasterSim {
             self.in_flight.push_back((t + delay, msg));
         }
         if t + 1e-9 >= self.next_situation {
-            self.in_flight
-                .push_back((t + delay, LinkMessage::SituationRequest { t: self.epoch_s + t }));
+            self.in_flight.push_back((
+                t + delay,
+                LinkMessage::SituationRequest {
+                    t: self.epoch_s + t,
+                },
+            ));
             self.next_situation += SITUATION_PERIOD_S;
         }
         let mut out = Vec::new();
@@ -161,7 +165,9 @@ impl MasterSim {
 
     /// A stop command to deliver now (fault tests).
     pub fn stop(&self, t: f64) -> LinkMessage {
-        LinkMessage::StopCommand { t: self.epoch_s + t }
+        LinkMessage::StopCommand {
+            t: self.epoch_s + t,
+        }
     }
 }
 
@@ -311,11 +317,15 @@ mod tests {
     #[test]
     fn extra_messages_are_counted_and_silence_sends_nothing() {
         let mut n = node();
+        // The first status (t = 0) arrives after the 0.1 s link delay.
         let (d0, t0) = n.begin_step(0);
-        assert_eq!(d0.len(), 1); // the first M status
+        assert!(d0.is_empty());
         assert_eq!(
             Sync::from_frame(&t0.unwrap()),
-            Some(Sync::Tick { step: 0, datagrams: 1 })
+            Some(Sync::Tick {
+                step: 0,
+                datagrams: 0
+            })
         );
         let stop = n.sim.stop(0.01);
         let (d1, t1) = n.begin_step_with(1, &[stop], false);
@@ -323,15 +333,32 @@ mod tests {
         assert!(d1[0].starts_with("CS"), "{}", d1[0]);
         assert_eq!(
             Sync::from_frame(&t1.unwrap()),
-            Some(Sync::Tick { step: 1, datagrams: 2 })
+            Some(Sync::Tick {
+                step: 1,
+                datagrams: 1
+            })
         );
-        // At 0.5 s a status is due: silent sends none and the count stays.
-        let (d2, t2) = n.begin_step_with(50, &[], true);
+        // At 0.1 s the status is due: silent sends none and the count stays.
+        let (d2, t2) = n.begin_step_with(10, &[], true);
         assert!(d2.is_empty());
         assert_eq!(
             Sync::from_frame(&t2.unwrap()),
-            Some(Sync::Tick { step: 50, datagrams: 2 })
+            Some(Sync::Tick {
+                step: 10,
+                datagrams: 1
+            })
         );
-        assert_eq!(n.truth().len(), 3);
+        // Speaking again at 0.6 s: only the status of 0.5 s goes out.
+        let (d3, t3) = n.begin_step(60);
+        assert_eq!(d3.len(), 1);
+        assert!(d3[0].starts_with('M'), "{}", d3[0]);
+        assert_eq!(
+            Sync::from_frame(&t3.unwrap()),
+            Some(Sync::Tick {
+                step: 60,
+                datagrams: 2
+            })
+        );
+        assert_eq!(n.truth().len(), 4);
     }
 }

@@ -1,0 +1,168 @@
+//! Lockstep over vcan0: plant-vcan, gateway and master-sim as three processes reproduce the
+//! in-process `tools::runner::run_embedded` bit for bit, and meet the control bounds.
+
+#![allow(clippy::panic, clippy::expect_used, clippy::unwrap_used)]
+
+use gateway::config::FollowLaw;
+use tools::metrics::{follow_metrics, goto_metrics, samples};
+use tools::scenario::Scenario;
+use vcan_tests::{bus_lock, csvs_of, first_difference, reference, run_lockstep_processes};
+
+/// Simulated seconds of the FOLLOW runs after the command: the scenario's 200 s unless
+/// VCAN_FOLLOW_DURATION_S says otherwise (the metrics' steady state starts at 60 s).
+fn follow_duration() -> Option<f64> {
+    std::env::var("VCAN_FOLLOW_DURATION_S")
+        .ok()
+        .and_then(|s| s.parse().ok())
+}
+
+fn same_as_embedded(
+    test: &str,
+    scenario: &str,
+    law: FollowLaw,
+    duration: Option<f64>,
+) -> tools::runner::RunOutput {
+    let _bus = bus_lock();
+    let (procs, master_err, key) = run_lockstep_processes(test, scenario, law, duration);
+    let mut sc = Scenario::load(scenario).unwrap();
+    if let Some(d) = duration {
+        sc.duration_s = d;
+    }
+    let started = std::time::Instant::now();
+    let out = reference(&sc, law, &key);
+    let embedded_wall = started.elapsed().as_secs_f64();
+    let refs = csvs_of(&out);
+    for (what, a, b) in [
+        ("plant truth", &procs.plant, &refs.plant),
+        ("gateway trace", &procs.gateway, &refs.gateway),
+        ("master truth", &procs.master, &refs.master),
+    ] {
+        if let Some((line, p, e)) = first_difference(a, b) {
+            panic!(
+                "{scenario} ({law:?}): the {what} over vcan0 differs from run_embedded's at line {line}:\n  vcan0:    {p}\n  embedded: {e}"
+            );
+        }
+    }
+    let rate = master_err
+        .lines()
+        .find(|l| l.contains("simulated s per wall s"))
+        .unwrap_or("(no rate line from master-sim)");
+    println!(
+        "{test}: {} rows bit-identical to run_embedded; {}",
+        out.plant.len(),
+        rate.trim()
+    );
+    println!(
+        "{test}: in-process run_embedded: {:.0} simulated s per wall s",
+        (sc.command_at_s + sc.duration_s) / embedded_wall.max(1e-9)
+    );
+    assert!(
+        out.gateway.iter().any(|g| g.engaged),
+        "{scenario}: the gateway never engaged"
+    );
+    out
+}
+
+fn follow(test: &str, law: FollowLaw) {
+    let d = follow_duration();
+    let out = same_as_embedded(test, "follow", law, d);
+    let mut sc = Scenario::load("follow").unwrap();
+    if let Some(d) = d {
+        sc.duration_s = d;
+    }
+    let m = follow_metrics(&samples(&sc, &out));
+    println!("{test}: {m:?}");
+    assert!(
+        m.rms_lateral_m < 0.5,
+        "RMS lateral error {:.3} m",
+        m.rms_lateral_m
+    );
+    assert!(
+        m.rms_spacing_m < 0.3,
+        "RMS spacing error {:.3} m",
+        m.rms_spacing_m
+    );
+    if sc.duration_s > 90.0 {
+        assert!(
+            m.rms_lateral_steady_m < 0.1,
+            "steady RMS lateral error {:.3} m",
+            m.rms_lateral_steady_m
+        );
+        assert!(
+            m.rms_spacing_steady_m < 0.15,
+            "steady RMS spacing error {:.3} m",
+            m.rms_spacing_steady_m
+        );
+        assert!(
+            m.max_lateral_steady_m < 0.3,
+            "steady max lateral error {:.3} m",
+            m.max_lateral_steady_m
+        );
+    }
+}
+
+#[test]
+fn lockstep_follow_smc() {
+    follow("lockstep_follow_smc", FollowLaw::Smc);
+}
+
+#[test]
+fn lockstep_follow_pd() {
+    follow("lockstep_follow_pd", FollowLaw::Pd);
+}
+
+fn goto(test: &str, scenario: &str) -> tools::metrics::GotoMetrics {
+    let out = same_as_embedded(test, scenario, FollowLaw::Smc, None);
+    let sc = Scenario::load(scenario).unwrap();
+    let g = goto_metrics(&sc, &samples(&sc, &out));
+    println!("{test}: {g:?}");
+    g
+}
+
+#[test]
+fn lockstep_goto_static() {
+    // No avoidance (Fig. 8): the path runs through the parked master, the risk reaches 1.
+    let g = goto("lockstep_goto_static", "goto-static");
+    assert!(g.max_risk > 0.99, "highest risk {:.3}", g.max_risk);
+    assert!(
+        g.max_path_deviation_m < 0.2,
+        "left the straight path by {:.3} m",
+        g.max_path_deviation_m
+    );
+}
+
+#[test]
+fn lockstep_goto_slowdown() {
+    // Fig. 10: slows down (nearly stops) and keeps clear.
+    let g = goto("lockstep_goto_slowdown", "goto-slowdown");
+    assert!(!g.contact, "contact");
+    assert!(g.closest_m > 5.0, "closest approach {:.2} m", g.closest_m);
+    assert!(
+        g.min_speed_mps < 0.2,
+        "slowest speed {:.3} m/s",
+        g.min_speed_mps
+    );
+    assert!(
+        g.max_path_deviation_m < 0.2,
+        "slow-down must not leave the path ({:.3} m)",
+        g.max_path_deviation_m
+    );
+}
+
+#[test]
+fn lockstep_goto_pathchange() {
+    // Fig. 12: swerves and comes back to the path.
+    let g = goto("lockstep_goto_pathchange", "goto-pathchange");
+    assert!(!g.contact, "contact");
+    assert!(g.closest_m > 5.0, "closest approach {:.2} m", g.closest_m);
+    assert!(
+        g.max_path_deviation_m > 2.0,
+        "no pathway change ({:.2} m)",
+        g.max_path_deviation_m
+    );
+    assert!(
+        g.final_path_deviation_m < 0.5,
+        "not back on the path ({:.2} m)",
+        g.final_path_deviation_m
+    );
+}

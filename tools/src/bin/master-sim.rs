@@ -1,0 +1,367 @@
+//! `master-sim`: the master tractor as a process. It drives the scenario's straight path on its
+//! speed schedule and sends its state (`M`), the scenario's command and situation requests to
+//! the slave's gateway over UDP, signed with the link key.
+//!
+//! Realtime: every 10 ms of wall clock. Lockstep: it is the bench clock on the CAN bus
+//! (`dbc::bench_sync`), stepping exactly as `tools::runner::run_embedded` does: per step the
+//! datagrams first, then the Tick frame, then it waits for the gateway's `GatewayDone`.
+
+use clap::{Parser, ValueEnum};
+use dbc::bus::{Bus, BusError};
+use dbc::geo::LocalTangentPlane;
+use dbc::socketcan_bus::SocketCanBus;
+use gateway::config::GatewayConfig;
+use gateway::link::{Key, LinkMessage, Signer};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tools::master::{MasterLink, MasterNode, MasterRow, MasterSim, master_csv};
+use tools::scenario::Scenario;
+
+/// Realtime period of the master's loop, s.
+const REALTIME_PERIOD_S: f64 = 0.01;
+/// Lockstep: longest wall-clock wait for the gateway to finish a step.
+const STEP_TIMEOUT: Duration = Duration::from_secs(10);
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum Clock {
+    /// Wall clock, a loop every 10 ms.
+    Realtime,
+    /// Bench clock of a lockstep run on --iface.
+    Lockstep,
+}
+
+/// The master tractor for bench runs: scenario motion and messages to the slave's gateway.
+///
+/// Scenarios: follow, goto-static, goto-slowdown, goto-pathchange, or a scenario TOML file.
+#[derive(Debug, Parser)]
+#[command(name = "master-sim", version, about, long_about)]
+struct Args {
+    /// Scenario name or TOML file.
+    scenario: String,
+    /// The gateway's master-link UDP address.
+    #[arg(long, default_value = "127.0.0.1:47800")]
+    target: SocketAddr,
+    /// Own UDP address (replies come back here).
+    #[arg(long, default_value = "127.0.0.1:0")]
+    bind: SocketAddr,
+    /// Pre-shared link key file (the gateway's --key).
+    #[arg(long, value_name = "FILE")]
+    key: Option<PathBuf>,
+    /// Send plain, unauthenticated datagrams (the gateway's --insecure).
+    #[arg(long)]
+    insecure: bool,
+    /// Sender id the datagrams are signed as.
+    #[arg(long, default_value = "master1")]
+    sender_id: String,
+    /// First sequence number. Default: 1 in lockstep (as the scenario runner), the wall clock
+    /// in microseconds in realtime (so a restarted master is not taken for a replay).
+    #[arg(long, value_name = "N")]
+    first_seq: Option<u64>,
+    /// realtime (wall clock) or lockstep (bench clock on --iface).
+    #[arg(long, value_enum, default_value = "realtime")]
+    clock: Clock,
+    /// CAN interface of the bench clock (lockstep).
+    #[arg(long, short = 'i')]
+    iface: Option<String>,
+    /// Realtime: Unix time, s, at which the scenario's clock reads 0 (the command goes out at
+    /// epoch + command_at_s). Messages are stamped in Unix (GNSS) time, as the gateway ages them.
+    /// Default: this process's start; give the same epoch to a restarted master to continue.
+    #[arg(long, value_name = "UNIX_S")]
+    epoch: Option<f64>,
+    /// Write the master's truth CSV here (step,t,x,y,heading,speed).
+    #[arg(long, value_name = "FILE.csv")]
+    truth: Option<PathBuf>,
+    /// Send a stop command (CS) at this time, s.
+    #[arg(long, value_name = "S")]
+    stop_at: Option<f64>,
+    /// Send nothing at all from this time on, s (fault tests).
+    #[arg(long, value_name = "S")]
+    silent_from: Option<f64>,
+    /// Override the scenario's duration after the command, s.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Gateway configuration file (only its field origin is used, to place the master).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+}
+
+/// Why master-sim stopped.
+#[derive(Debug, thiserror::Error)]
+enum MasterSimError {
+    #[error("{0}")]
+    Setup(String),
+    #[error("CAN {iface}: {source}")]
+    Can { iface: String, source: BusError },
+    #[error("UDP: {0}")]
+    Udp(std::io::Error),
+    #[error(
+        "lockstep: no GatewayDone({step}) from the gateway within {secs} s: is the gateway running with --clock lockstep on this bus, and plant-vcan too?"
+    )]
+    Stalled { step: u32, secs: u64 },
+    #[error("{path}: {source}")]
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("master-sim: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn setup<E: std::fmt::Display>(e: E) -> MasterSimError {
+    MasterSimError::Setup(e.to_string())
+}
+
+fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+fn run(args: &Args) -> Result<(), MasterSimError> {
+    let mut sc = Scenario::load(&args.scenario).map_err(setup)?;
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(MasterSimError::Setup(format!(
+                "--duration must be positive, not {d}"
+            )));
+        }
+        sc.duration_s = d;
+    }
+    let cfg = match &args.config {
+        Some(p) => GatewayConfig::load(p).map_err(setup)?,
+        None => GatewayConfig::default(),
+    };
+    let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0).map_err(setup)?;
+    let first_seq = args.first_seq.unwrap_or(match args.clock {
+        Clock::Lockstep => 1,
+        Clock::Realtime => (unix_now() * 1e6) as u64,
+    });
+    let link = match (&args.key, args.insecure) {
+        (Some(path), _) => {
+            let key = Key::load(path)
+                .map_err(|e| MasterSimError::Setup(format!("key file {}: {e}", path.display())))?;
+            MasterLink::Signed(Signer::new(&args.sender_id, key, first_seq).map_err(setup)?)
+        }
+        (None, true) => MasterLink::Plain,
+        (None, false) => {
+            return Err(MasterSimError::Setup(
+                "no link key: give --key FILE (the gateway's), or --insecure for a gateway started with --insecure".into(),
+            ));
+        }
+    };
+    let udp = UdpSocket::bind(args.bind).map_err(MasterSimError::Udp)?;
+    udp.set_nonblocking(true).map_err(MasterSimError::Udp)?;
+    let sim = MasterSim::new(&sc, ltp);
+    let (rows, replies) = match args.clock {
+        Clock::Realtime => run_realtime(args, &sc, sim, link, &udp)?,
+        Clock::Lockstep => {
+            let iface = args.iface.as_deref().ok_or_else(|| {
+                MasterSimError::Setup(
+                    "--clock lockstep needs --iface (the bus of the bench clock)".into(),
+                )
+            })?;
+            run_lockstep(args, &sc, sim, link, &udp, iface)?
+        }
+    };
+    if let Some(p) = &args.truth {
+        std::fs::write(p, master_csv(&rows)).map_err(|source| MasterSimError::Write {
+            path: p.display().to_string(),
+            source,
+        })?;
+    }
+    eprintln!(
+        "master-sim: {} steps, {} replies from the gateway",
+        rows.len(),
+        replies
+    );
+    Ok(())
+}
+
+/// Take every reply waiting on the socket; returns how many.
+fn drain_replies(udp: &UdpSocket, mut each: impl FnMut(&[u8])) -> Result<u64, MasterSimError> {
+    let mut buf = [0u8; 2048];
+    let mut n = 0;
+    loop {
+        match udp.recv_from(&mut buf) {
+            Ok((len, _)) => {
+                n += 1;
+                each(&buf[..len]);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(n),
+            // A gateway not (yet) listening makes loopback answer ICMP port-unreachable.
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
+            Err(e) => return Err(MasterSimError::Udp(e)),
+        }
+    }
+}
+
+fn send(udp: &UdpSocket, to: SocketAddr, d: &str) -> Result<(), MasterSimError> {
+    match udp.send_to(d.as_bytes(), to) {
+        Ok(_) => Ok(()),
+        // Nobody listening yet (realtime start-up, or a gateway that died): keep going.
+        Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => Ok(()),
+        Err(e) => Err(MasterSimError::Udp(e)),
+    }
+}
+
+fn run_realtime(
+    args: &Args,
+    sc: &Scenario,
+    mut sim: MasterSim,
+    mut link: MasterLink,
+    udp: &UdpSocket,
+) -> Result<(Vec<MasterRow>, u64), MasterSimError> {
+    let epoch = args.epoch.unwrap_or_else(unix_now);
+    // The gateway runs on UNIX (GNSS) time: stamp the messages on it.
+    sim.set_epoch(epoch);
+    let end = sc.command_at_s + sc.duration_s;
+    let period = Duration::from_secs_f64(REALTIME_PERIOD_S);
+    let mut rows = Vec::new();
+    let mut replies = 0u64;
+    let mut stop_sent = false;
+    let mut step = 0u32;
+    let mut next = Instant::now();
+    loop {
+        let t = unix_now() - epoch;
+        if t >= end {
+            break;
+        }
+        sim.advance(t);
+        rows.push(sim.row(step));
+        let mut msgs: Vec<LinkMessage> = sim.due(t);
+        if let Some(s) = args.stop_at
+            && !stop_sent
+            && t >= s
+        {
+            stop_sent = true;
+            msgs.push(sim.stop(t));
+        }
+        let silent = args.silent_from.is_some_and(|s| t >= s);
+        if !silent {
+            for m in &msgs {
+                if let Some(d) = link.encode(m) {
+                    send(udp, args.target, &d)?;
+                }
+            }
+        }
+        replies += drain_replies(udp, |r| {
+            tracing::debug!(reply = %String::from_utf8_lossy(r), "reply");
+        })?;
+        step = step.wrapping_add(1);
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else if now - next > Duration::from_millis(100) {
+            next = now; // far behind (a stalled host): skip ahead rather than burst
+        }
+    }
+    Ok((rows, replies))
+}
+
+/// Transmit, retrying a full queue a bounded number of times (a lockstep frame must not be lost).
+fn send_frame(bus: &mut SocketCanBus, f: &dbc::Frame) -> Result<(), MasterSimError> {
+    for _ in 0..2000 {
+        match bus.transmit(f) {
+            Ok(()) => return Ok(()),
+            Err(BusError::QueueFull) => std::thread::sleep(Duration::from_micros(250)),
+            Err(source) => {
+                return Err(MasterSimError::Can {
+                    iface: bus.iface().to_string(),
+                    source,
+                });
+            }
+        }
+    }
+    Err(MasterSimError::Can {
+        iface: bus.iface().to_string(),
+        source: BusError::QueueFull,
+    })
+}
+
+fn run_lockstep(
+    args: &Args,
+    sc: &Scenario,
+    sim: MasterSim,
+    link: MasterLink,
+    udp: &UdpSocket,
+    iface: &str,
+) -> Result<(Vec<MasterRow>, u64), MasterSimError> {
+    let can = |source| MasterSimError::Can {
+        iface: iface.to_string(),
+        source,
+    };
+    let mut bus = SocketCanBus::open(iface).map_err(can)?;
+    let mut master = MasterNode::new(sim, link, sc.dt_s);
+    let steps = sc.steps();
+    let started = Instant::now();
+    let mut stop_sent = false;
+    for k in 0..=steps {
+        let t = f64::from(k) * sc.dt_s;
+        let mut extra = Vec::new();
+        if let Some(s) = args.stop_at
+            && !stop_sent
+            && t + 1e-9 >= s
+        {
+            stop_sent = true;
+            extra.push(master.sim.stop(t));
+        }
+        let silent = args.silent_from.is_some_and(|s| t >= s);
+        // Datagrams first, then the tick: the gateway runs step k only once it has both.
+        let (dgs, tick) = master.begin_step_with(k, &extra, silent);
+        for d in &dgs {
+            send(udp, args.target, d)?;
+        }
+        if let Some(f) = tick {
+            send_frame(&mut bus, &f)?;
+        }
+        let deadline = Instant::now() + STEP_TIMEOUT;
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(MasterSimError::Stalled {
+                    step: k,
+                    secs: STEP_TIMEOUT.as_secs(),
+                });
+            }
+            match bus.receive_timeout(deadline - now) {
+                Ok(Some(f)) => {
+                    if master.on_frame(&f) {
+                        break;
+                    }
+                }
+                Ok(None) => {}
+                // Error frames and the like: not ours to act on; the deadline bounds the wait.
+                Err(BusError::ErrorFrame(_)) | Err(BusError::BusOff) => {}
+                Err(e) => return Err(can(e)),
+            }
+        }
+        drain_replies(udp, |r| master.on_reply(r))?;
+    }
+    if let Some(e) = master.end_frame(steps) {
+        send_frame(&mut bus, &e)?;
+    }
+    // Replies to the last steps may still be in flight.
+    std::thread::sleep(Duration::from_millis(20));
+    drain_replies(udp, |r| master.on_reply(r))?;
+    let wall = started.elapsed().as_secs_f64();
+    eprintln!(
+        "master-sim: lockstep {} steps ({:.1} simulated s) in {:.2} s wall: {:.2} simulated s per wall s",
+        steps + 1,
+        f64::from(steps) * sc.dt_s,
+        wall,
+        f64::from(steps) * sc.dt_s / wall.max(1e-9)
+    );
+    Ok((master.truth().to_vec(), master.replies()))
+}
