@@ -4,6 +4,8 @@
 
 pub mod master;
 pub mod metrics;
+pub mod monte_carlo;
+pub mod plot;
 pub mod report;
 pub mod runner;
 pub mod scenario;

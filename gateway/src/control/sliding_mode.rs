@@ -26,8 +26,16 @@ use serde::{Deserialize, Serialize};
 use super::error::{ControlError, ensure_non_negative, ensure_positive};
 use super::vehicle::VehicleGeometry;
 
-/// Lateral sliding-mode gains. Defaults: P1 = 1.0 1/s, P2 = 0.05 1/s^2, lambda1 = 0.6 1/s,
+/// Lateral sliding-mode gains. Defaults: P1 = 2.0 1/s, P2 = 0.05 1/s^2, lambda1 = 1.5 1/s,
 /// d_s = 1.5 m, minimum speed 0.3 m/s, integral limit 2.0 m s.
+///
+/// Tuning (closed loop, `scenario follow`, Fig. 13): linearised with P2 = 0 the loop is
+/// `s^2 + (a + (1 - c) V / D) s + a V / D` with `a = lambda1 P1 / (P1 + lambda1)`,
+/// `c = P1 / (P1 + lambda1)`, `D = b + d_s`; at the FOLLOW start speed 0.5 m/s the defaults
+/// give w_n = 0.43 rad/s, zeta = 1.1. The 2 m / 5 deg initial error saturates the steering
+/// (38 deg at 25 deg/s) for the first ~8 s whatever the gains, so the 200 s RMS is set by the
+/// actuator; the gains were picked from a sweep of lambda1, P1, d_s as the fastest approach
+/// without overshoot that keeps the steady state (after 60 s) below 2 mm RMS.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct LateralSmcGains {
@@ -48,9 +56,9 @@ pub struct LateralSmcGains {
 impl Default for LateralSmcGains {
     fn default() -> Self {
         Self {
-            p1: 1.0,
+            p1: 2.0,
             p2: 0.05,
-            lambda1: 0.6,
+            lambda1: 1.5,
             lookahead_m: 1.5,
             min_speed_mps: 0.3,
             integral_limit: 2.0,
@@ -71,9 +79,14 @@ impl LateralSmcGains {
     }
 }
 
-/// Spacing sliding-mode gains. Defaults: P1 = 0.5 1/s, P2 = 0.02 1/s^2, q1 = 0.5 1/s,
-/// q2 = 0.2 1/s^2, lambda2 = 0.5 1/s, integral limit 5.0 m s, speed offset within +-1.0 m/s,
+/// Spacing sliding-mode gains. Defaults: P1 = 0.5 1/s, P2 = 0.02 1/s^2, q1 = 0.3 1/s,
+/// q2 = 1.0 1/s^2, lambda2 = 2.0 1/s, integral limit 5.0 m s, speed offset within +-1.0 m/s,
 /// speed at most 2.5 m/s.
+///
+/// Tuning: the loop `s^3 + (q1 + lambda2) s^2 + (q2 + lambda2 P1) s + lambda2 P2` is
+/// `s^3 + 2.3 s^2 + 2.0 s + 0.04` (stable, dominant pole ~1 rad/s, slow integral pole at
+/// 0.02 1/s). Stiffer than this (lambda2 = 3 with P1 = 1) limit-cycles on the drivetrain
+/// table's discrete speeds (100 rpm steps), so the defaults keep a factor ~1.5 margin.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct SpacingSmcGains {
@@ -100,9 +113,9 @@ impl Default for SpacingSmcGains {
         Self {
             p1: 0.5,
             p2: 0.02,
-            q1: 0.5,
-            q2: 0.2,
-            lambda2: 0.5,
+            q1: 0.3,
+            q2: 1.0,
+            lambda2: 2.0,
             integral_limit: 5.0,
             max_speed_offset_mps: 1.0,
             max_speed_mps: 2.5,

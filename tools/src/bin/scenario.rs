@@ -5,6 +5,8 @@ use clap::{Parser, ValueEnum};
 use gateway::config::FollowLaw;
 use std::path::PathBuf;
 use tools::metrics::{follow_metrics, goto_metrics, samples};
+use tools::monte_carlo::{run_many, summarise};
+use tools::plot::{follow_plots, goto_plots};
 use tools::report::{borrow, follow_rows, goto_rows, samples_csv, table};
 use tools::runner::{RunOptions, bench_key, run_embedded};
 use tools::scenario::{Command, Scenario};
@@ -37,6 +39,19 @@ struct Args {
     /// Run over the embedded bus without link authentication (plain datagrams).
     #[arg(long)]
     insecure: bool,
+    /// Monte Carlo: number of randomised crossings (scenario `monte-carlo`, or a GOTO scenario
+    /// as the base). Run i uses seed `seed + i`.
+    #[arg(long)]
+    runs: Option<u64>,
+    /// Monte Carlo: first seed (repeat one run with `--seed N --runs 1`).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Monte Carlo: exit non-zero if any run touches the master.
+    #[arg(long)]
+    assert_no_contact: bool,
+    /// Do not write plots.
+    #[arg(long)]
+    no_plots: bool,
 }
 
 fn main() {
@@ -47,7 +62,62 @@ fn main() {
     }
 }
 
+fn monte_carlo(args: &Args) -> Result<(), String> {
+    let base_name = if args.scenario == "monte-carlo" {
+        "goto-slowdown"
+    } else {
+        args.scenario.as_str()
+    };
+    let base = Scenario::load(base_name).map_err(|e| e.to_string())?;
+    let runs = args.runs.unwrap_or(1000);
+    let bar = indicatif::ProgressBar::new(runs);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}",
+        )
+        .map_err(|e| e.to_string())?,
+    );
+    let started = std::time::Instant::now();
+    let all = run_many(&base, args.seed, runs, None, |i| bar.set_position(i))
+        .map_err(|e| e.to_string())?;
+    bar.finish();
+    let wall = started.elapsed().as_secs_f64();
+    std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    let csv = args.out.join("monte-carlo.csv");
+    let mut text =
+        String::from("seed,closest_m,closest_at_s,risk_at_closest,min_speed_mps,contact\n");
+    for r in &all {
+        let m = &r.metrics;
+        text.push_str(&format!(
+            "{},{:.4},{:.2},{:.4},{:.3},{}\n",
+            r.seed,
+            m.closest_m,
+            m.closest_at_s,
+            m.risk_at_closest,
+            m.min_speed_mps,
+            u8::from(m.contact)
+        ));
+    }
+    std::fs::write(&csv, text).map_err(|e| format!("{}: {e}", csv.display()))?;
+    let summary = summarise(&all);
+    eprintln!(
+        "{runs} runs in {wall:.1} s wall; per-run results in {}",
+        csv.display()
+    );
+    println!("{summary}");
+    if args.assert_no_contact && summary.contacts > 0 {
+        return Err(format!(
+            "{} of {} runs touched the master",
+            summary.contacts, summary.runs
+        ));
+    }
+    Ok(())
+}
+
 fn run(args: &Args) -> Result<(), String> {
+    if args.scenario == "monte-carlo" || args.runs.is_some() {
+        return monte_carlo(args);
+    }
     let sc = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let key = if args.insecure {
@@ -62,6 +132,7 @@ fn run(args: &Args) -> Result<(), String> {
         (_, Law::Both) => vec![("smc", FollowLaw::Smc), ("pd", FollowLaw::Pd)],
     };
     let mut rows = Vec::new();
+    let mut series = Vec::new();
     for (name, law) in laws {
         let opts = RunOptions {
             law,
@@ -87,6 +158,19 @@ fn run(args: &Args) -> Result<(), String> {
         match sc.command {
             Command::Follow { .. } => rows.extend(follow_rows(name, &follow_metrics(&s))),
             Command::Goto { .. } => rows.extend(goto_rows(&sc.name, &goto_metrics(&sc, &s))),
+        }
+        series.push(s);
+    }
+    if !args.no_plots {
+        let written = match (sc.command, series.as_slice()) {
+            (Command::Follow { .. }, [smc, pd]) => follow_plots(&args.out, &sc.name, smc, pd),
+            (Command::Follow { .. }, [one]) => follow_plots(&args.out, &sc.name, one, &[]),
+            (_, [one, ..]) => goto_plots(&args.out, &sc.name, &sc.figure, one),
+            _ => Ok(Vec::new()),
+        }
+        .map_err(|e| e.to_string())?;
+        for p in written {
+            eprintln!("plot: {}", p.display());
         }
     }
     println!(
