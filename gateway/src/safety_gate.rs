@@ -151,11 +151,25 @@ pub struct GateCounts {
 pub struct SafetyGate {
     state: GateState,
     limits: Limits,
-    last: Option<(f64, f64, f64)>,
+    /// The last engine request while in control (None after a release: the first request
+    /// after engaging is limited only absolutely).
+    last_rpm: Option<f64>,
+    /// The last curvature on the bus: a release commands straight (0), so the rate limit
+    /// applies from 0 after every (re)engagement too.
+    last_kappa: f64,
+    /// The last gear requested while in control: the request also moves one step at a time
+    /// from it, whatever the transmission reports (a bad ETC2 cannot make the request jump).
+    last_gear: Option<i32>,
+    /// Time since the requested gear last changed, s.
+    since_gear_step: f64,
     counts: GateCounts,
     whitelist: Vec<u32>,
     transitions: Vec<(f64, String)>,
 }
+
+/// Shortest time between two steps of the requested gear, s: two TC1 periods (PGN 256 is
+/// sent every 50 ms), so every requested gear reaches the transmission.
+pub const GEAR_STEP_MIN_INTERVAL_S: f64 = 0.1;
 
 /// Transitions kept for inspection (bounded).
 const MAX_TRANSITIONS: usize = 256;
@@ -166,7 +180,10 @@ impl SafetyGate {
         Self {
             state: GateState::Silent,
             limits,
-            last: None,
+            last_rpm: None,
+            last_kappa: 0.0,
+            last_gear: None,
+            since_gear_step: 0.0,
             counts: GateCounts::default(),
             whitelist,
             transitions: Vec::new(),
@@ -215,7 +232,10 @@ impl SafetyGate {
         }
         if !self.is_engaged() {
             self.counts.engaged += 1;
-            self.last = None;
+            self.last_rpm = None;
+            self.last_kappa = 0.0;
+            self.last_gear = None;
+            self.since_gear_step = GEAR_STEP_MIN_INTERVAL_S;
             self.state = GateState::Engaged;
             self.log(t, "engaged".to_string());
         }
@@ -243,7 +263,10 @@ impl SafetyGate {
         match (&self.state, wish) {
             (GateState::Silent, _) => Command::Silent,
             (GateState::Disengaged(_), _) | (GateState::Engaged, None) => {
-                self.last = None;
+                self.last_rpm = None;
+                self.last_kappa = 0.0;
+                self.last_gear = None;
+                self.since_gear_step = GEAR_STEP_MIN_INTERVAL_S;
                 Command::Release
             }
             (GateState::Engaged, Some(w)) => {
@@ -255,6 +278,7 @@ impl SafetyGate {
                     (l.min_rpm, 0.0)
                 };
                 let mut clipped = !finite;
+                let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
                 let r0 = rpm;
                 rpm = rpm.clamp(l.min_rpm, l.max_rpm);
                 let k0 = kappa;
@@ -264,22 +288,40 @@ impl SafetyGate {
                 gear = gear
                     .clamp(current_gear - 1, current_gear + 1)
                     .clamp(0, l.max_gear);
+                // One step at a time on the bus as well: the next step only once the
+                // transmission reports the last requested gear, and not within
+                // GEAR_STEP_MIN_INTERVAL_S of the previous step.
+                self.since_gear_step += dt;
+                if let Some(lg) = self.last_gear {
+                    gear = if current_gear != lg
+                        || self.since_gear_step + 1e-9 < GEAR_STEP_MIN_INTERVAL_S
+                    {
+                        lg
+                    } else {
+                        gear.clamp(lg - 1, lg + 1).clamp(0, l.max_gear)
+                    };
+                    if gear != lg {
+                        self.since_gear_step = 0.0;
+                    }
+                }
                 if l.shift_only_stopped && gear != current_gear && speed_mps.abs() > 0.05 {
                     gear = current_gear.clamp(0, l.max_gear);
                 }
-                if let Some((last_rpm, last_kappa, _)) = self.last {
-                    let dt = dt.max(0.0);
+                if let Some(last_rpm) = self.last_rpm {
                     rpm = rpm.clamp(last_rpm - l.rpm_rate * dt, last_rpm + l.rpm_rate * dt);
-                    kappa = kappa.clamp(
-                        last_kappa - l.curvature_rate * dt,
-                        last_kappa + l.curvature_rate * dt,
-                    );
                 }
+                let last_kappa = self.last_kappa;
+                kappa = kappa.clamp(
+                    last_kappa - l.curvature_rate * dt,
+                    last_kappa + l.curvature_rate * dt,
+                );
                 clipped |= rpm != r0 || kappa != k0 || gear != w.gear;
                 if clipped {
                     self.counts.clipped += 1;
                 }
-                self.last = Some((rpm, kappa, f64::from(gear)));
+                self.last_rpm = Some(rpm);
+                self.last_kappa = kappa;
+                self.last_gear = Some(gear);
                 Command::Control {
                     rpm,
                     gear,
@@ -330,14 +372,22 @@ mod tests {
         assert!(g.request_engage(0.0, Some(Reason::NoAddress)).is_err());
         assert_eq!(g.state(), &GateState::Silent);
         g.request_engage(0.0, None).unwrap();
+        // Absolute limits; the curvature also starts from the released 0 at 0.5/s.
         assert_eq!(
             g.command(Some(w), 0.01, 0, 0.0),
             Command::Control {
                 rpm: 2600.0,
                 gear: 1,
-                curvature_per_m: 0.4
+                curvature_per_m: 0.005
             }
         );
+        for _ in 0..100 {
+            g.command(Some(w), 0.01, 1, 0.0);
+        }
+        assert!(matches!(
+            g.command(Some(w), 0.01, 1, 0.0),
+            Command::Control { curvature_per_m, .. } if (curvature_per_m - 0.4).abs() < 1e-12
+        ));
         // Rate limits: curvature may move 0.5/s * 0.01 s per call.
         let w2 = Wish {
             rpm: 800.0,
@@ -372,5 +422,33 @@ mod tests {
         assert!(g.allow(0x0C00_0080));
         assert!(!g.allow(0x0C00_0081));
         assert_eq!(g.counts().blocked, 1);
+    }
+
+    #[test]
+    fn gear_request_steps_once_per_reported_shift_and_interval() {
+        let mut g = gate();
+        g.request_engage(0.0, None).unwrap();
+        let w = Wish {
+            rpm: 1500.0,
+            gear: 8,
+            curvature_per_m: 0.0,
+        };
+        let gear = |c: Command| match c {
+            Command::Control { gear, .. } => gear,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(gear(g.command(Some(w), 0.01, 2, 0.0)), 3);
+        // The transmission has not reported 3 yet: hold 3, whatever the wish.
+        for _ in 0..20 {
+            assert_eq!(gear(g.command(Some(w), 0.01, 2, 0.0)), 3);
+        }
+        // A bogus ETC2 reporting gear 7 cannot make the request jump.
+        assert_eq!(gear(g.command(Some(w), 0.01, 7, 0.0)), 3);
+        // Reported 3 and the interval passed: next step.
+        assert_eq!(gear(g.command(Some(w), 0.01, 3, 0.0)), 4);
+        // Reported 4 at once: still not within GEAR_STEP_MIN_INTERVAL_S of the last step.
+        assert_eq!(gear(g.command(Some(w), 0.01, 4, 0.0)), 4);
+        g.disengage(1.0, Reason::StopCommand);
+        assert_eq!(g.command(Some(w), 0.01, 4, 0.0), Command::Release);
     }
 }

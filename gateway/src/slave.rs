@@ -87,6 +87,55 @@ pub struct SlaveCounts {
     pub datagrams_rejected: u64,
     /// Bus errors reported.
     pub bus_errors: u64,
+    /// Warnings written to the log.
+    pub logs_written: u64,
+    /// Warnings suppressed by the log rate limit.
+    pub logs_suppressed: u64,
+}
+
+/// Warnings allowed in a burst.
+pub const LOG_BURST: f64 = 20.0;
+/// Sustained warnings per second once the burst is spent.
+pub const LOG_PER_S: f64 = 1.0;
+
+/// A token bucket for warnings: a flood of bad input costs at most `LOG_BURST` lines and then
+/// `LOG_PER_S` a second, and the next line written says how many were suppressed.
+#[derive(Debug, Clone, Copy)]
+struct LogLimiter {
+    tokens: f64,
+    last_t: Option<f64>,
+    suppressed_since: u64,
+}
+
+impl LogLimiter {
+    fn new() -> Self {
+        Self {
+            tokens: LOG_BURST,
+            last_t: None,
+            suppressed_since: 0,
+        }
+    }
+
+    /// `Some(suppressed before this one)` when a line may be written at `t`.
+    fn admit(&mut self, t: f64) -> Option<u64> {
+        if t.is_finite() {
+            if let Some(last) = self.last_t
+                && t > last
+            {
+                self.tokens = (self.tokens + (t - last) * LOG_PER_S).min(LOG_BURST);
+            }
+            if self.last_t.is_none_or(|l| t > l) {
+                self.last_t = Some(t);
+            }
+        }
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            Some(std::mem::take(&mut self.suppressed_since))
+        } else {
+            self.suppressed_since += 1;
+            None
+        }
+    }
 }
 
 #[derive(Debug)]
@@ -117,7 +166,7 @@ pub struct Slave {
     frozen_ref: Option<(f64, f64, f64)>,
     trace: ControlTrace,
     counts: SlaveCounts,
-    log_budget: u32,
+    log: LogLimiter,
 }
 
 impl std::fmt::Debug for dyn FollowController + Send {
@@ -181,7 +230,7 @@ impl Slave {
             frozen_ref: None,
             trace: ControlTrace::default(),
             counts: SlaveCounts::default(),
-            log_budget: 100,
+            log: LogLimiter::new(),
         };
         s.refresh_whitelist();
         Ok(s)
@@ -266,10 +315,17 @@ impl Slave {
         Some(Pose { x, y, heading })
     }
 
-    fn rate_limited_warn(&mut self, text: &str) {
-        if self.log_budget > 0 {
-            self.log_budget -= 1;
-            tracing::warn!("{text}");
+    fn rate_limited_warn(&mut self, t: f64, text: &str) {
+        match self.log.admit(t) {
+            Some(0) => {
+                self.counts.logs_written += 1;
+                tracing::warn!(t, "{text}");
+            }
+            Some(n) => {
+                self.counts.logs_written += 1;
+                tracing::warn!(t, "{text} ({n} similar warnings suppressed)");
+            }
+            None => self.counts.logs_suppressed += 1,
         }
     }
 
@@ -291,10 +347,10 @@ impl Slave {
         {
             Intake::Applied(_) | Intake::NotFeedback => {}
             Intake::WrongSource { kind, source, .. } => {
-                self.rate_limited_warn(&format!(
-                    "{} from wrong source 0x{source:02X}",
-                    kind.def().name
-                ));
+                self.rate_limited_warn(
+                    t,
+                    &format!("{} from wrong source 0x{source:02X}", kind.def().name),
+                );
                 self.gate.disengage(
                     t,
                     Reason::WrongSource {
@@ -304,10 +360,10 @@ impl Slave {
                 );
             }
             Intake::Malformed(kind, e) => {
-                self.rate_limited_warn(&format!("dropped malformed {}: {e}", kind.def().name))
+                self.rate_limited_warn(t, &format!("dropped malformed {}: {e}", kind.def().name))
             }
             Intake::GnssJump { jump_m } => {
-                self.rate_limited_warn(&format!("rejected GNSS fix jumping {jump_m:.1} m"))
+                self.rate_limited_warn(t, &format!("rejected GNSS fix jumping {jump_m:.1} m"))
             }
         }
         self.counts.frames_out += out.len() as u64;
@@ -361,7 +417,7 @@ impl Slave {
             Ok(v) => v,
             Err(e) => {
                 self.counts.datagrams_rejected += 1;
-                self.rate_limited_warn(&format!("dropped datagram: {e}"));
+                self.rate_limited_warn(t, &format!("dropped datagram: {e}"));
                 return None;
             }
         };
@@ -408,7 +464,7 @@ impl Slave {
                     speed: speed_mps,
                 };
                 if let Err(e) = self.predictor.update(status, t) {
-                    self.rate_limited_warn(&format!("master status rejected: {e}"));
+                    self.rate_limited_warn(t, &format!("master status rejected: {e}"));
                 }
                 None
             }
@@ -435,10 +491,10 @@ impl Slave {
                                 self.mode = Mode::Goto(Box::new(g));
                             }
                         }
-                        Err(e) => self.rate_limited_warn(&format!("GOTO refused: {e}")),
+                        Err(e) => self.rate_limited_warn(t, &format!("GOTO refused: {e}")),
                     }
                 } else {
-                    self.rate_limited_warn("GOTO refused: no GNSS pose");
+                    self.rate_limited_warn(t, "GOTO refused: no GNSS pose");
                 }
                 let (lat, lon, h) = self.situation(t);
                 Some(LinkMessage::GotoStatus {
@@ -471,7 +527,7 @@ impl Slave {
                             };
                         }
                     }
-                    Err(e) => self.rate_limited_warn(&format!("FOLLOW refused: {e}")),
+                    Err(e) => self.rate_limited_warn(t, &format!("FOLLOW refused: {e}")),
                 }
                 Some(LinkMessage::FollowStatus {
                     t: tm,
@@ -765,9 +821,9 @@ impl Slave {
             match f {
                 Ok(frame) if self.gate.allow(frame.id()) => out.push(frame),
                 Ok(frame) => {
-                    self.rate_limited_warn(&format!("whitelist blocked 0x{:08X}", frame.id()))
+                    self.rate_limited_warn(t, &format!("whitelist blocked 0x{:08X}", frame.id()))
                 }
-                Err(e) => self.rate_limited_warn(&format!("command not encoded: {e}")),
+                Err(e) => self.rate_limited_warn(t, &format!("command not encoded: {e}")),
             }
         }
     }

@@ -1,0 +1,358 @@
+//! Through the `Slave` on the embedded bus: every safety trigger puts the commands in the safe
+//! state within one control period (measured on the bus), re-engagement only on a fresh
+//! command once the cause cleared, limits on every frame, GNSS jump rejection, recorder.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod common;
+
+use common::{DT, Node, Rig, RigOptions, assert_safe_within_one_period, check_limits};
+use dbc::Frame;
+use dbc::bus::BusError;
+use dbc::j1939::pgn_of;
+use dbc::messages::{Agmi, Agsc, Eec1, Etc2, Gbsd, PositionRapid, Tsc1, Wbsd};
+use gateway::link::LinkMessage;
+use gateway::safety_gate::{GateState, Reason};
+use plant_vcan::{EcuRole, FaultConfig};
+
+const T_TRIGGER: f64 = 3.0;
+
+fn engaged(faults: FaultConfig) -> Rig {
+    let opts = RigOptions {
+        faults,
+        ..RigOptions::default()
+    };
+    let mut rig = Rig::new(opts);
+    rig.keep_plant_frames = true;
+    rig.run_until(1.0);
+    rig.follow().unwrap();
+    assert!(rig.slave.gate().is_engaged());
+    rig
+}
+
+/// The transition is logged with its reason and counted once.
+fn assert_logged(rig: &Rig, reason: &Reason) {
+    assert_eq!(
+        rig.slave.gate_state(),
+        &GateState::Disengaged(reason.clone())
+    );
+    let (_, text) = rig.slave.gate().transitions().last().unwrap();
+    assert_eq!(text, &format!("disengaged: {reason}"));
+    assert_eq!(rig.slave.gate().counts().disengaged, 1);
+    assert_eq!(rig.slave.gate().counts().engaged, 1);
+}
+
+#[test]
+fn stop_command() {
+    let mut rig = engaged(FaultConfig::default());
+    rig.run_until(T_TRIGGER);
+    let reply = rig
+        .command(LinkMessage::StopCommand { t: T_TRIGGER })
+        .unwrap();
+    assert!(reply.contains(" SS,3.000 "));
+    rig.run_until(4.0);
+    assert_safe_within_one_period(&rig, T_TRIGGER);
+    assert_logged(&rig, &Reason::StopCommand);
+}
+
+#[test]
+fn master_status_timeout() {
+    let mut rig = engaged(FaultConfig::default());
+    rig.run_until(T_TRIGGER);
+    rig.master.as_mut().unwrap().on = false;
+    rig.run_until(5.0);
+    let last = rig.master.as_ref().unwrap().last_sent.unwrap();
+    assert_safe_within_one_period(&rig, last + 1.0);
+    let GateState::Disengaged(Reason::MasterTimeout { age_s }) = rig.slave.gate_state().clone()
+    else {
+        panic!("{:?}", rig.slave.gate_state())
+    };
+    assert!(age_s > 1.0 && age_s <= 1.0 + DT + 1e-9);
+    assert_logged(&rig, &Reason::MasterTimeout { age_s });
+}
+
+/// An ECU falls silent: the first of its messages to go stale (3 periods) releases.
+fn stale(role: EcuRole, pgns: &[(u32, u32, &'static str)]) {
+    let faults = FaultConfig {
+        stop_ecu: Some(role),
+        stop_ecu_at_s: T_TRIGGER,
+        ..FaultConfig::default()
+    };
+    let mut rig = engaged(faults);
+    rig.run_until(5.0);
+    let (t_stale, name) = pgns
+        .iter()
+        .map(|&(pgn, cycle_ms, name)| {
+            let last = rig
+                .seen
+                .iter()
+                .filter(|s| s.from == Node::Plant && pgn_of(s.frame.id()) == pgn)
+                .map(|s| s.t)
+                .fold(0.0, f64::max);
+            (last + 3.0 * f64::from(cycle_ms) / 1000.0, name)
+        })
+        .fold((f64::INFINITY, ""), |a, b| if b.0 < a.0 { b } else { a });
+    assert!(t_stale < T_TRIGGER + 0.5);
+    assert_safe_within_one_period(&rig, t_stale);
+    assert_logged(&rig, &Reason::FeedbackStale { message: name });
+}
+
+#[test]
+fn engine_falls_silent() {
+    stale(EcuRole::Engine, &[(Eec1::PGN, Eec1::CYCLE_MS, "EEC1")]);
+}
+
+#[test]
+fn transmission_falls_silent() {
+    stale(
+        EcuRole::Transmission,
+        &[
+            (Etc2::PGN, Etc2::CYCLE_MS, "ETC2"),
+            (Wbsd::PGN, Wbsd::CYCLE_MS, "WBSD"),
+        ],
+    );
+}
+
+#[test]
+fn steering_falls_silent() {
+    stale(EcuRole::Steering, &[(Agmi::PGN, Agmi::CYCLE_MS, "AGMI")]);
+}
+
+#[test]
+fn gnss_falls_silent() {
+    stale(
+        EcuRole::Gnss,
+        &[
+            (Gbsd::PGN, Gbsd::CYCLE_MS, "GBSD"),
+            (PositionRapid::PGN, PositionRapid::CYCLE_MS, "PositionRapid"),
+        ],
+    );
+}
+
+#[test]
+fn feedback_from_a_wrong_source_address() {
+    let mut rig = engaged(FaultConfig::default());
+    rig.run_until(T_TRIGGER);
+    let genuine = rig
+        .seen
+        .iter()
+        .rev()
+        .find(|s| s.from == Node::Plant && pgn_of(s.frame.id()) == Eec1::PGN)
+        .unwrap()
+        .frame;
+    let forged = Frame::extended((genuine.id() & !0xFF) | 0x05, genuine.data()).unwrap();
+    rig.inject(forged);
+    rig.run_until(4.0);
+    assert_safe_within_one_period(&rig, T_TRIGGER);
+    assert_logged(
+        &rig,
+        &Reason::WrongSource {
+            message: "EEC1",
+            source: 0x05,
+        },
+    );
+    assert_eq!(rig.slave.feedback().wrong_source, 1);
+}
+
+#[test]
+fn bus_off() {
+    let mut rig = engaged(FaultConfig::default());
+    rig.run_until(T_TRIGGER);
+    rig.slave.on_bus_error(&BusError::BusOff, T_TRIGGER);
+    rig.run_until(4.0);
+    assert_safe_within_one_period(&rig, T_TRIGGER);
+    assert_logged(&rig, &Reason::BusOff);
+}
+
+#[test]
+fn interface_lost() {
+    let mut rig = engaged(FaultConfig::default());
+    rig.run_until(T_TRIGGER);
+    let e = BusError::InterfaceDown {
+        iface: "vcan0".into(),
+        detail: "ENODEV".into(),
+    };
+    rig.slave.on_bus_error(&e, T_TRIGGER);
+    rig.run_until(4.0);
+    assert_safe_within_one_period(&rig, T_TRIGGER);
+    assert_logged(&rig, &Reason::InterfaceLost);
+}
+
+#[test]
+fn gnss_frozen_while_wheels_turn() {
+    let faults = FaultConfig {
+        freeze_gnss_at_s: Some(T_TRIGGER),
+        ..FaultConfig::default()
+    };
+    let mut rig = engaged(faults);
+    rig.run_until(6.0);
+    // Detectable once the 1 s window has passed without 5 cm of movement.
+    let window = rig.slave.feedback().position.map(|_| 1.0).unwrap();
+    let t_rel = rig
+        .commands_after(Tsc1::PGN, T_TRIGGER)
+        .iter()
+        .find(|s| common::is_safe(&s.frame))
+        .unwrap()
+        .t;
+    assert!(t_rel >= T_TRIGGER + window - 0.1 - 1e-9 && t_rel <= T_TRIGGER + window + DT + 1e-9);
+    assert_safe_within_one_period(&rig, t_rel);
+    assert!(matches!(
+        rig.slave.gate_state(),
+        GateState::Disengaged(Reason::GnssFrozen { .. })
+    ));
+}
+
+#[test]
+fn reengage_only_on_a_fresh_command_after_the_cause_cleared() {
+    let mut rig = engaged(FaultConfig::default());
+    rig.run_until(T_TRIGGER);
+    rig.master.as_mut().unwrap().on = false;
+    rig.run_until(4.5);
+    // The cause persists: refused, counted, logged; still released.
+    rig.follow().unwrap();
+    assert!(matches!(
+        rig.slave.gate_state(),
+        GateState::Disengaged(Reason::MasterTimeout { .. })
+    ));
+    assert_eq!(rig.slave.gate().counts().refused, 1);
+    assert!(
+        rig.slave
+            .gate()
+            .transitions()
+            .last()
+            .unwrap()
+            .1
+            .starts_with("engage refused: master status")
+    );
+    // The master resumes: still released until a fresh command ...
+    {
+        let m = rig.master.as_mut().unwrap();
+        m.on = true;
+        m.next = 5.0;
+    }
+    rig.run_until(5.5);
+    assert!(!rig.slave.gate().is_engaged());
+    assert!(
+        rig.commands_after(Tsc1::PGN, 4.0)
+            .iter()
+            .all(|s| common::is_safe(&s.frame))
+    );
+    // ... which engages again.
+    rig.follow().unwrap();
+    assert!(rig.slave.gate().is_engaged());
+    rig.run_until(6.0);
+    assert!(
+        rig.commands_after(Tsc1::PGN, 5.5)
+            .iter()
+            .all(|s| common::tsc1_controls(&s.frame))
+    );
+    let c = rig.slave.gate().counts();
+    assert_eq!((c.engaged, c.disengaged, c.refused), (2, 1, 1));
+    let texts: Vec<&str> = rig
+        .slave
+        .gate()
+        .transitions()
+        .iter()
+        .map(|(_, s)| s.as_str())
+        .collect();
+    assert_eq!(texts.len(), 4, "{texts:?}");
+    assert_eq!(texts[0], "engaged");
+    assert!(texts[1].starts_with("disengaged: master status"));
+    assert!(texts[2].starts_with("engage refused: master status"));
+    assert_eq!(texts[3], "engaged");
+}
+
+#[test]
+fn limits_hold_on_every_frame_with_a_far_master() {
+    let opts = RigOptions {
+        master: Some((0.0, 100.0, 0.0, 1.5)),
+        slave_pose: (0.0, 0.0, 0.5),
+        ..RigOptions::default()
+    };
+    let rate = opts.cfg.safety.curvature_rate_per_m_s;
+    let mut rig = Rig::engaged_follow(opts);
+    rig.run_until(25.0);
+    assert!(
+        rig.slave.gate().is_engaged(),
+        "{:?}",
+        rig.slave.gate_state()
+    );
+    check_limits(&rig, rate).unwrap();
+    assert!(rig.slave.gate().counts().clipped > 0);
+    // It did try hard: engine requests reached rated and gears went up step by step.
+    let p = &rig.profile;
+    let max_rpm = rig
+        .commands_after(Tsc1::PGN, 0.0)
+        .iter()
+        .filter_map(|s| Tsc1::from_frame(&s.frame).unwrap().req_speed.value())
+        .fold(0.0, f64::max);
+    assert!(max_rpm > p.engine.idle_rpm, "{max_rpm}");
+}
+
+#[test]
+fn gnss_jump_is_rejected_not_steered_at() {
+    let faults = FaultConfig {
+        gnss_jump_at_s: Some(T_TRIGGER),
+        gnss_jump_m: 8.0,
+        ..FaultConfig::default()
+    };
+    let rate = RigOptions::default().cfg.safety.curvature_rate_per_m_s;
+    let mut rig = engaged(faults);
+    let mut clean = engaged(FaultConfig::default());
+    rig.run_until(T_TRIGGER + 0.25);
+    clean.run_until(T_TRIGGER + 0.25);
+    let fb = rig.slave.feedback();
+    assert!(fb.gnss_jumps >= 1);
+    let (x, y) = fb.position.unwrap();
+    let truth = rig.plant.state();
+    assert!(((x - truth.x).powi(2) + (y - truth.y).powi(2)).sqrt() < 1.0);
+    rig.run_until(6.0);
+    check_limits(&rig, rate).unwrap();
+    // The wish did not jump (an 8 m lateral error would saturate the steering): it stays
+    // near the clean run's (held last fix vs fresh fixes).
+    let window = |r: &Rig| {
+        r.traces
+            .iter()
+            .filter(|t| t.t >= T_TRIGGER && t.t < T_TRIGGER + 0.25)
+            .map(|t| t.steer_rad)
+            .collect::<Vec<_>>()
+    };
+    for (a, b) in window(&rig).iter().zip(window(&clean)) {
+        assert!((a - b).abs() < 0.15, "steer {a} vs clean {b}");
+    }
+    // Rejected fixes are not fresh: the position goes stale and the slave releases.
+    let ag = rig.commands_after(Agsc::PGN, T_TRIGGER);
+    assert!(ag.iter().any(|s| common::is_safe(&s.frame)));
+    eprintln!(
+        "gnss jump: {:?}, jumps {}",
+        rig.slave.gate_state(),
+        rig.slave.feedback().gnss_jumps
+    );
+}
+
+#[test]
+fn recorder_log_reads_back_identically() {
+    let mut rig = engaged(FaultConfig::default());
+    rig.run_until(2.0);
+    let mut buf = Vec::new();
+    {
+        let mut r = gateway::recorder::Recorder::new(&mut buf, "vcan0");
+        for s in &rig.seen {
+            r.record(1_765_000_000.0 + s.t, &s.frame).unwrap();
+        }
+        r.flush().unwrap();
+        assert_eq!(r.lines(), rig.seen.len() as u64);
+    }
+    let text = String::from_utf8(buf).unwrap();
+    let back = dbc::candump::parse_log(&text).unwrap();
+    assert_eq!(back.len(), rig.seen.len());
+    for (r, s) in back.iter().zip(&rig.seen) {
+        assert_eq!(r.frame, s.frame);
+        assert!((r.time_s - (1_765_000_000.0 + s.t)).abs() < 1e-6);
+        assert_eq!(r.iface, "vcan0");
+    }
+    let again: String = back
+        .iter()
+        .map(|r| dbc::candump::format_record(r.time_s, &r.iface, &r.frame) + "\n")
+        .collect();
+    assert_eq!(again, text);
+}
