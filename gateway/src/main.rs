@@ -327,9 +327,10 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
     loop {
         let t_now = now(&start);
         if let Some(d) = args.duration
-            && t_now - t0 >= d {
-                break;
-            }
+            && t_now - t0 >= d
+        {
+            break;
+        }
         if args.insecure && last_insecure_warn.elapsed() >= Duration::from_secs(60) {
             tracing::warn!("master link still UNAUTHENTICATED (--insecure)");
             last_insecure_warn = Instant::now();
@@ -462,9 +463,10 @@ struct Jitter {
 impl Jitter {
     fn add(&mut self, t: f64) {
         if let Some(l) = self.last
-            && self.gaps.len() < 1_000_000 {
-                self.gaps.push(t - l);
-            }
+            && self.gaps.len() < 1_000_000
+        {
+            self.gaps.push(t - l);
+        }
         self.last = Some(t);
     }
     fn stats(&mut self, period: f64) -> (f64, f64) {

@@ -48,7 +48,9 @@ fn run(args: &Args) -> Result<u64, String> {
     let reader: Box<dyn BufRead> = if args.file.as_os_str() == "-" {
         Box::new(BufReader::new(std::io::stdin()))
     } else {
-        Box::new(BufReader::new(std::fs::File::open(&args.file).map_err(|e| format!("{}: {e}", args.file.display()))?))
+        Box::new(BufReader::new(
+            std::fs::File::open(&args.file).map_err(|e| format!("{}: {e}", args.file.display()))?,
+        ))
     };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
@@ -80,20 +82,40 @@ fn run(args: &Args) -> Result<u64, String> {
                     }
                     None => stats.push((d.message.name, 1, rec.time_s, rec.time_s)),
                 }
-                let _ = writeln!(out, "{:>17.6} {} {:08X} {d}", rec.time_s, rec.iface, rec.frame.id());
+                let _ = writeln!(
+                    out,
+                    "{:>17.6} {} {:08X} {d}",
+                    rec.time_s,
+                    rec.iface,
+                    rec.frame.id()
+                );
             }
             Err(e) => {
                 unknown += 1;
                 if args.only.is_empty() {
-                    let _ = writeln!(out, "{:>17.6} {} {:08X} ? ({e})", rec.time_s, rec.iface, rec.frame.id());
+                    let _ = writeln!(
+                        out,
+                        "{:>17.6} {} {:08X} ? ({e})",
+                        rec.time_s,
+                        rec.iface,
+                        rec.frame.id()
+                    );
                 }
             }
         }
     }
     if args.summary {
-        let _ = writeln!(out, "\n{:<16} {:>8} {:>10}", "message", "frames", "rate (Hz)");
+        let _ = writeln!(
+            out,
+            "\n{:<16} {:>8} {:>10}",
+            "message", "frames", "rate (Hz)"
+        );
         for (name, n, t0, t1) in &stats {
-            let rate = if *n > 1 && t1 > t0 { (*n - 1) as f64 / (t1 - t0) } else { 0.0 };
+            let rate = if *n > 1 && t1 > t0 {
+                (*n - 1) as f64 / (t1 - t0)
+            } else {
+                0.0
+            };
             let _ = writeln!(out, "{name:<16} {n:>8} {rate:>10.2}");
         }
         let _ = writeln!(out, "{:<16} {:>8}", "not in dbc", unknown);
