@@ -318,7 +318,8 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
         }
     }
     let mut interval = tokio::time::interval(Duration::from_secs_f64(args.period));
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // Skip keeps the ticks on the 10 ms grid: a late tick does not push the later ones back.
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut buf = [0u8; 2048];
     let mut master: Option<SocketAddr> = None;
     let mut last_insecure_warn = Instant::now();
