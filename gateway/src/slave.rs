@@ -591,8 +591,24 @@ impl Slave {
         }
     }
 
+    /// The pose dead-reckoned from the last GNSS fix to `t` with the wheel speed: a fix is up
+    /// to one period (100 ms) old when the control period runs.
+    pub fn pose_at(&self, t: f64) -> Option<Pose> {
+        let p = self.pose()?;
+        let age = self
+            .feedback
+            .position_t
+            .map_or(0.0, |pt| (t - pt).clamp(0.0, 0.5));
+        let v = self.feedback.wheel_speed_mps.unwrap_or(0.0);
+        Some(Pose {
+            x: p.x + v * age * p.heading.sin(),
+            y: p.y + v * age * p.heading.cos(),
+            heading: p.heading,
+        })
+    }
+
     fn wish(&mut self, t: f64, dt: f64) -> Result<Option<Wish>, String> {
-        let Some(pose) = self.pose() else {
+        let Some(pose) = self.pose_at(t) else {
             return Ok(None);
         };
         let speed = self.feedback.wheel_speed_mps.unwrap_or(0.0);

@@ -84,9 +84,11 @@ impl LateralSmcGains {
 /// speed at most 2.5 m/s.
 ///
 /// Tuning: the loop `s^3 + (q1 + lambda2) s^2 + (q2 + lambda2 P1) s + lambda2 P2` is
-/// `s^3 + 2.3 s^2 + 2.0 s + 0.04` (stable, dominant pole ~1 rad/s, slow integral pole at
-/// 0.02 1/s). Stiffer than this (lambda2 = 3 with P1 = 1) limit-cycles on the drivetrain
-/// table's discrete speeds (100 rpm steps), so the defaults keep a factor ~1.5 margin.
+/// `s^3 + 2.0 s^2 + 1.4 s + 0.12` (poles -0.10 and -0.95 +- 0.55j: well damped, with an
+/// integral pole at 0.1 1/s that removes the speed-dependent bias). Chosen in the closed loop
+/// with 50 ms of extra feedback delay as well as without: the stiffer q2 = 1, lambda2 = 2
+/// reached the same clean RMS but limit-cycled (+-0.8 m) once 50 ms of delay was added, and
+/// stiffer still (lambda2 = 3 with P1 = 1) limit-cycles on the table's 100 rpm steps.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct SpacingSmcGains {
@@ -112,10 +114,10 @@ impl Default for SpacingSmcGains {
     fn default() -> Self {
         Self {
             p1: 0.5,
-            p2: 0.02,
-            q1: 0.3,
-            q2: 1.0,
-            lambda2: 2.0,
+            p2: 0.1,
+            q1: 0.8,
+            q2: 0.8,
+            lambda2: 1.2,
             integral_limit: 5.0,
             max_speed_offset_mps: 1.0,
             max_speed_mps: 2.5,
