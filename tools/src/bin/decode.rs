@@ -27,6 +27,19 @@ struct Args {
     /// Exit non-zero if any frame is not a message of tractor.dbc.
     #[arg(long)]
     strict: bool,
+    /// Bit rate for the bus-load figure of --summary, bit/s (ISOBUS / J1939: 250 kbit/s).
+    #[arg(long, default_value_t = 250_000.0)]
+    bitrate: f64,
+}
+
+/// Bits on the wire of one classic CAN data frame, without and with worst-case bit stuffing
+/// (ISO 11898-1: SOF, arbitration, control, data, CRC, ACK, EOF and the 3-bit intermission).
+fn frame_bits(extended: bool, len: usize) -> (f64, f64) {
+    let n = 8 * len as u32;
+    let (head, stuffable) = if extended { (39, 54 + n) } else { (19, 34 + n) };
+    let nominal = head + n + 16 + 2 + 7 + 3;
+    let stuff = (stuffable - 1) / 4;
+    (f64::from(nominal), f64::from(nominal + stuff))
 }
 
 fn main() {
@@ -57,6 +70,7 @@ fn run(args: &Args) -> Result<u64, String> {
     let mut unknown = 0u64;
     let mut bad_lines = 0u64;
     let mut stats: Vec<(&'static str, u64, f64, f64)> = Vec::new();
+    let (mut bits, mut bits_worst, mut t_first, mut t_last) = (0.0, 0.0, f64::INFINITY, f64::NEG_INFINITY);
     for (i, line) in reader.lines().enumerate() {
         let line = line.map_err(|e| e.to_string())?;
         if line.trim().is_empty() {
@@ -70,6 +84,11 @@ fn run(args: &Args) -> Result<u64, String> {
                 continue;
             }
         };
+        let (b, bw) = frame_bits(rec.frame.is_extended(), rec.frame.len());
+        bits += b;
+        bits_worst += bw;
+        t_first = t_first.min(rec.time_s);
+        t_last = t_last.max(rec.time_s);
         match decode(&rec.frame) {
             Ok(d) => {
                 if !args.only.is_empty() && !args.only.iter().any(|n| n == d.message.name) {
@@ -120,6 +139,30 @@ fn run(args: &Args) -> Result<u64, String> {
         }
         let _ = writeln!(out, "{:<16} {:>8}", "not in dbc", unknown);
         let _ = writeln!(out, "{:<16} {:>8}", "bad lines", bad_lines);
+        if t_last > t_first {
+            let span = t_last - t_first;
+            let _ = writeln!(
+                out,
+                "bus load at {:.0} kbit/s: {:.1} % ({:.1} % with worst-case bit stuffing) over {span:.1} s",
+                args.bitrate / 1000.0,
+                100.0 * bits / span / args.bitrate,
+                100.0 * bits_worst / span / args.bitrate
+            );
+        }
     }
     Ok(unknown)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::frame_bits;
+
+    #[test]
+    fn frame_lengths_match_iso_11898() {
+        // Classic CAN maxima: 29-bit id, 8 bytes: 131 bits, 160 with worst-case stuffing;
+        // 11-bit id, 8 bytes: 111 and 135.
+        assert_eq!(frame_bits(true, 8), (131.0, 160.0));
+        assert_eq!(frame_bits(false, 8), (111.0, 135.0));
+        assert_eq!(frame_bits(true, 3).0, 91.0);
+    }
 }
