@@ -1,7 +1,25 @@
 //! Monte Carlo crossings (slow-down avoidance): the goto-slowdown scenario with the slave's start
-//! pose, the crossing angle, the master's speed (0.5-1.5 m/s) and its timing randomised. Every
-//! run has its own seed, so any run can be repeated alone (`scenario monte-carlo --seed N
-//! --runs 1`).
+//! pose, the crossing angle, the master's speed and its timing randomised. Every run has its
+//! own seed, so any run can be repeated alone (`scenario monte-carlo --seed N --runs 1`, which
+//! also writes its time series and plots).
+//!
+//! Sampled ranges, and why (the paper's claim is about crossings, "the pathways and the speed
+//! of the master and the slave were set up so that they would crash at a certain position ...
+//! the master passed safely in front of the slave"):
+//! - slave start +-2 m east and north, heading +-5 deg: a GOTO from a roughly placed slave;
+//! - crossing angle 45-135 deg between the paths, from the west or the east: the master moves
+//!   ACROSS the slave's path, so slowing down can avert the crash; a master head-on into, or
+//!   overtaking from behind, the slave on its own line (0 or 180 deg) is no crossing and
+//!   slowing down is no remedy there, so those are not sampled;
+//! - master speed 0.5-1.5 m/s (half to one and a half the slave's cruise speed);
+//! - the master due at the crossing point between 15 s before and 15 s after the slave would
+//!   be at cruise speed: both are there within +-15 m of each other, a crash without avoidance.
+//!
+//! Contact is a centre distance under [`CONTACT_M`] = 4.1 m: twice the half-diagonal
+//! (2.04 m) of a 3.6 m x 1.9 m tractor footprint, the distance beyond which two footprints
+//! cannot touch in any orientation (side by side they touch at 1.9 m, nose to side at
+//! 2.75 m, corner to corner at 4.07 m). The scenario files' 2.0 m would miss nose-to-side
+//! contacts.
 
 use crate::metrics::{GotoMetrics, goto_metrics, samples};
 use crate::runner::{RunError, RunOptions, run_embedded};
@@ -12,34 +30,53 @@ use rand_chacha::ChaCha8Rng;
 /// Where the crossing point lies on the slave's nominal path, m north of its start.
 pub const CROSSING_AHEAD_M: f64 = 40.0;
 
+/// Centre distance under which the two footprints may touch, m (see the module text).
+pub const CONTACT_M: f64 = 4.1;
+
+/// Slave start offset, +- m east and north.
+pub const SLAVE_OFFSET_M: f64 = 2.0;
+/// Slave start heading, +- deg.
+pub const SLAVE_HEADING_DEG: f64 = 5.0;
+/// Crossing angle between the paths, deg.
+pub const CROSSING_ANGLE_DEG: (f64, f64) = (45.0, 135.0);
+/// Master speed, m/s.
+pub const MASTER_SPEED_MPS: (f64, f64) = (0.5, 1.5);
+/// How long before (+) or after (-) the slave the master is due at the crossing, +- s.
+pub const MASTER_LEAD_S: f64 = 15.0;
+
 /// One randomised run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct McRun {
     /// The run's seed.
     pub seed: u64,
+    /// Crossing angle between the paths, deg.
+    pub crossing_deg: f64,
+    /// Master speed, m/s.
+    pub master_mps: f64,
+    /// Master due at the crossing this long before the slave, s.
+    pub lead_s: f64,
     /// Its figures.
     pub metrics: GotoMetrics,
 }
 
-/// The scenario of run `seed`, derived from `base` (goto-slowdown): slave start +-2 m east
-/// and north and +-5 deg; master crossing angle 90 +- 45 deg from the slave's path, speed
-/// 0.5-1.5 m/s, due at the crossing point between 15 s before and 15 s after the slave would be
-/// at its cruise speed.
-pub fn randomised(base: &Scenario, seed: u64) -> Scenario {
+/// The sampled values of run `seed`: (scenario, crossing angle deg, master speed, lead s).
+fn draw(base: &Scenario, seed: u64) -> (Scenario, f64, f64, f64) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut sc = base.clone();
-    sc.slave.x += rng.random_range(-2.0..=2.0);
-    sc.slave.y += rng.random_range(-2.0..=2.0);
-    sc.slave.heading_deg += rng.random_range(-5.0..=5.0);
+    sc.contact_m = CONTACT_M;
+    sc.slave.x += rng.random_range(-SLAVE_OFFSET_M..=SLAVE_OFFSET_M);
+    sc.slave.y += rng.random_range(-SLAVE_OFFSET_M..=SLAVE_OFFSET_M);
+    sc.slave.heading_deg += rng.random_range(-SLAVE_HEADING_DEG..=SLAVE_HEADING_DEG);
     let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-    let heading = (90.0 + rng.random_range(-45.0..=45.0)) * side; // from the west or the east
-    let speed = rng.random_range(0.5..=1.5);
+    let crossing = rng.random_range(CROSSING_ANGLE_DEG.0..=CROSSING_ANGLE_DEG.1);
+    let heading = crossing * side; // from the west or the east
+    let speed = rng.random_range(MASTER_SPEED_MPS.0..=MASTER_SPEED_MPS.1);
     let cruise = if sc.goto.cruise_mps > 0.0 {
         sc.goto.cruise_mps
     } else {
         1.0
     };
-    let lead_s = rng.random_range(-15.0..=15.0);
+    let lead_s = rng.random_range(-MASTER_LEAD_S..=MASTER_LEAD_S);
     let t_master = (CROSSING_AHEAD_M / cruise - lead_s).max(5.0);
     let back = speed * t_master;
     let h = f64::to_radians(heading);
@@ -48,7 +85,13 @@ pub fn randomised(base: &Scenario, seed: u64) -> Scenario {
     sc.master.y = CROSSING_AHEAD_M - back * h.cos();
     sc.master.speed = SpeedSchedule::Constant { mps: speed };
     sc.name = format!("{}-seed{seed}", base.name);
-    sc
+    (sc, crossing, speed, lead_s)
+}
+
+/// The scenario of run `seed`, derived from `base` (goto-slowdown), with the ranges of the
+/// module text and contact at [`CONTACT_M`].
+pub fn randomised(base: &Scenario, seed: u64) -> Scenario {
+    draw(base, seed).0
 }
 
 /// Run `runs` crossings with seeds `seed0, seed0 + 1, ...`, calling `progress` after each.
@@ -63,13 +106,19 @@ pub fn run_many(
     let mut out = Vec::new();
     for i in 0..runs {
         let seed = seed0.wrapping_add(i);
-        let mut sc = randomised(base, seed);
+        let (mut sc, crossing_deg, master_mps, lead_s) = draw(base, seed);
         if let Some(d) = duration_s {
             sc.duration_s = d;
         }
         let o = run_embedded(&sc, &opts)?;
         let m = goto_metrics(&sc, &samples(&sc, &o));
-        out.push(McRun { seed, metrics: m });
+        out.push(McRun {
+            seed,
+            crossing_deg,
+            master_mps,
+            lead_s,
+            metrics: m,
+        });
         progress(i + 1);
     }
     Ok(out)
@@ -105,7 +154,25 @@ pub fn summarise(runs: &[McRun]) -> McSummary {
 
 impl std::fmt::Display for McSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(f, "Monte Carlo crossings, slow-down avoidance (Eq. 26)")?;
+        writeln!(
+            f,
+            "Monte Carlo crossings, slow-down avoidance (Eq. 26 + yield guard)"
+        )?;
+        writeln!(
+            f,
+            "sampled: crossing angle {}-{} deg from the west or east (the master moves across the \
+             slave's path; head-on / overtaking on its line not sampled), master {}-{} m/s, due at \
+             the crossing +-{} s of the slave, slave start +-{} m, +-{} deg; contact = centre \
+             distance < {} m (footprints 3.6 m x 1.9 m cannot touch beyond)",
+            CROSSING_ANGLE_DEG.0,
+            CROSSING_ANGLE_DEG.1,
+            MASTER_SPEED_MPS.0,
+            MASTER_SPEED_MPS.1,
+            MASTER_LEAD_S,
+            SLAVE_OFFSET_M,
+            SLAVE_HEADING_DEG,
+            CONTACT_M
+        )?;
         writeln!(f, "| {:<28} | {:>12} |", "quantity", "value")?;
         writeln!(f, "|{:-<30}|{:->14}|", "", "")?;
         writeln!(f, "| {:<28} | {:>12} |", "runs", self.runs)?;

@@ -143,7 +143,44 @@ pub fn goto_plots(
 ) -> Result<Vec<PathBuf>, PlotError> {
     let risk = vec![("risk index", RED, pts(s, |x| (x.t, x.risk)))];
     let dist = vec![("centre distance", BLUE, pts(s, |x| (x.t, x.distance)))];
-    let panels: Panels<'_> = if figure.contains("12") {
+    let panels: Panels<'_> = if figure.contains("Monte Carlo") {
+        vec![
+            (
+                format!("{name}: trajectories"),
+                "east x (m)",
+                "north y (m)",
+                vec![
+                    ("master", BLUE, pts(s, |x| (x.mx, x.my))),
+                    ("slave", RED, pts(s, |x| (x.sx, x.sy))),
+                ],
+                true,
+            ),
+            (
+                format!("{name}: speeds"),
+                "time (s)",
+                "speed (m/s)",
+                vec![
+                    ("slave", RED, pts(s, |x| (x.t, x.sv))),
+                    ("master", BLUE, pts(s, |x| (x.t, x.mv))),
+                ],
+                false,
+            ),
+            (
+                format!("{name}: relative distance"),
+                "time (s)",
+                "distance (m)",
+                dist,
+                false,
+            ),
+            (
+                format!("{name}: risk index"),
+                "time (s)",
+                "risk",
+                risk,
+                false,
+            ),
+        ]
+    } else if figure.contains("12") {
         vec![
             (
                 format!("{name} ({figure}): trajectories"),

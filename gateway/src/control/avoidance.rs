@@ -57,7 +57,9 @@ impl Operation {
     }
 }
 
-/// Coefficients of Eqs. 26-28. Defaults are the paper's: slope 1.6, 40 deg, 0.04.
+/// Coefficients of Eqs. 26-28 (defaults the paper's: slope 1.6, 40 deg, 0.04) and of our two
+/// additions, which the paper does not have: the yield guard ([`yield_speed_cap`]) and the
+/// feed-forward heading cap ([`feedforward_heading_factor`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct AvoidanceParams {
@@ -67,6 +69,21 @@ pub struct AvoidanceParams {
     pub feedforward_steer_rad: f64,
     /// Eq. 28 risk scale. Default 0.04.
     pub risk_scale: f64,
+    /// Yield guard: the slave stops at least this far (centre to the master's centre line,
+    /// m) from the path of a master that has yet to cross its own. Default 6.0 m: 4.07 m at
+    /// which two 3.6 m x 1.9 m footprints can first touch in any orientation (twice the
+    /// half-diagonal), plus 2 m for the prediction and the stopping overshoot. 0 disables it.
+    pub yield_clearance_m: f64,
+    /// Yield guard: speed cap per metre left to the clearance line, 1/s. Default 0.25.
+    pub yield_gain_per_s: f64,
+    /// Yield guard: only a master due at the crossing within this time acts, s. Default 40.
+    pub yield_horizon_s: f64,
+    /// Eq. 27 feed-forward cap: the feed-forward is faded out linearly as the heading deviates
+    /// from the path's between `feedforward_fade_start_rad` and this, rad (beyond it only the
+    /// Eq. 25 feedback steers, so the slave swerves and returns, never loops). Default 90 deg.
+    pub feedforward_max_deviation_rad: f64,
+    /// Eq. 27 feed-forward cap: start of the fade, rad. Default 60 deg.
+    pub feedforward_fade_start_rad: f64,
 }
 
 impl Default for AvoidanceParams {
@@ -75,18 +92,128 @@ impl Default for AvoidanceParams {
             slow_down_slope: 1.6,
             feedforward_steer_rad: 40f64.to_radians(),
             risk_scale: 0.04,
+            yield_clearance_m: 6.0,
+            yield_gain_per_s: 0.25,
+            yield_horizon_s: 40.0,
+            feedforward_max_deviation_rad: 90f64.to_radians(),
+            feedforward_fade_start_rad: 60f64.to_radians(),
         }
     }
 }
 
 impl AvoidanceParams {
-    /// Errors unless slope >= 0, feed-forward >= 0 and risk scale > 0 (all finite).
+    /// Errors unless slope >= 0, feed-forward >= 0, risk scale > 0, yield clearance >= 0,
+    /// yield gain and horizon > 0, and 0 <= fade start < max deviation (all finite).
     pub fn validate(&self) -> Result<(), ControlError> {
         ensure_non_negative("slow_down_slope", self.slow_down_slope)?;
         ensure_non_negative("feedforward_steer_rad", self.feedforward_steer_rad)?;
         ensure_positive("risk_scale", self.risk_scale)?;
+        ensure_non_negative("yield_clearance_m", self.yield_clearance_m)?;
+        ensure_positive("yield_gain_per_s", self.yield_gain_per_s)?;
+        ensure_positive("yield_horizon_s", self.yield_horizon_s)?;
+        ensure_non_negative(
+            "feedforward_fade_start_rad",
+            self.feedforward_fade_start_rad,
+        )?;
+        ensure_positive(
+            "feedforward_max_deviation_rad - feedforward_fade_start_rad",
+            self.feedforward_max_deviation_rad - self.feedforward_fade_start_rad,
+        )?;
         Ok(())
     }
+}
+
+/// Below this speed (m/s) the master is treated as having no path to yield to (Eq. 26 alone
+/// handles a still master).
+pub const YIELD_MIN_MASTER_SPEED_MPS: f64 = 0.05;
+
+/// The slave's heading must close on the master's line at least this fast (sine of the angle
+/// between them) for the yield guard to act: a slave running along the master's line has no
+/// crossing to stop short of.
+pub const YIELD_MIN_CLOSING_SINE: f64 = 0.2;
+
+/// The yield guard, our addition to Eq. 26 (the paper has none). Eq. 26 stops the slave
+/// wherever the risk says, which for a master approaching obliquely from ahead (crossing
+/// angles ~120-135 deg) can be 2-3 m from the master's line: the master then drives into the
+/// stopped slave (Monte Carlo seeds 768, 449, 507, 916, 958 before this guard). Like a driver
+/// yielding at a crossing, the slave must stop short of the master's path instead, not on it.
+///
+/// With `p` the slave's distance from the master's (straight, predicted) centre line and
+/// `c = sin` of the angle at which the slave's heading closes on that line, the distance along
+/// the slave's heading to the clearance line is `d = (p - clearance) / c`, and the speed is
+/// capped to `gain * d` (0 once `d <= 0`). The cap applies only while the master is moving,
+/// the slave closes on its line, and the master has not yet passed the crossing point by the
+/// clearance, but will reach it within `horizon`. A slave already inside the clearance
+/// gets no cap (`None`): stopping there would be worse than Eq. 26's choice. Non-finite inputs
+/// give `None`.
+#[must_use]
+pub fn yield_speed_cap(
+    slave: &Pose,
+    master: &Pose,
+    master_speed_mps: f64,
+    params: &AvoidanceParams,
+) -> Option<f64> {
+    let finite = [
+        slave.x,
+        slave.y,
+        slave.heading,
+        master.x,
+        master.y,
+        master.heading,
+        master_speed_mps,
+    ]
+    .iter()
+    .all(|v| v.is_finite());
+    if !finite || params.yield_clearance_m <= 0.0 || master_speed_mps < YIELD_MIN_MASTER_SPEED_MPS {
+        return None;
+    }
+    let rel = slave.position() - master.position();
+    let signed_p = master.right().dot(&rel); // > 0: slave right of the master's line
+    let p = signed_p.abs();
+    // Rate at which moving forward brings the slave closer to the line, per metre.
+    let closing = -signed_p.signum() * master.right().dot(&slave.forward());
+    if closing < YIELD_MIN_CLOSING_SINE {
+        return None;
+    }
+    if p <= params.yield_clearance_m {
+        return None; // already inside: leave it to Eq. 26
+    }
+    let d = (p - params.yield_clearance_m) / closing;
+    // Where the slave's heading meets the master's line, and the master's distance to it.
+    let crossing = slave.position() + slave.forward() * (p / closing);
+    let master_to_go = master.forward().dot(&(crossing - master.position()));
+    let passed = master_to_go < -params.yield_clearance_m;
+    let due_soon = master_to_go / master_speed_mps <= params.yield_horizon_s;
+    if passed || !due_soon {
+        return None;
+    }
+    Some((params.yield_gain_per_s * d).max(0.0))
+}
+
+/// Our cap on Eq. 27's feed-forward (the paper has none): the factor (0..1) scaling the blend
+/// `e` of Eq. 28, from how far the heading has already turned from the path heading TOWARDS
+/// the feed-forward's side (`heading_deviation_rad = wrap(heading - path heading)`, > 0 =
+/// turned right): 1 up to `feedforward_fade_start_rad`, falling linearly to 0 at
+/// `feedforward_max_deviation_rad`. Without it the 40 deg feed-forward, blended in at e ~ 1
+/// for as long as the risk stays above ~0.1, turns the slave through a full loop; with it the
+/// slave swerves out to the cap and the Eq. 25 feedback brings it back. A deviation to the
+/// other side is not capped. Within the fade start Eqs. 27-28 act as written. A non-finite
+/// deviation gives 0 (feedback only).
+#[must_use]
+pub fn feedforward_heading_factor(
+    heading_deviation_rad: f64,
+    side: TurnSide,
+    params: &AvoidanceParams,
+) -> f64 {
+    if !heading_deviation_rad.is_finite() {
+        return 0.0;
+    }
+    let towards_side = (heading_deviation_rad * side.sign()).max(0.0);
+    let (a, b) = (
+        params.feedforward_fade_start_rad,
+        params.feedforward_max_deviation_rad,
+    );
+    ((b - towards_side) / (b - a)).clamp(0.0, 1.0)
 }
 
 /// Eq. 26 generalised to a cruise speed: `V = cruise * (1 - slope * risk)`, clamped to
@@ -182,6 +309,30 @@ pub fn change_pathway_steer(
     delta.clamp(-limit, limit)
 }
 
+/// Eq. 27 inside our heading envelope: as [`change_pathway_steer`] with the Eq. 28 blend
+/// scaled by [`feedforward_heading_factor`], `delta* = (1 - e f) delta + e f feedforward side`.
+/// `f = 1` (deviation within the fade start) is Eq. 27 as written; `f = 0` is the feedback.
+#[must_use]
+pub fn change_pathway_steer_capped(
+    feedback_steer_rad: f64,
+    risk: f64,
+    side: TurnSide,
+    heading_deviation_rad: f64,
+    params: &AvoidanceParams,
+    max_steer_rad: f64,
+) -> f64 {
+    let e = pathway_blend(risk, params.risk_scale)
+        * feedforward_heading_factor(heading_deviation_rad, side, params);
+    let feedback = if feedback_steer_rad.is_finite() {
+        feedback_steer_rad
+    } else {
+        0.0
+    };
+    let delta = (1.0 - e) * feedback + e * params.feedforward_steer_rad * side.sign();
+    let limit = max_steer_rad.abs();
+    delta.clamp(-limit, limit)
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::panic)] // tests may unwrap (CONVENTIONS.md)
 mod tests {
@@ -249,6 +400,59 @@ mod tests {
         // e = 0.71 at risk 0.05.
         let d = change_pathway_steer(0.0, 0.05, TurnSide::Right, &p, wide);
         assert!((d - 0.7135 * 40f64.to_radians()).abs() < 1e-3);
+    }
+
+    #[test]
+    fn feedforward_fades_with_the_heading_deviation_towards_its_side() {
+        let p = AvoidanceParams::default();
+        let d = f64::to_radians;
+        // Within 60 deg: Eq. 27 as written; faded out between 60 and 90 deg.
+        let f = |deg: f64, side| feedforward_heading_factor(d(deg), side, &p);
+        assert_eq!(f(50.0, TurnSide::Right), 1.0);
+        assert!((f(75.0, TurnSide::Right) - 0.5).abs() < 1e-12);
+        assert_eq!(f(95.0, TurnSide::Right), 0.0);
+        // Turned left while the feed-forward turns left: capped; turned right: not.
+        assert_eq!(f(-95.0, TurnSide::Left), 0.0);
+        assert_eq!(f(95.0, TurnSide::Left), 1.0);
+        assert_eq!(
+            feedforward_heading_factor(f64::NAN, TurnSide::Left, &p),
+            0.0
+        );
+        // Beyond the cap only the feedback steers.
+        let s = change_pathway_steer_capped(0.1, 0.5, TurnSide::Left, d(-90.0), &p, 1.0);
+        assert!((s - 0.1).abs() < 1e-12);
+        let s = change_pathway_steer_capped(0.1, 0.5, TurnSide::Left, d(-10.0), &p, 1.0);
+        assert!((s - change_pathway_steer(0.1, 0.5, TurnSide::Left, &p, 1.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn yield_guard_stops_short_of_an_oblique_oncoming_masters_path() {
+        let p = AvoidanceParams::default();
+        let slave = Pose::new(0.0, 20.0, 0.0); // heading north
+        // Master heading -131 deg (south-west) through (0, 40): the seed-768 geometry.
+        let h = (-131f64).to_radians();
+        let master = Pose::new(-20.0 * h.sin(), 40.0 - 20.0 * h.cos(), h);
+        let cap = yield_speed_cap(&slave, &master, 1.3, &p).unwrap();
+        // Distance to the line along the heading: 20 m; closing sine sin(131 deg) = 0.755;
+        // to the 6 m clearance: 20 - 6 / 0.755 = 12.05 m; cap 0.25 * 12.05.
+        assert!((cap - 0.25 * (20.0 - 6.0 / 131f64.to_radians().sin())).abs() < 1e-9);
+        // At the clearance line: stop.
+        let at = Pose::new(0.0, 40.0 - 6.0 / 131f64.to_radians().sin() - 1e-6, 0.0);
+        assert!(yield_speed_cap(&at, &master, 1.3, &p).unwrap() < 1e-5);
+        // Inside the clearance, a still master, a master long past or far off: no cap.
+        assert!(yield_speed_cap(&Pose::new(0.0, 39.0, 0.0), &master, 1.3, &p).is_none());
+        assert!(yield_speed_cap(&slave, &master, 0.0, &p).is_none());
+        let past = Pose::new(20.0 * h.sin(), 40.0 + 20.0 * h.cos(), h);
+        assert!(yield_speed_cap(&slave, &past, 1.3, &p).is_none());
+        assert!(yield_speed_cap(&slave, &master, 0.1, &p).is_none()); // 200 s away
+        // Running along the master's line: nothing to stop short of.
+        let along = Pose::new(20.0, 20.0, 0.0);
+        assert!(yield_speed_cap(&slave, &along, 1.0, &p).is_none());
+        let off = AvoidanceParams {
+            yield_clearance_m: 0.0,
+            ..p
+        };
+        assert!(yield_speed_cap(&slave, &master, 1.3, &off).is_none());
     }
 
     #[test]

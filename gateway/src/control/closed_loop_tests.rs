@@ -244,6 +244,7 @@ fn goto_collides_without_avoidance() {
     let cfg = GotoConfig {
         avoidance: AvoidanceParams {
             slow_down_slope: 0.0,
+            yield_clearance_m: 0.0,
             ..AvoidanceParams::default()
         },
         ..GotoConfig::default()

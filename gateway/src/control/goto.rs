@@ -6,13 +6,13 @@
 use serde::{Deserialize, Serialize};
 
 use super::avoidance::{
-    AvoidanceMode, AvoidanceParams, Operation, TurnSide, change_pathway_steer, choose_turn_side,
-    pathway_blend, slow_down_speed,
+    AvoidanceMode, AvoidanceParams, Operation, TurnSide, change_pathway_steer_capped,
+    choose_turn_side, pathway_blend, slow_down_speed, yield_speed_cap,
 };
 use super::error::{ControlError, ensure_finite, ensure_non_negative, ensure_positive};
 use super::master_predictor::MasterEstimate;
 use super::pd_steering::{PdSteering, PdSteeringGains};
-use super::pose::Pose;
+use super::pose::{Pose, wrap_angle};
 use super::risk_index::{RiskParams, risk_index};
 use super::spline_path::SplinePath;
 
@@ -215,6 +215,12 @@ impl GotoController {
             AvoidanceMode::None => self.turn_side = None,
             AvoidanceMode::SlowDown => {
                 speed_target = slow_down_speed(cruise, risk, self.config.avoidance.slow_down_slope);
+                // Our yield guard: stop short of the master's path, not on it.
+                if let Some(cap) = master
+                    .and_then(|m| yield_speed_cap(slave, &m.pose, m.speed, &self.config.avoidance))
+                {
+                    speed_target = speed_target.min(cap);
+                }
                 self.turn_side = None;
             }
             AvoidanceMode::ChangePathway => {
@@ -224,11 +230,12 @@ impl GotoController {
                         let side = *self
                             .turn_side
                             .get_or_insert_with(|| choose_turn_side(slave, &m.pose, m.speed));
-                        // Eqs. 27-28.
-                        steer = change_pathway_steer(
+                        // Eqs. 27-28, the feed-forward faded out beyond our heading cap.
+                        steer = change_pathway_steer_capped(
                             steer,
                             risk,
                             side,
+                            wrap_angle(slave.heading - projection.path_heading),
                             &self.config.avoidance,
                             self.config.max_steer_rad,
                         );
@@ -238,6 +245,12 @@ impl GotoController {
                 if self.config.slow_down_with_pathway_change {
                     speed_target =
                         slow_down_speed(cruise, risk, self.config.avoidance.slow_down_slope);
+                }
+                // Our yield guard here too: never creep onto the master's path.
+                if let Some(cap) = master
+                    .and_then(|m| yield_speed_cap(slave, &m.pose, m.speed, &self.config.avoidance))
+                {
+                    speed_target = speed_target.min(cap);
                 }
             }
         }

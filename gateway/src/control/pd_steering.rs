@@ -4,11 +4,19 @@
 //! (lateral error positive = vehicle right of the path). Both terms steer back to the path:
 //! right of the path -> eps < 0 -> delta < 0 (steer left); heading turned right of the path
 //! -> dphi < 0 -> steer left. The result is clamped to +-max steering angle.
+//!
+//! Our addition (the paper has none): the offset term `k_p * eps` is limited to what
+//! `k_phi` times [`MAX_INTERCEPT_RAD`] balances, so far off the path (> 3.9 m with the default
+//! gains) the vehicle heads back at up to a 45 deg intercept instead of circling: unlimited,
+//! `0.3 rad/m * 30 m = 9 rad` outweighs any heading error and holds full lock for ever.
 
 use serde::{Deserialize, Serialize};
 
 use super::error::{ControlError, ensure_finite, ensure_non_negative, ensure_positive};
 use super::pose::wrap_angle;
+
+/// Largest intercept angle towards the path the offset term may ask for, rad (45 deg).
+pub const MAX_INTERCEPT_RAD: f64 = std::f64::consts::FRAC_PI_4;
 
 /// Gains of Eq. 25. Defaults: `k_phi = 1.5` rad/rad, `k_p = 0.3` rad/m. With a kinematic
 /// vehicle of wheelbase 2.5 m at 1 m/s they give a lateral mode with natural frequency about
@@ -83,7 +91,9 @@ impl PdSteering {
         ensure_finite("lateral_error", lateral_error)?;
         let dphi = wrap_angle(path_heading - heading);
         let eps = -lateral_error;
-        let delta = self.gains.k_phi * dphi + self.gains.k_p * eps; // Eq. 25
+        let offset_limit = self.gains.k_phi * MAX_INTERCEPT_RAD;
+        let offset = (self.gains.k_p * eps).clamp(-offset_limit, offset_limit);
+        let delta = self.gains.k_phi * dphi + offset; // Eq. 25, offset term limited
         Ok(delta.clamp(-self.max_steer_rad, self.max_steer_rad))
     }
 }
@@ -92,6 +102,7 @@ impl PdSteering {
 #[allow(clippy::unwrap_used, clippy::panic)] // tests may unwrap (CONVENTIONS.md)
 mod tests {
     use super::*;
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 
     fn pd() -> PdSteering {
         PdSteering::new(
@@ -123,6 +134,18 @@ mod tests {
     fn output_is_clamped() {
         assert!((pd().steer(0.0, 0.0, 10.0).unwrap() + 0.6).abs() < 1e-12);
         assert!((pd().steer(0.0, 0.0, -10.0).unwrap() - 0.6).abs() < 1e-12);
+    }
+
+    #[test]
+    fn far_off_the_path_it_intercepts_at_45_deg_instead_of_circling() {
+        let pd = PdSteering::new(PdSteeringGains::default(), 1.0).unwrap();
+        // 30 m left of a north path, heading 45 deg right (towards it): steering 0.
+        let d = pd.steer(0.0, FRAC_PI_4, -30.0).unwrap();
+        assert!(d.abs() < 1e-12, "{d}");
+        // Heading west, away from it: full right.
+        assert!((pd.steer(0.0, -FRAC_PI_2, -30.0).unwrap() - 1.0).abs() < 1e-12);
+        // Within 3.9 m Eq. 25 as written: 1.5 * 0 + 0.3 * 2.
+        assert!((pd.steer(0.0, 0.0, -2.0).unwrap() - 0.6).abs() < 1e-12);
     }
 
     #[test]

@@ -5,7 +5,7 @@ use clap::{Parser, ValueEnum};
 use gateway::config::FollowLaw;
 use std::path::PathBuf;
 use tools::metrics::{follow_metrics, goto_metrics, samples};
-use tools::monte_carlo::{run_many, summarise};
+use tools::monte_carlo::{randomised, run_many, summarise};
 use tools::plot::{follow_plots, goto_plots};
 use tools::report::{borrow, follow_rows, goto_rows, samples_csv, table};
 use tools::runner::{RunOptions, bench_key, run_embedded};
@@ -84,13 +84,17 @@ fn monte_carlo(args: &Args) -> Result<(), String> {
     let wall = started.elapsed().as_secs_f64();
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let csv = args.out.join("monte-carlo.csv");
-    let mut text =
-        String::from("seed,closest_m,closest_at_s,risk_at_closest,min_speed_mps,contact\n");
+    let mut text = String::from(
+        "seed,crossing_deg,master_mps,lead_s,closest_m,closest_at_s,risk_at_closest,min_speed_mps,contact\n",
+    );
     for r in &all {
         let m = &r.metrics;
         text.push_str(&format!(
-            "{},{:.4},{:.2},{:.4},{:.3},{}\n",
+            "{},{:.2},{:.3},{:.2},{:.4},{:.2},{:.4},{:.3},{}\n",
             r.seed,
+            r.crossing_deg,
+            r.master_mps,
+            r.lead_s,
             m.closest_m,
             m.closest_at_s,
             m.risk_at_closest,
@@ -99,6 +103,19 @@ fn monte_carlo(args: &Args) -> Result<(), String> {
         ));
     }
     std::fs::write(&csv, text).map_err(|e| format!("{}: {e}", csv.display()))?;
+    if let ([one], false) = (all.as_slice(), args.no_plots) {
+        // A single run (`--seed N --runs 1`): its time series and plots, to look into it.
+        let sc = randomised(&base, one.seed);
+        let out = run_embedded(&sc, &RunOptions::default()).map_err(|e| e.to_string())?;
+        let s = samples(&sc, &out);
+        let series = args.out.join(format!("{}.csv", sc.name));
+        std::fs::write(&series, samples_csv(&s))
+            .map_err(|e| format!("{}: {e}", series.display()))?;
+        eprintln!("series in {}", series.display());
+        for p in goto_plots(&args.out, &sc.name, "Monte Carlo", &s).map_err(|e| e.to_string())? {
+            eprintln!("plot: {}", p.display());
+        }
+    }
     let summary = summarise(&all);
     eprintln!(
         "{runs} runs in {wall:.1} s wall; per-run results in {}",
