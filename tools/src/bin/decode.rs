@@ -70,7 +70,8 @@ fn run(args: &Args) -> Result<u64, String> {
     let mut unknown = 0u64;
     let mut bad_lines = 0u64;
     let mut stats: Vec<(&'static str, u64, f64, f64)> = Vec::new();
-    let (mut bits, mut bits_worst, mut t_first, mut t_last) = (0.0, 0.0, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut bits, mut bits_worst, mut t_first, mut t_last) =
+        (0.0, 0.0, f64::INFINITY, f64::NEG_INFINITY);
     for (i, line) in reader.lines().enumerate() {
         let line = line.map_err(|e| e.to_string())?;
         if line.trim().is_empty() {
