@@ -541,11 +541,22 @@ pub struct Capture {
 
 impl Capture {
     /// Start candump and return once its socket is bound to vcan0 (frames sent from then on are
-    /// in the capture).
+    /// in the capture). Each capture in `dir` gets its own file (`candump.out`, `candump-2.out`,
+    /// ...): two candumps writing one file overwrite each other's lines.
     pub fn start(dir: &Path) -> Capture {
+        let name = (1..)
+            .map(|n| {
+                if n == 1 {
+                    "candump".to_string()
+                } else {
+                    format!("candump-{n}")
+                }
+            })
+            .find(|n| !dir.join(format!("{n}.out")).exists())
+            .expect("a free capture file name");
         let base = can_receivers(IFACE);
         let proc = Proc::spawn(
-            "candump",
+            &name,
             dir,
             Path::new("candump"),
             &["-L", "-D", "-r", "4194304", IFACE],
@@ -559,8 +570,42 @@ impl Capture {
         c
     }
 
+    /// The capture so far (what candump has flushed to its file), parsed as [`parse_capture`]
+    /// does: an unterminated last line is still being written and is left out.
+    pub fn frames_so_far(&self) -> (Vec<(f64, Frame)>, Vec<String>) {
+        parse_capture(&std::fs::read_to_string(&self.path).unwrap_or_default())
+    }
+
+    /// Poll the capture every 50 ms until `cond` holds for the frames so far; returns them.
+    /// Panics with `what` after `limit` (or if candump has died).
+    pub fn wait_for(
+        &mut self,
+        what: &str,
+        limit: Duration,
+        mut cond: impl FnMut(&[(f64, Frame)]) -> bool,
+    ) -> Vec<(f64, Frame)> {
+        let end = Instant::now() + limit;
+        loop {
+            let (frames, _) = self.frames_so_far();
+            if cond(&frames) {
+                return frames;
+            }
+            assert!(
+                self.proc.running(),
+                "candump exited while waiting for {what}: {}",
+                self.proc.stderr()
+            );
+            assert!(
+                Instant::now() < end,
+                "timed out after {limit:?} waiting for {what} in the capture ({} frames so far)",
+                frames.len()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
     /// Stop candump (SIGTERM: it flushes) and parse the capture: (Unix time, frame). Every
-    /// line must parse.
+    /// line must parse, except a torn (unterminated) last line (see [`parse_capture`]).
     pub fn stop(self) -> Vec<(f64, Frame)> {
         let (frames, bad) = self.stop_lenient();
         assert!(
@@ -572,29 +617,67 @@ impl Capture {
         frames
     }
 
-    /// Stop candump and parse what parses; also returns the lines that do not (an interface
-    /// going down can garble candump's output).
+    /// Stop candump and parse what parses; also returns the lines that do not.
     pub fn stop_lenient(mut self) -> (Vec<(f64, Frame)>, Vec<String>) {
         std::thread::sleep(Duration::from_millis(200));
         self.proc.terminate(Duration::from_secs(5));
         let text = std::fs::read_to_string(&self.path).expect("read capture");
-        let mut frames = Vec::new();
-        let mut bad = Vec::new();
-        for (i, line) in text.lines().enumerate() {
-            if line.trim().is_empty() {
-                continue;
-            }
-            match dbc::candump::parse_record(i + 1, line) {
-                Ok(r) => frames.push((r.time_s, r.frame)),
-                Err(e) => bad.push(format!("line {}: {line:?}: {e}", i + 1)),
-            }
-        }
-        (frames, bad)
+        parse_capture(&text)
     }
+}
+
+/// Parse a `candump -L` capture: (Unix time, frame) of every line that parses, and the lines
+/// that do not. A last line without its newline is torn (candump was stopped, or has not yet
+/// flushed, in the middle of it): it is skipped whether or not it parses, as a cut data field
+/// can still parse as a shorter frame. Every other line counts.
+pub fn parse_capture(text: &str) -> (Vec<(f64, Frame)>, Vec<String>) {
+    let complete = match text.rfind('\n') {
+        Some(i) => &text[..=i],
+        None => "",
+    };
+    let mut frames = Vec::new();
+    let mut bad = Vec::new();
+    for (i, line) in complete.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        match dbc::candump::parse_record(i + 1, line) {
+            Ok(r) => frames.push((r.time_s, r.frame)),
+            Err(e) => bad.push(format!("line {}: {line:?}: {e}", i + 1)),
+        }
+    }
+    (frames, bad)
 }
 
 /// PGN and source address of an extended frame.
 pub fn pgn_sa(f: &Frame) -> Option<(u32, u8)> {
     f.is_extended()
         .then(|| (dbc::j1939::pgn_of(f.id()), dbc::j1939::source_of(f.id())))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_capture;
+
+    const A: &str = "(1797122060.100000) vcan0 0CFE6CEE#0102030405060708\n";
+    const B: &str = "(1797122060.110000) vcan0 18F00400#1122334455667788\n";
+
+    #[test]
+    fn every_terminated_line_counts() {
+        let (f, bad) = parse_capture(&format!("{A}{B}"));
+        assert_eq!((f.len(), bad.len()), (2, 0));
+        let (f, bad) = parse_capture(&format!("{A}garbage\n{B}"));
+        assert_eq!((f.len(), bad.len()), (2, 1));
+    }
+
+    #[test]
+    fn a_torn_last_line_is_skipped() {
+        // Cut inside the data field: it would still parse, as a shorter frame.
+        let torn = &B[..B.len() - 5];
+        let (f, bad) = parse_capture(&format!("{A}{torn}"));
+        assert_eq!((f.len(), bad.len()), (1, 0));
+        let (f, bad) = parse_capture(&format!("{A}(17971"));
+        assert_eq!((f.len(), bad.len()), (1, 0));
+        assert_eq!(parse_capture("(17971").0.len(), 0);
+    }
 }

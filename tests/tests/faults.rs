@@ -154,10 +154,23 @@ fn ip_link(state: &str) {
 #[test]
 fn fault_link_down_up_gateway_survives_and_reengages() {
     let _bus = bus_lock();
-    let (cap, mut lp) = start("fault_link_down_up", 14.0);
-    sleep_until(lp.epoch + 4.0);
+    // The gateway runs long enough for the bounded waits below; it ends on its own.
+    let (mut cap, mut lp) = start("fault_link_down_up", 30.0);
+    // Process start-up in a TCG guest takes seconds: take the link down only once the capture
+    // shows the gateway commanding (an engaged TSC1), within a bound.
+    let engaged = cap.wait_for(
+        "an engaged TSC1 from the gateway",
+        Duration::from_secs(12),
+        |f| tsc1_modes(f).iter().any(|(_, m)| *m == 1),
+    );
+    let t_engaged = tsc1_modes(&engaged)
+        .iter()
+        .find(|(_, m)| *m == 1)
+        .map(|(t, _)| *t)
+        .unwrap();
     let t_down = unix_now();
     ip_link("down");
+    let t_is_down = unix_now(); // frames stamped before this may still have gone out
     std::thread::sleep(Duration::from_secs(1));
     ip_link("up");
     let t_up = unix_now();
@@ -169,49 +182,78 @@ fn fault_link_down_up_gateway_survives_and_reengages() {
         lp.gateway.stderr()
     );
     // A fresh command: a new master (new sequence numbers, same time base).
-    let cap2 = Capture::start(&lp.dir);
+    let mut cap2 = Capture::start(&lp.dir);
     lp.master().kill();
     let t_restart = unix_now();
     lp.start_master("master-sim-2", "realtime", &["--duration=60".to_string()]);
-    lp.gateway.expect_success(Duration::from_secs(30));
-    let err = lp.gateway.stderr();
-    let (f1, bad1) = cap.stop_lenient();
-    let (f2, bad2) = cap2.stop_lenient();
-    println!(
-        "fault_link_down_up: {} + {} capture lines garbled",
-        bad1.len(),
-        bad2.len()
+    let after = cap2.wait_for(
+        "an engaged TSC1 after the link came back and a fresh command arrived",
+        Duration::from_secs(12),
+        |f| tsc1_modes(f).iter().any(|(t, m)| *t > t_restart && *m == 1),
     );
-    let before = tsc1_modes(&f1);
-    let after = tsc1_modes(&f2);
+    let t_re = tsc1_modes(&after)
+        .iter()
+        .find(|(t, m)| *t > t_restart && *m == 1)
+        .map(|(t, _)| *t)
+        .unwrap();
+    lp.gateway.expect_success(Duration::from_secs(40));
+    let err = lp.gateway.stderr();
+    let f1 = cap.stop();
+    let _ = cap2.stop();
+    println!(
+        "fault_link_down_up: engaged {:.2} s after the gateway started; {} went down {:.2} s later",
+        t_engaged - lp.epoch,
+        vcan_tests::IFACE,
+        t_down - t_engaged
+    );
+    // Down, the gateway must drop to the safe state and stay there until the fresh command.
+    let stale: Vec<f64> = tsc1_modes(&f1)
+        .iter()
+        .filter(|(t, m)| *t >= t_is_down && *t < t_restart && *m == 1)
+        .map(|(t, _)| *t - t_is_down)
+        .collect();
     assert!(
-        before.iter().any(|(t, m)| *t < t_down && *m == 1),
-        "not engaged before the link went down"
+        stale.is_empty(),
+        "the gateway commanded ({} engaged TSC1) between the link going down and the fresh command, from {:.3} to {:.3} s after it was down",
+        stale.len(),
+        stale.first().copied().unwrap_or(f64::NAN),
+        stale.last().copied().unwrap_or(f64::NAN)
     );
     let reported: Vec<&str> = err
         .lines()
-        .filter(|l| l.contains("down") || l.contains("is back"))
+        .filter(|l| l.contains("is down or gone") || l.contains("is back"))
         .collect();
+    let shown: Vec<&str> = if reported.len() > 6 {
+        let mut v = reported[..3].to_vec();
+        v.push("...");
+        v.extend_from_slice(&reported[reported.len() - 3..]);
+        v
+    } else {
+        reported.clone()
+    };
     println!(
-        "fault_link_down_up: gateway reported:\n  {}",
-        reported.join("\n  ")
+        "fault_link_down_up: gateway reported {} down/back lines:\n  {}",
+        reported.len(),
+        shown.join("\n  ")
     );
+    let down_at = err
+        .lines()
+        .position(|l| l.contains(&format!("interface {} is down or gone", vcan_tests::IFACE)));
+    let Some(down_at) = down_at else {
+        panic!("the gateway did not report the interface going down:\n{err}");
+    };
     assert!(
-        err.lines().any(|l| l.contains("down")),
-        "the gateway did not report the interface going down:\n{err}"
+        err.lines()
+            .skip(down_at)
+            .any(|l| l.contains(&format!("{} is back", vcan_tests::IFACE))),
+        "the gateway did not report reopening {} after it went down:\n{err}",
+        vcan_tests::IFACE
     );
-    let re = after.iter().find(|(t, m)| *t > t_restart && *m == 1);
-    match re {
-        Some((t, _)) => println!(
-            "fault_link_down_up: commanding again {:.2} s after the link came up ({:.2} s after the new master)",
-            t - t_up,
-            t - t_restart
-        ),
-        None => panic!(
-            "the gateway did not command again after {} came back and a fresh command arrived",
-            vcan_tests::IFACE
-        ),
-    }
+    println!(
+        "fault_link_down_up: commanding again {:.2} s after the link came up ({:.2} s after the new master)",
+        t_re - t_up,
+        t_re - t_restart
+    );
 }
 
 #[test]

@@ -133,12 +133,19 @@ fn lockstep_goto_static() {
 
 #[test]
 fn lockstep_goto_slowdown() {
-    // Fig. 10: slows down (nearly stops) and keeps clear.
+    // Fig. 10: slows down and keeps clear. The scenario is timed so that the slave creeps at
+    // the drivetrain table's slowest speed (0.2 m/s, gear 1 at idle) rather than stopping
+    // (tools/scenarios/goto-slowdown.toml): the bound is tools/tests/scenarios.rs's, half the
+    // 1 m/s cruise speed, and the closest approach the paper's 12.5 m within 1.5 m.
     let g = goto("lockstep_goto_slowdown", "goto-slowdown");
     assert!(!g.contact, "contact");
-    assert!(g.closest_m > 5.0, "closest approach {:.2} m", g.closest_m);
     assert!(
-        g.min_speed_mps < 0.2,
+        (g.closest_m - tools::report::paper::SLOWDOWN_CLOSEST_M).abs() <= 1.5,
+        "closest approach {:.2} m",
+        g.closest_m
+    );
+    assert!(
+        g.min_speed_mps < 0.5,
         "slowest speed {:.3} m/s",
         g.min_speed_mps
     );
