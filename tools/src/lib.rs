@@ -6,6 +6,7 @@ pub mod master;
 pub mod metrics;
 pub mod monte_carlo;
 pub mod plot;
+pub mod processes;
 pub mod report;
 pub mod runner;
 pub mod scenario;

@@ -1,14 +1,25 @@
 //! `scenario`: run the paper's scenarios closed-loop (gateway control loop + plant-vcan) in
 //! lockstep over the embedded bus, print our figures beside the paper's, write CSV and plots.
+//! With `--iface`, plant-vcan, gateway and master-sim run as three processes in lockstep on
+//! that SocketCAN interface instead (`tools::processes`), and `--compare` checks their CSVs
+//! against the in-process run's.
 
 use clap::{Parser, ValueEnum};
 use gateway::config::FollowLaw;
-use std::path::PathBuf;
+use gateway::link::Key;
+use gateway::lockstep::trace_csv;
+use plant_vcan::lockstep::truth_csv;
+use std::path::{Path, PathBuf};
+use tools::master::master_csv;
 use tools::metrics::{follow_metrics, goto_metrics, samples};
 use tools::monte_carlo::{randomised, run_many, summarise};
 use tools::plot::{follow_plots, goto_plots};
+use tools::processes::{
+    RunCsvs, RunFiles, first_difference, fresh_dir, parse_master_csv, parse_trace_csv,
+    parse_truth_csv, run_lockstep_processes,
+};
 use tools::report::{borrow, follow_rows, goto_rows, samples_csv, table};
-use tools::runner::{RunOptions, bench_key, run_embedded};
+use tools::runner::{RunOptions, RunOutput, bench_key, run_embedded};
 use tools::scenario::{Command, Scenario};
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
@@ -39,6 +50,15 @@ struct Args {
     /// Run over the embedded bus without link authentication (plain datagrams).
     #[arg(long)]
     insecure: bool,
+    /// Run plant-vcan, gateway and master-sim (found next to this program) as three processes
+    /// in lockstep on this SocketCAN interface (e.g. vcan0) and loopback UDP, with a fresh
+    /// link key, instead of in process.
+    #[arg(long, value_name = "IFACE", conflicts_with_all = ["insecure", "runs"])]
+    iface: Option<String>,
+    /// With --iface: also run in process and check that the plant truth, gateway trace and
+    /// master truth CSVs are identical; exit non-zero if not.
+    #[arg(long, requires = "iface")]
+    compare: bool,
     /// Monte Carlo: number of randomised crossings (scenario `monte-carlo`, or a GOTO scenario
     /// as the base). Run i uses seed `seed + i`.
     #[arg(long)]
@@ -131,8 +151,90 @@ fn monte_carlo(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
+/// Run `sc` with `law` as three processes on `iface`; the outputs read back from their CSVs,
+/// and whether they equal the in-process run's (with `--compare`).
+fn run_processes(
+    args: &Args,
+    iface: &str,
+    sc: &Scenario,
+    law: FollowLaw,
+    stem: &str,
+) -> Result<(RunOutput, Option<bool>), String> {
+    let exe = std::env::current_exe().map_err(|e| format!("current executable: {e}"))?;
+    let bin_dir = exe
+        .parent()
+        .ok_or_else(|| format!("{} has no parent directory", exe.display()))?;
+    let dir = fresh_dir(stem).map_err(|e| e.to_string())?;
+    let files = RunFiles::in_dir(&dir);
+    let csvs = run_lockstep_processes(bin_dir, &args.scenario, sc, law, iface, &files)
+        .map_err(|e| format!("{stem} over {iface}: {e}"))?;
+    eprintln!(
+        "{stem}: plant-vcan, gateway and master-sim on {iface}; their files in {}",
+        dir.display()
+    );
+    let out = RunOutput {
+        master: parse_master_csv(&csvs.master).map_err(|e| e.to_string())?,
+        plant: parse_truth_csv(&csvs.plant).map_err(|e| e.to_string())?,
+        gateway: parse_trace_csv(&csvs.gateway).map_err(|e| e.to_string())?,
+        frames: Vec::new(),
+        transitions: Vec::new(),
+        replies: 0,
+    };
+    let same = if args.compare {
+        Some(compare(sc, law, &files.key, &csvs, stem, iface)?)
+    } else {
+        None
+    };
+    Ok((out, same))
+}
+
+/// Run `sc` in process with the processes' key and report, per CSV, whether it is identical.
+fn compare(
+    sc: &Scenario,
+    law: FollowLaw,
+    key: &Path,
+    csvs: &RunCsvs,
+    stem: &str,
+    iface: &str,
+) -> Result<bool, String> {
+    let key = Key::load(key).map_err(|e| e.to_string())?;
+    let opts = RunOptions {
+        law,
+        key: Some(key),
+        ..RunOptions::default()
+    };
+    let reference = run_embedded(sc, &opts).map_err(|e| e.to_string())?;
+    let mut all = true;
+    for (what, ours, theirs) in [
+        ("plant truth", &csvs.plant, truth_csv(&reference.plant)),
+        (
+            "gateway trace",
+            &csvs.gateway,
+            trace_csv(&reference.gateway),
+        ),
+        ("master truth", &csvs.master, master_csv(&reference.master)),
+    ] {
+        match first_difference(ours, &theirs) {
+            None => eprintln!(
+                "{stem}: {what}: {} lines identical to the in-process run's",
+                ours.lines().count()
+            ),
+            Some((line, a, b)) => {
+                all = false;
+                eprintln!(
+                    "{stem}: {what} DIFFERS from the in-process run's at line {line}:\n  {iface}: {a}\n  in-process: {b}"
+                );
+            }
+        }
+    }
+    Ok(all)
+}
+
 fn run(args: &Args) -> Result<(), String> {
     if args.scenario == "monte-carlo" || args.runs.is_some() {
+        if args.iface.is_some() {
+            return Err("--iface runs one scenario, not a Monte Carlo".into());
+        }
         return monte_carlo(args);
     }
     let sc = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
@@ -150,20 +252,32 @@ fn run(args: &Args) -> Result<(), String> {
     };
     let mut rows = Vec::new();
     let mut series = Vec::new();
+    let mut differ = Vec::new();
     for (name, law) in laws {
-        let opts = RunOptions {
-            law,
-            key: key.clone(),
-            ..RunOptions::default()
-        };
-        let started = std::time::Instant::now();
-        let out = run_embedded(&sc, &opts).map_err(|e| e.to_string())?;
-        let wall = started.elapsed().as_secs_f64();
-        let s = samples(&sc, &out);
         let stem = match sc.command {
             Command::Follow { .. } => format!("{}-{name}", sc.name),
             Command::Goto { .. } => sc.name.clone(),
         };
+        let started = std::time::Instant::now();
+        let out = match &args.iface {
+            Some(iface) => {
+                let (out, same) = run_processes(args, iface, &sc, law, &stem)?;
+                if same == Some(false) {
+                    differ.push(stem.clone());
+                }
+                out
+            }
+            None => {
+                let opts = RunOptions {
+                    law,
+                    key: key.clone(),
+                    ..RunOptions::default()
+                };
+                run_embedded(&sc, &opts).map_err(|e| e.to_string())?
+            }
+        };
+        let wall = started.elapsed().as_secs_f64();
+        let s = samples(&sc, &out);
         let csv = args.out.join(format!("{stem}.csv"));
         std::fs::write(&csv, samples_csv(&s)).map_err(|e| format!("{}: {e}", csv.display()))?;
         eprintln!(
@@ -197,5 +311,45 @@ fn run(args: &Args) -> Result<(), String> {
             &borrow(&rows)
         )
     );
+    if !differ.is_empty() {
+        return Err(format!(
+            "the process run over {} differs from the in-process run: {}",
+            args.iface.as_deref().unwrap_or("?"),
+            differ.join(", ")
+        ));
+    }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(a: &[&str]) -> Result<Args, clap::Error> {
+        Args::try_parse_from(std::iter::once("scenario").chain(a.iter().copied()))
+    }
+
+    #[test]
+    fn iface_and_compare_parse() {
+        let a = parse(&["follow", "--iface", "vcan0", "--compare"]).unwrap();
+        assert_eq!(a.iface.as_deref(), Some("vcan0"));
+        assert!(a.compare);
+        let a = parse(&["follow"]).unwrap();
+        assert_eq!(a.iface, None);
+        assert!(!a.compare);
+    }
+
+    #[test]
+    fn compare_needs_iface_and_iface_excludes_insecure_and_runs() {
+        assert!(parse(&["follow", "--compare"]).is_err());
+        assert!(parse(&["follow", "--iface", "vcan0", "--insecure"]).is_err());
+        assert!(parse(&["goto-slowdown", "--iface", "vcan0", "--runs", "3"]).is_err());
+    }
+
+    #[test]
+    fn monte_carlo_over_an_interface_is_refused() {
+        let a = parse(&["monte-carlo", "--iface", "vcan0"]).unwrap();
+        let e = run(&a).unwrap_err();
+        assert!(e.contains("Monte Carlo"), "{e}");
+    }
 }
