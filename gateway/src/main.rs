@@ -325,6 +325,7 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
     let mut last_insecure_warn = Instant::now();
     let mut dropped_tx: u64 = 0;
     let mut jitter = Jitter::default();
+    let mut link = LinkHealth::default();
     loop {
         let t_now = now(&start);
         if let Some(d) = args.duration
@@ -344,18 +345,15 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
             match &mut io {
                 CanIo::Socket(s) => {
                     let cf = to_socketcan(&f).map_err(|e| e.to_string())?;
-                    if let Err(e) = s.try_write_frame(cf) {
-                        match classify_io(&name, &e) {
+                    match s.try_write_frame(cf) {
+                        Ok(()) => link.confirm(&name),
+                        Err(e) => match classify_io(&name, &e) {
                             BusError::QueueFull => dropped_tx += 1,
                             err => {
                                 slave.on_bus_error(&err, t_now);
-                                tracing::warn!("{err}; reopening");
-                                io = CanIo::Down {
-                                    retry_at: Instant::now(),
-                                    backoff: Duration::from_millis(100),
-                                };
+                                io = link.down(&err);
                             }
-                        }
+                        },
                     }
                 }
                 CanIo::Embedded(sim) => {
@@ -373,7 +371,7 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
                     && Instant::now() >= *retry_at
                         && let Some(i) = &iface {
                             match open_socket(i) {
-                                Ok(s) => { tracing::info!("{i} is back"); io = CanIo::Socket(s); }
+                                Ok(s) => { tracing::debug!("{i} reopened"); link.reopened = true; io = CanIo::Socket(s); }
                                 Err(_) => { *backoff = (*backoff * 2).min(Duration::from_secs(2)); *retry_at = Instant::now() + *backoff; }
                             }
                         }
@@ -398,6 +396,7 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
                 match res {
                     Ok(cf) => match from_socketcan(&cf) {
                         Ok(Some(f)) => {
+                            link.confirm(&name);
                             if let Some(r) = rec.as_mut() { let _ = r.record(wall_s(), &f); }
                             pending.extend(slave.on_frame(&f, t));
                         }
@@ -420,11 +419,7 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
         if let Some(err) = socket_err {
             slave.on_bus_error(&err, now(&start));
             if matches!(err, BusError::InterfaceDown { .. } | BusError::Io(_)) {
-                tracing::warn!("{err}; holding the safe state and reopening with backoff");
-                io = CanIo::Down {
-                    retry_at: Instant::now() + Duration::from_millis(100),
-                    backoff: Duration::from_millis(100),
-                };
+                io = link.down(&err);
             }
         }
     }
@@ -449,6 +444,51 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
         jitter.n
     );
     Ok(())
+}
+
+/// Down / back reporting and the reopen backoff of the CAN interface: "down" is said once,
+/// "back" only after a frame really went out or came in, and the backoff grows (0.1 s .. 2 s)
+/// until then, so a socket that opens on a still-down interface neither spins nor lies.
+#[derive(Debug)]
+struct LinkHealth {
+    backoff: Duration,
+    reported_down: bool,
+    reopened: bool,
+}
+
+impl Default for LinkHealth {
+    fn default() -> Self {
+        Self {
+            backoff: Duration::from_millis(100),
+            reported_down: false,
+            reopened: false,
+        }
+    }
+}
+
+impl LinkHealth {
+    fn down(&mut self, err: &BusError) -> CanIo {
+        if !self.reported_down {
+            tracing::warn!("{err}; holding the safe state and reopening with backoff");
+            self.reported_down = true;
+        }
+        let wait = self.backoff;
+        self.backoff = (self.backoff * 2).min(Duration::from_secs(2));
+        self.reopened = false;
+        CanIo::Down {
+            retry_at: Instant::now() + wait,
+            backoff: wait,
+        }
+    }
+
+    fn confirm(&mut self, iface: &str) {
+        if self.reopened {
+            tracing::info!("{iface} is back");
+            self.reopened = false;
+            self.reported_down = false;
+            self.backoff = Duration::from_millis(100);
+        }
+    }
 }
 
 /// Control-period jitter (deviation of tick spacing from the period).
