@@ -13,6 +13,7 @@ use gateway::config::{FollowLaw, GatewayConfig};
 use gateway::link::{Key, Signer, Verifier};
 use gateway::lockstep::{GatewayNode, trace_csv};
 use gateway::recorder::Recorder;
+use gateway::safety_gate::GateState;
 use gateway::slave::Slave;
 use std::fs::File;
 use std::net::{SocketAddr, UdpSocket};
@@ -317,9 +318,12 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
             let _ = sim.plant_ep.transmit(&f);
         }
     }
-    let mut interval = tokio::time::interval(Duration::from_secs_f64(args.period));
-    // Skip keeps the ticks on the 10 ms grid: a late tick does not push the later ones back.
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    // Ticks stay on the control-period grid (a late tick does not push the later ones back).
+    // A silent gateway whose claim stands has nothing to send: it ticks every 100 ms only, so
+    // an idle gateway costs next to no CPU; a fresh command brings the 10 ms tick back at once.
+    let period = Duration::from_secs_f64(args.period);
+    let idle_period = Duration::from_millis(100).max(period);
+    let mut next_tick = tokio::time::Instant::now();
     let mut buf = [0u8; 2048];
     let mut master: Option<SocketAddr> = None;
     let mut last_insecure_warn = Instant::now();
@@ -364,9 +368,23 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
         }
         let mut socket_err: Option<BusError> = None;
         tokio::select! {
-            _ = interval.tick() => {
+            _ = tokio::time::sleep_until(next_tick) => {
                 let t = now(&start);
-                jitter.add(t);
+                let idle = !matches!(io, CanIo::Embedded(_))
+                    && *slave.gate_state() == GateState::Silent
+                    && slave.address().is_some();
+                if idle {
+                    jitter.pause();
+                } else {
+                    jitter.add(t);
+                }
+                let step = if idle { idle_period } else { period };
+                next_tick += step;
+                let now_i = tokio::time::Instant::now();
+                if next_tick <= now_i {
+                    let missed = (now_i - next_tick).as_nanos() / step.as_nanos().max(1) + 1;
+                    next_tick += step * u32::try_from(missed).unwrap_or(u32::MAX);
+                }
                 if let CanIo::Down { retry_at, backoff } = &mut io
                     && Instant::now() >= *retry_at
                         && let Some(i) = &iface {
@@ -413,6 +431,10 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
                         master = Some(from);
                         let _ = udp.send_to(reply.as_bytes(), from).await;
                     }
+                if slave.gate().is_engaged() {
+                    // Engaged by this datagram: back to the 10 ms tick now.
+                    next_tick = next_tick.min(tokio::time::Instant::now() + period);
+                }
             }
             _ = tokio::signal::ctrl_c() => { tracing::info!("interrupted"); break; }
         }
@@ -502,6 +524,11 @@ struct Jitter {
 }
 
 impl Jitter {
+    /// Idle ticks are not control periods: forget the last tick.
+    fn pause(&mut self) {
+        self.last = None;
+    }
+
     fn add(&mut self, t: f64) {
         if let Some(l) = self.last
             && self.gaps.len() < 1_000_000
