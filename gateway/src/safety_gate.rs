@@ -242,6 +242,15 @@ impl SafetyGate {
         Ok(())
     }
 
+    /// Seed the engine-speed rate limit with the measured speed (EEC1) when the first request
+    /// after an engagement has no predecessor, so that request too starts from where the
+    /// engine is (openpilot keeps commands close to measured values). No-op otherwise.
+    pub fn seed_engine_speed(&mut self, measured_rpm: f64) {
+        if self.is_engaged() && self.last_rpm.is_none() && measured_rpm.is_finite() {
+            self.last_rpm = Some(measured_rpm.clamp(self.limits.min_rpm, self.limits.max_rpm));
+        }
+    }
+
     /// Drop to the safe state for `reason` (no-op if already released or silent).
     pub fn disengage(&mut self, t: f64, reason: Reason) {
         if self.is_engaged() {
@@ -358,6 +367,30 @@ mod tests {
             },
             vec![0x0C00_0080],
         )
+    }
+
+    #[test]
+    fn first_request_after_engaging_starts_from_the_measured_engine_speed() {
+        let mut g = gate();
+        g.seed_engine_speed(900.0); // not engaged: ignored
+        g.request_engage(0.0, None).unwrap();
+        g.seed_engine_speed(900.0);
+        let w = Wish {
+            rpm: 2000.0,
+            gear: 0,
+            curvature_per_m: 0.0,
+        };
+        match g.command(Some(w), 0.01, 0, 0.0) {
+            // 1000 rpm/s from the measured 900 rpm: 910 after 10 ms, not 2000.
+            Command::Control { rpm, .. } => assert!((rpm - 910.0).abs() < 1e-9, "{rpm}"),
+            other => panic!("{other:?}"),
+        }
+        // Seeding again while a request stands changes nothing.
+        g.seed_engine_speed(2500.0);
+        match g.command(Some(w), 0.01, 0, 0.0) {
+            Command::Control { rpm, .. } => assert!((rpm - 920.0).abs() < 1e-9, "{rpm}"),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

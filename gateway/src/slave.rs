@@ -727,6 +727,9 @@ impl Slave {
         };
         let gear = self.feedback.current_gear.unwrap_or(0);
         let speed = self.feedback.wheel_speed_mps.unwrap_or(0.0);
+        if let Some(rpm) = self.feedback.engine_rpm {
+            self.gate.seed_engine_speed(rpm);
+        }
         let cmd = self.gate.command(wish, dt, gear, speed);
         if let Command::Control {
             rpm,
