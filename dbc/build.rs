@@ -1,8 +1,6 @@
 //! Generates the typed messages from `tractor.dbc` (the one source of truth for every frame).
 
-use can_dbc::{
-    AttributeValue, ByteOrder, Dbc, MessageId, NumericValue, ValueDescription, ValueType,
-};
+use can_dbc::{AttributeValue, ByteOrder, Dbc, MessageId, NumericValue, ValueType};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -294,10 +292,6 @@ impl {ty} {{
         out,
         "            pgn => Err(DbcError::UnknownPgn {{ pgn, id: frame.id() }}),\n        }}\n    }}\n}}"
     );
-    let _ = ValueDescription::EnvironmentVariable {
-        name: String::new(),
-        value_descriptions: Vec::new(),
-    };
     let dest =
         PathBuf::from(std::env::var("OUT_DIR").unwrap_or_else(|_| ".".into())).join("messages.rs");
     if let Err(e) = std::fs::write(&dest, out) {

@@ -152,13 +152,16 @@ impl Feedback {
 
     /// The first kind that is missing or older than `periods` x its period at time `t`.
     pub fn first_stale(&self, t: f64, periods: f64) -> Option<FeedbackKind> {
-        FeedbackKind::ALL.into_iter().find(|k| {
-            let limit = periods * f64::from(k.def().cycle_ms) / 1000.0;
-            match self.last_seen(*k) {
-                None => true,
-                Some(seen) => t - seen > limit + 1e-9,
-            }
-        })
+        FeedbackKind::ALL
+            .into_iter()
+            .find(|k| self.is_stale(*k, t, periods))
+    }
+
+    /// Whether `kind` is missing or older than `periods` x its period at time `t`.
+    pub fn is_stale(&self, kind: FeedbackKind, t: f64, periods: f64) -> bool {
+        let limit = periods * f64::from(kind.def().cycle_ms) / 1000.0;
+        self.last_seen(kind)
+            .is_none_or(|seen| t - seen > limit + 1e-9)
     }
 
     /// Take one frame in. `jump_limit_m` rejects GNSS fixes that jump too far.

@@ -68,6 +68,11 @@ impl GatewayNode {
         &self.slave
     }
 
+    /// Simulated time of the current step, s.
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
     /// True once `End` arrived.
     pub fn finished(&self) -> bool {
         self.finished

@@ -203,7 +203,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
             Ok(Some(f)) => {
                 last_activity = Instant::now();
                 if let Some(r) = rec.as_mut() {
-                    let _ = r.record(node.slave().trace().t, &f);
+                    let _ = r.record(node.time(), &f);
                 }
                 out.extend(node.on_frame(&f));
             }
@@ -213,7 +213,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
         for f in &out {
             send_insist(&mut bus, f)?;
             if let Some(r) = rec.as_mut() {
-                let _ = r.record(node.slave().trace().t, f);
+                let _ = r.record(node.time(), f);
             }
         }
         if let Some(addr) = master_addr {
@@ -225,7 +225,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
             return Err("lockstep: no bench-clock activity for 30 s".into());
         }
     }
-    if let (Some(p), true) = (&args.trace, true) {
+    if let Some(p) = &args.trace {
         std::fs::write(p, trace_csv(node.trace())).map_err(|e| e.to_string())?;
     }
     if let Some(r) = rec.as_mut() {
@@ -325,7 +325,6 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
     let idle_period = Duration::from_millis(100).max(period);
     let mut next_tick = tokio::time::Instant::now();
     let mut buf = [0u8; 2048];
-    let mut master: Option<SocketAddr> = None;
     let mut last_insecure_warn = Instant::now();
     let mut dropped_tx: u64 = 0;
     let mut jitter = Jitter::default();
@@ -428,7 +427,6 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
                 let t = now(&start);
                 if let Ok((n, from)) = res
                     && let Some(reply) = slave.on_datagram(&buf[..n], t) {
-                        master = Some(from);
                         let _ = udp.send_to(reply.as_bytes(), from).await;
                     }
                 if slave.gate().is_engaged() {
@@ -445,7 +443,6 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
             }
         }
     }
-    let _ = master;
     if let Some(r) = rec.as_mut() {
         let _ = r.flush();
     }

@@ -430,16 +430,14 @@ impl Slave {
         }
     }
 
-    fn situation(&self, t: f64) -> (f64, f64, f64) {
+    /// The slave's pose in WGS84 for SG and S answers (the field origin while GNSS is absent).
+    fn situation(&self) -> (f64, f64, f64) {
         match self.pose() {
             Some(p) => {
                 let (lat, lon) = self.ltp.to_wgs84(p.x, p.y);
                 (lat, lon, p.heading.to_degrees().rem_euclid(360.0) % 360.0)
             }
-            None => {
-                let _ = t;
-                (self.cfg.origin.lat_deg, self.cfg.origin.lon_deg, 0.0)
-            }
+            None => (self.cfg.origin.lat_deg, self.cfg.origin.lon_deg, 0.0),
         }
     }
 
@@ -496,7 +494,7 @@ impl Slave {
                 } else {
                     self.rate_limited_warn(t, "GOTO refused: no GNSS pose");
                 }
-                let (lat, lon, h) = self.situation(t);
+                let (lat, lon, h) = self.situation();
                 Some(LinkMessage::GotoStatus {
                     t: tm,
                     lat_deg: lat,
@@ -541,7 +539,7 @@ impl Slave {
                 Some(LinkMessage::StopStatus { t: tm })
             }
             LinkMessage::SituationRequest { t: tm } => {
-                let (lat, lon, h) = self.situation(t);
+                let (lat, lon, h) = self.situation();
                 Some(LinkMessage::Situation {
                     t: tm,
                     lat_deg: lat,
@@ -852,8 +850,8 @@ impl Slave {
         FeedbackKind::ALL
             .into_iter()
             .filter(|k| {
-                let limit = self.cfg.safety.feedback_periods * f64::from(k.def().cycle_ms) / 1000.0;
-                self.feedback.last_seen(*k).is_none_or(|s| t - s > limit)
+                self.feedback
+                    .is_stale(*k, t, self.cfg.safety.feedback_periods)
             })
             .collect()
     }

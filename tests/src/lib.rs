@@ -18,6 +18,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tools::master::master_csv;
+pub use tools::processes::{can_receivers, first_difference, law_arg, tail, udp_bound};
 use tools::runner::{RunOptions, RunOutput, gateway_config, run_embedded};
 use tools::scenario::Scenario;
 
@@ -230,12 +231,6 @@ impl Drop for Proc {
     }
 }
 
-/// The last `n` lines of `s`.
-pub fn tail(s: &str, n: usize) -> String {
-    let v: Vec<&str> = s.lines().collect();
-    v[v.len().saturating_sub(n)..].join("\n")
-}
-
 /// Poll `cond` every 10 ms for at most `limit`; panic with `what` on timeout.
 pub fn wait_until(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
     let end = Instant::now() + limit;
@@ -246,24 +241,6 @@ pub fn wait_until(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
-}
-
-/// Raw CAN sockets bound to `iface` right now, from the kernel's receive lists
-/// (/proc/net/can/rcvlist_*: one row per filter, the socket in the `userdata` column): a
-/// program has opened its bus once this count rises.
-pub fn can_receivers(iface: &str) -> usize {
-    let mut socks = std::collections::BTreeSet::new();
-    for list in ["all", "fil", "inv", "eff", "sff", "err"] {
-        let text =
-            std::fs::read_to_string(format!("/proc/net/can/rcvlist_{list}")).unwrap_or_default();
-        for l in text.lines() {
-            let t: Vec<&str> = l.split_whitespace().collect();
-            if t.len() >= 5 && t[0] == iface {
-                socks.insert(t[4].to_string());
-            }
-        }
-    }
-    socks.len()
 }
 
 /// Wait until `n` more receive-all sockets are bound to vcan0 than `base`.
@@ -277,26 +254,7 @@ pub fn wait_can_receivers(base: usize, n: usize, what: &str) {
 
 /// A UDP port on 127.0.0.1 that nobody uses now.
 pub fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .map(|a| a.port())
-        .expect("free UDP port")
-}
-
-/// Is a UDP socket bound to 127.0.0.1:`port` (or any address)? From /proc/net/udp.
-pub fn udp_bound(port: u16) -> bool {
-    let want = [
-        format!("0100007F:{port:04X}"),
-        format!("00000000:{port:04X}"),
-    ];
-    std::fs::read_to_string("/proc/net/udp")
-        .unwrap_or_default()
-        .lines()
-        .any(|l| {
-            l.split_whitespace()
-                .nth(1)
-                .is_some_and(|a| want.iter().any(|w| w == a))
-        })
+    tools::processes::free_udp_port().expect("free UDP port")
 }
 
 /// The gateway configuration `run_embedded` uses for `sc`, as the TOML the gateway reads.
@@ -335,33 +293,9 @@ pub fn reference(sc: &Scenario, law: FollowLaw, key_file: &Path) -> RunOutput {
     run_embedded(sc, &opts).expect("run_embedded")
 }
 
-/// Law name on the command line.
-pub fn law_arg(law: FollowLaw) -> &'static str {
-    match law {
-        FollowLaw::Smc => "smc",
-        FollowLaw::Pd => "pd",
-    }
-}
-
-/// Start arguments of plant-vcan for scenario `sc` (pose, speed, origin, hold until commanded).
+/// Start arguments of plant-vcan on vcan0 for scenario `sc`.
 pub fn plant_args(sc: &Scenario, clock: &str, truth: &Path) -> Vec<String> {
-    let cfg = GatewayConfig::default();
-    vec![
-        "--iface".into(),
-        IFACE.into(),
-        "--clock".into(),
-        clock.into(),
-        format!("--start-x={}", sc.slave.x),
-        format!("--start-y={}", sc.slave.y),
-        format!("--start-heading={}", sc.slave.heading_deg),
-        format!("--start-speed={}", sc.slave.speed_mps),
-        "--hold-until-commanded".into(),
-        format!("--origin-lat={}", cfg.origin.lat_deg),
-        format!("--origin-lon={}", cfg.origin.lon_deg),
-        format!("--period={}", sc.dt_s),
-        "--truth".into(),
-        truth.display().to_string(),
-    ]
+    tools::processes::plant_args(sc, IFACE, clock, truth)
 }
 
 /// The processes of one closed loop.
@@ -511,25 +445,6 @@ pub fn run_lockstep_processes(
     };
     let err = lp.master().stderr();
     (csvs, err, key)
-}
-
-/// The first line where two CSVs differ (for a readable failure).
-pub fn first_difference(a: &str, b: &str) -> Option<(usize, String, String)> {
-    let (mut la, mut lb) = (a.lines(), b.lines());
-    let mut i = 1;
-    loop {
-        match (la.next(), lb.next()) {
-            (None, None) => return None,
-            (x, y) if x == y => i += 1,
-            (x, y) => {
-                return Some((
-                    i,
-                    x.unwrap_or("<end>").to_string(),
-                    y.unwrap_or("<end>").to_string(),
-                ));
-            }
-        }
-    }
 }
 
 /// A running `candump -L` capture of vcan0.

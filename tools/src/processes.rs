@@ -97,7 +97,7 @@ fn io_err(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> ProcessErro
 }
 
 /// The last `n` lines of `s`, without terminal colour codes (ESC [ ... letter).
-fn tail(s: &str, n: usize) -> String {
+pub fn tail(s: &str, n: usize) -> String {
     let mut plain = String::with_capacity(s.len());
     let mut chars = s.chars().peekable();
     while let Some(c) = chars.next() {
@@ -213,7 +213,7 @@ impl Drop for Proc {
 
 /// Raw CAN sockets bound to `iface` now, from the kernel's receive lists
 /// (/proc/net/can/rcvlist_*, the socket in the `userdata` column).
-fn can_receivers(iface: &str) -> usize {
+pub fn can_receivers(iface: &str) -> usize {
     let mut socks = std::collections::BTreeSet::new();
     for list in ["all", "fil", "inv", "eff", "sff", "err"] {
         let text =
@@ -229,7 +229,7 @@ fn can_receivers(iface: &str) -> usize {
 }
 
 /// Is a UDP socket bound to 127.0.0.1:`port` (or any address)? From /proc/net/udp.
-fn udp_bound(port: u16) -> bool {
+pub fn udp_bound(port: u16) -> bool {
     let want = [
         format!("0100007F:{port:04X}"),
         format!("00000000:{port:04X}"),
@@ -274,22 +274,22 @@ pub fn make_key(path: &Path) -> Result<(), ProcessError> {
 }
 
 /// Law name on the gateway's command line.
-fn law_arg(law: FollowLaw) -> &'static str {
+pub fn law_arg(law: FollowLaw) -> &'static str {
     match law {
         FollowLaw::Smc => "smc",
         FollowLaw::Pd => "pd",
     }
 }
 
-/// Start arguments of plant-vcan for `sc` in lockstep (pose, speed, origin, hold until
-/// commanded), as `run_embedded` sets the plant up.
-pub fn plant_args(sc: &Scenario, iface: &str, truth: &Path) -> Vec<String> {
+/// Start arguments of plant-vcan for `sc` on `clock` (`lockstep` or `realtime`): pose, speed,
+/// origin, hold until commanded, as `run_embedded` sets the plant up.
+pub fn plant_args(sc: &Scenario, iface: &str, clock: &str, truth: &Path) -> Vec<String> {
     let cfg = GatewayConfig::default();
     vec![
         "--iface".into(),
         iface.into(),
         "--clock".into(),
-        "lockstep".into(),
+        clock.into(),
         format!("--start-x={}", sc.slave.x),
         format!("--start-y={}", sc.slave.y),
         format!("--start-heading={}", sc.slave.heading_deg),
@@ -461,7 +461,7 @@ pub fn run_lockstep_processes(
         "plant-vcan",
         dir,
         &plant_bin,
-        &plant_args(sc, iface, &files.plant),
+        &plant_args(sc, iface, "lockstep", &files.plant),
     )?;
     wait_open(&mut plant, &format!("opening {iface}"), iface, || {
         can_receivers(iface) > base

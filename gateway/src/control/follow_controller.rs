@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{ControlError, ensure_finite, ensure_non_negative};
 use super::pd_follow::{PdFollowGains, pd_lateral_steer, pd_speed};
-use super::point_follower::follow_errors;
+use super::point_follower::{FollowErrors, follow_errors};
 use super::sliding_mode::{LateralSmc, LateralSmcGains, SpacingSmc, SpacingSmcGains};
 use super::vehicle::{VehicleGeometry, VehicleMotion};
 
@@ -34,6 +34,19 @@ impl FollowInput {
         ensure_non_negative("d_m", self.d_m)?;
         ensure_finite("gamma_rad", self.gamma_rad)?;
         self.geometry.validate()
+    }
+
+    /// Validate, then the errors to the target point (Eq. 5) with look-ahead `d_s_m`.
+    pub fn errors(&self, d_s_m: f64) -> Result<FollowErrors, ControlError> {
+        self.validate()?;
+        follow_errors(
+            &self.slave,
+            &self.master,
+            self.d_m,
+            self.gamma_rad,
+            self.geometry.cog_to_rear_axle_m,
+            d_s_m,
+        )
     }
 }
 
@@ -119,15 +132,7 @@ impl SlidingModeFollow {
 
 impl FollowController for SlidingModeFollow {
     fn try_step(&mut self, input: &FollowInput, dt: f64) -> Result<FollowOutput, ControlError> {
-        input.validate()?;
-        let e = follow_errors(
-            &input.slave,
-            &input.master,
-            input.d_m,
-            input.gamma_rad,
-            input.geometry.cog_to_rear_axle_m,
-            self.lateral.gains().lookahead_m,
-        )?;
+        let e = input.errors(self.lateral.gains().lookahead_m)?;
         let lat = self.lateral.step(
             e.eps_s,
             e.eps_s_dot,
@@ -178,15 +183,7 @@ impl PdFollow {
 
 impl FollowController for PdFollow {
     fn try_step(&mut self, input: &FollowInput, _dt: f64) -> Result<FollowOutput, ControlError> {
-        input.validate()?;
-        let e = follow_errors(
-            &input.slave,
-            &input.master,
-            input.d_m,
-            input.gamma_rad,
-            input.geometry.cog_to_rear_axle_m,
-            0.0,
-        )?;
+        let e = input.errors(0.0)?;
         Ok(FollowOutput {
             steer_rad: pd_lateral_steer(
                 &self.gains,
