@@ -26,4 +26,5 @@ pub mod drivetrain;
 pub mod embedded_bus;
 pub mod geo;
 pub mod profile;
+pub mod realtime;
 pub mod socketcan_bus;

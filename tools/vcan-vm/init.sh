@@ -10,7 +10,14 @@
 #   VCAN-RUN-END-<nonce> status=N     COMMAND exited with status N
 #   VCAN-RUN-END-<nonce> timeout=124      COMMAND ran longer than VCAN_RUN_TIMEOUT and was killed
 #   VCAN-RUN-END-<nonce> setup-failed=125   the guest could not prepare vcan0 etc. (message above it)
-# then the console is drained and the guest powers off (-no-reboot makes QEMU exit).
+# The end marker goes out three ways, most trusted first:
+#   1. QEMU's isa-debug-exit device (I/O port 0xf4): one byte V written through /dev/port makes QEMU
+#      exit at once with status (V << 1) | 1. V = F + 1 for a final status F in 0..125, V = 127 for
+#      F >= 126 (the exact value then comes from 2. or 3.). Synchronous: nothing can be left queued.
+#   2. the marker line written to /dev/kmsg at emergency level (<0>): printk pushes it through the
+#      serial console synchronously, even when the tty layer is backed up.
+#   3. the marker line printed on the console tty (asynchronous; the host's last resort).
+# Then the console is drained (bounded) and the guest powers off (-no-reboot makes QEMU exit).
 
 /bin/busybox mkdir -p /bin /sbin /usr/bin /usr/sbin /proc /sys /dev /tmp /run /root
 /bin/busybox --install -s
@@ -34,9 +41,20 @@ drain() {
 	done
 }
 
+# debug_exit STATUS: QEMU exits now with ((STATUS + 1) << 1) | 1 (STATUS >= 126: (127 << 1) | 1).
+debug_exit() {
+	v=$(($1 + 1))
+	[ "$v" -gt 127 ] && v=127
+	[ -c /dev/port ] || return 1
+	# shellcheck disable=SC2059 # the format is the octal escape of V
+	printf "\\$(printf '%03o' "$v")" | dd of=/dev/port bs=1 seek=244 count=1 conv=notrunc 2>/dev/null
+}
+
 finish() { # finish KIND VALUE
 	printf 'VCAN-RUN-END-%s %s=%s\n' "$VCAN_RUN_NONCE" "$1" "$2"
+	echo "<0>VCAN-RUN-END-$VCAN_RUN_NONCE $1=$2" >/dev/kmsg 2>/dev/null
 	drain
+	debug_exit "$2"
 	poweroff -f
 	sleep 5
 	echo "vcan-run guest: poweroff failed" # init exiting makes the kernel panic: still a clear failure
