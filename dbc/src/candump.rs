@@ -1,7 +1,8 @@
 //! The `candump -L` log format (can-utils), read and written, so logs replay with `canplayer`.
 //!
 //! A line: `(1700000000.123456) vcan0 0CF00400#FFFF7D2012FFFFFF` — 29-bit ids have 8 hex digits,
-//! 11-bit ids 3.
+//! 11-bit ids 3. `candump -L -x` appends the direction as a fourth field, `R` (received) or `T`
+//! (transmitted by this host); `canplayer` ignores it. Both forms are read and written.
 
 use crate::frame::Frame;
 use std::fmt::Write as _;
@@ -36,6 +37,25 @@ pub enum LogError {
     },
 }
 
+/// Direction mark of a `candump -x` line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    /// `R`: received from the bus.
+    Rx,
+    /// `T`: transmitted by this host.
+    Tx,
+}
+
+impl Direction {
+    /// The mark candump writes.
+    pub fn mark(self) -> char {
+        match self {
+            Direction::Rx => 'R',
+            Direction::Tx => 'T',
+        }
+    }
+}
+
 /// One record of a candump log.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LogRecord {
@@ -45,6 +65,8 @@ pub struct LogRecord {
     pub iface: String,
     /// The frame.
     pub frame: Frame,
+    /// The `-x` direction mark, where the line has one.
+    pub direction: Option<Direction>,
 }
 
 /// Format one record exactly as `candump -L` does.
@@ -67,6 +89,19 @@ pub fn format_record(time_s: f64, iface: &str, frame: &Frame) -> String {
     s
 }
 
+/// Format one record as `candump -L -x` does: the `-L` line and the direction mark.
+pub fn format_record_with_direction(
+    time_s: f64,
+    iface: &str,
+    frame: &Frame,
+    direction: Direction,
+) -> String {
+    let mut s = format_record(time_s, iface, frame);
+    s.push(' ');
+    s.push(direction.mark());
+    s
+}
+
 /// Parse one line of a candump -L log (line number for errors).
 pub fn parse_record(line_no: usize, line: &str) -> Result<LogRecord, LogError> {
     let shape = || LogError::Shape {
@@ -74,8 +109,16 @@ pub fn parse_record(line_no: usize, line: &str) -> Result<LogRecord, LogError> {
         text: line.chars().take(80).collect(),
     };
     let mut parts = line.split_whitespace();
-    let (t, iface, fr) = match (parts.next(), parts.next(), parts.next(), parts.next()) {
-        (Some(t), Some(i), Some(f), None) => (t, i, f),
+    let (t, iface, fr, direction) = match (
+        parts.next(),
+        parts.next(),
+        parts.next(),
+        parts.next(),
+        parts.next(),
+    ) {
+        (Some(t), Some(i), Some(f), None, None) => (t, i, f, None),
+        (Some(t), Some(i), Some(f), Some("R"), None) => (t, i, f, Some(Direction::Rx)),
+        (Some(t), Some(i), Some(f), Some("T"), None) => (t, i, f, Some(Direction::Tx)),
         _ => return Err(shape()),
     };
     let t_inner = t
@@ -122,6 +165,7 @@ pub fn parse_record(line_no: usize, line: &str) -> Result<LogRecord, LogError> {
         time_s,
         iface: iface.to_string(),
         frame,
+        direction,
     })
 }
 
@@ -153,6 +197,18 @@ mod tests {
         assert!((r.time_s - 1_700_000_000.123_456).abs() < 1e-6);
         let s = Frame::standard(0x123, &[]).unwrap();
         assert_eq!(format_record(0.5, "can0", &s), "(0.500000) can0 123#");
+        let tx = format_record_with_direction(0.5, "can0", &s, Direction::Tx);
+        assert_eq!(tx, "(0.500000) can0 123# T");
+        let back = parse_record(1, &tx).unwrap();
+        assert_eq!((back.frame, back.direction), (s, Some(Direction::Tx)));
+        let rx = parse_record(1, "(0.500000) can0 123#11 R").unwrap();
+        assert_eq!(rx.direction, Some(Direction::Rx));
+        assert_eq!(
+            parse_record(1, "(0.500000) can0 123#").unwrap().direction,
+            None
+        );
+        assert!(parse_record(1, "(0.500000) can0 123# X").is_err());
+        assert!(parse_record(1, "(0.500000) can0 123# T T").is_err());
         assert_eq!(parse_record(1, "(0.500000) can0 123#").unwrap().frame, s);
     }
 

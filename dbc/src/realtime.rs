@@ -180,6 +180,7 @@ pub struct PeriodStats {
     bins: Vec<u32>,
     n: u64,
     max_s: f64,
+    max_abs_dev: f64,
     sum_abs_dev: f64,
     nominal_s: f64,
     last: Option<f64>,
@@ -198,6 +199,8 @@ pub struct PeriodSummary {
     pub max_s: f64,
     /// Mean |interval - nominal|, s.
     pub mean_jitter_s: f64,
+    /// Largest |interval - nominal|, s.
+    pub max_jitter_s: f64,
 }
 
 impl fmt::Display for PeriodSummary {
@@ -221,6 +224,7 @@ impl PeriodStats {
             bins: vec![0; BINS],
             n: 0,
             max_s: 0.0,
+            max_abs_dev: 0.0,
             sum_abs_dev: 0.0,
             nominal_s,
             last: None,
@@ -251,7 +255,9 @@ impl PeriodStats {
         }
         self.n += 1;
         self.max_s = self.max_s.max(interval_s);
-        self.sum_abs_dev += (interval_s - self.nominal_s).abs();
+        let dev = (interval_s - self.nominal_s).abs();
+        self.sum_abs_dev += dev;
+        self.max_abs_dev = self.max_abs_dev.max(dev);
     }
 
     /// The interval below which a fraction `q` (0..=1) of the intervals lie (bin centre), s.
@@ -282,6 +288,7 @@ impl PeriodStats {
             } else {
                 self.sum_abs_dev / self.n as f64
             },
+            max_jitter_s: self.max_abs_dev,
         }
     }
 }
@@ -355,6 +362,7 @@ mod tests {
         assert!((s.max_s - 0.052).abs() < 1e-12, "{s}");
         assert!(st.quantile(0.995) > 0.0115, "{}", st.quantile(0.995));
         assert!(s.mean_jitter_s > 0.0);
+        assert!((s.max_jitter_s - 0.042).abs() < 1e-12, "{s}");
     }
 
     #[test]

@@ -243,3 +243,34 @@ impl GatewayConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod example_file {
+    /// gateway/examples/tractor-gateway.toml, which `gateway --print-default-config` prints.
+    const EXAMPLE: &str = include_str!("../examples/tractor-gateway.toml");
+
+    #[test]
+    fn the_example_configuration_loads_and_equals_the_defaults() {
+        let c = super::GatewayConfig::from_toml_str(EXAMPLE).unwrap();
+        assert_eq!(c, super::GatewayConfig::default());
+    }
+
+    #[test]
+    fn the_example_configuration_names_every_key() {
+        // Key for key and value for value: a key added to the code without its line in the
+        // example (or a default changed in one place only) fails here.
+        let example: toml::Table = toml::from_str(EXAMPLE).unwrap();
+        let defaults = toml::Table::try_from(super::GatewayConfig::default()).unwrap();
+        assert_eq!(example, defaults);
+    }
+
+    #[test]
+    fn the_example_file_loads_from_disk_as_gateway_config_does() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/tractor-gateway.toml");
+        assert_eq!(
+            super::GatewayConfig::load(&path).unwrap(),
+            super::GatewayConfig::default()
+        );
+    }
+}

@@ -68,6 +68,11 @@ impl GatewayNode {
         &self.slave
     }
 
+    /// The slave, to stop it (release frames on a signal).
+    pub fn slave_mut(&mut self) -> &mut Slave {
+        &mut self.slave
+    }
+
     /// Simulated time of the current step, s.
     pub fn time(&self) -> f64 {
         self.t

@@ -3,22 +3,29 @@
 //! Bridges the master's wireless link (UDP datagrams, Table 1 of the paper) to the tractor's
 //! CAN bus (J1939 / ISO 11783), with the GOTO and FOLLOW controllers and the safety gate inside.
 
+// Binary-only modules (not part of the library): the realtime service and its threads.
+mod service;
+
 use clap::{Parser, ValueEnum};
 use dbc::Frame;
 use dbc::bus::{Bus, BusError};
-use dbc::embedded_bus::EmbeddedBus;
 use dbc::profile::TractorProfile;
-use dbc::socketcan_bus::{SocketCanBus, classify_io, from_socketcan, to_socketcan};
+use dbc::socketcan_bus::SocketCanBus;
 use gateway::config::{FollowLaw, GatewayConfig};
 use gateway::link::{Key, Signer, Verifier};
 use gateway::lockstep::{GatewayNode, trace_csv};
-use gateway::recorder::Recorder;
-use gateway::safety_gate::GateState;
+use gateway::recorder::{Direction, Recorder};
+use gateway::safety_gate::StopCause;
 use gateway::slave::Slave;
 use std::fs::File;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// The example configuration: every key with its default, range and meaning
+/// (`--print-default-config` prints it; a test checks that it parses to the defaults).
+const DEFAULT_CONFIG_TOML: &str = include_str!("../examples/tractor-gateway.toml");
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 enum Clock {
@@ -60,9 +67,13 @@ struct Args {
     /// Sender id this gateway signs its replies with.
     #[arg(long, default_value = "slave1")]
     sender_id: String,
-    /// Gateway configuration file (TOML); defaults are documented in the README.
+    /// Gateway configuration file (TOML). Every key, its default, range and meaning:
+    /// `gateway --print-default-config` (the same text as gateway/examples/tractor-gateway.toml).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Print the default configuration (TOML, every key documented) and exit.
+    #[arg(long)]
+    print_default_config: bool,
     /// Tractor profile (TOML); default: the built-in mid-size robot tractor.
     #[arg(long)]
     profile: Option<PathBuf>,
@@ -72,9 +83,14 @@ struct Args {
     /// Clock: realtime (wall) or lockstep (simulated, from master-sim's BenchSync ticks).
     #[arg(long, value_enum, default_value = "realtime")]
     clock: Clock,
-    /// Control period, s (TSC1 rate).
-    #[arg(long, default_value_t = 0.01)]
-    period: f64,
+    /// Control period, s, in [0.001, 1] (TSC1 rate). Overrides `control_period_s` of the
+    /// configuration only when given (default 0.01).
+    #[arg(long)]
+    period: Option<f64>,
+    /// Realtime clock: run the control loop with SCHED_FIFO at this priority (1..=99) and lock
+    /// memory; 0 = normal scheduling. Where the OS refuses: a warning, normal scheduling.
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
+    realtime_priority: u8,
     /// Record every frame sent and received in candump -L format (replay with canplayer).
     #[arg(long)]
     record: Option<PathBuf>,
@@ -89,19 +105,41 @@ struct Args {
     log: String,
 }
 
-fn main() {
+fn main() -> ExitCode {
     let args = Args::parse();
+    if args.print_default_config {
+        print!("{DEFAULT_CONFIG_TOML}");
+        return ExitCode::SUCCESS;
+    }
     let filter = std::env::var("RUST_LOG").unwrap_or_else(|_| args.log.clone());
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
-    if let Err(e) = run(args) {
-        tracing::error!("{e}");
-        eprintln!("gateway: {e}");
-        std::process::exit(1);
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("gateway: {e}");
+            ExitCode::FAILURE
+        }
     }
+}
+
+/// The control period: `--period` when given, else the configuration's; within [1 ms, 1 s].
+fn control_period(args: &Args, cfg: &GatewayConfig) -> Result<f64, String> {
+    let p = args.period.unwrap_or(cfg.control_period_s);
+    if !(p.is_finite() && (0.001..=1.0).contains(&p)) {
+        return Err(format!(
+            "control period {p} s is outside [0.001, 1] s ({})",
+            if args.period.is_some() {
+                "--period"
+            } else {
+                "control_period_s in the configuration"
+            }
+        ));
+    }
+    Ok(p)
 }
 
 fn build_slave(args: &Args) -> Result<Slave, String> {
@@ -115,7 +153,7 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
             Law::Pd => FollowLaw::Pd,
         };
     }
-    cfg.control_period_s = args.period;
+    cfg.control_period_s = control_period(args, &cfg)?;
     let profile = match &args.profile {
         Some(p) => TractorProfile::load(p).map_err(|e| e.to_string())?,
         None => TractorProfile::default_profile().map_err(|e| e.to_string())?,
@@ -135,12 +173,6 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
     Slave::new(cfg, profile, verifier, signer).map_err(|e| e.to_string())
 }
 
-fn wall_s() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
-}
-
 fn open_recorder(args: &Args, iface: &str) -> Result<Option<Recorder<File>>, String> {
     match &args.record {
         Some(p) => File::create(p)
@@ -152,30 +184,47 @@ fn open_recorder(args: &Args, iface: &str) -> Result<Option<Recorder<File>>, Str
 
 fn run(args: Args) -> Result<(), String> {
     let slave = build_slave(&args)?;
+    let period_s = slave.control_period_s();
     match (args.clock, args.iface.clone()) {
-        (Clock::Lockstep, Some(iface)) => run_lockstep(&args, slave, &iface),
+        (Clock::Lockstep, Some(iface)) => run_lockstep(&args, slave, &iface, period_s),
         (Clock::Lockstep, None) => {
             Err("--clock lockstep needs --iface (the bench clock is master-sim on that bus)".into())
         }
         (Clock::Realtime, iface) => {
-            let rt = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-                .map_err(|e| e.to_string())?;
-            rt.block_on(run_realtime(&args, slave, iface))
+            if let Some(d) = args.duration
+                && !(d.is_finite() && d > 0.0 && d <= 1e7)
+            {
+                return Err(format!("--duration {d} s must be in (0, 1e7]"));
+            }
+            let rec = open_recorder(&args, iface.as_deref().unwrap_or("embedded"))?;
+            let opts = service::ServiceOptions {
+                iface,
+                listen: args.listen,
+                period_s,
+                duration_s: args.duration,
+                insecure: args.insecure,
+                realtime_priority: args.realtime_priority,
+            };
+            let exit = service::run(&opts, slave, rec)?;
+            match exit.error {
+                Some(e) => Err(e),
+                None => Ok(()),
+            }
         }
     }
 }
 
 /// Lockstep: blocking socket, driven by BenchSync frames.
-fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
+fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result<(), String> {
+    let stop = service::stop_signals::StopSignals::install()
+        .map_err(|e| format!("signal handlers: {e}"))?;
     let mut bus = SocketCanBus::open(iface).map_err(|e| e.to_string())?;
     let udp = UdpSocket::bind(args.listen).map_err(|e| format!("UDP {}: {e}", args.listen))?;
     udp.set_nonblocking(true).map_err(|e| e.to_string())?;
     let mut rec = open_recorder(args, iface)?;
     let mut node = GatewayNode::new(
         slave,
-        args.period,
+        period_s,
         dbc::bench_sync::BENCH_ADDRESS - 1,
         args.trace.is_some(),
     );
@@ -184,6 +233,18 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
     let mut last_activity = Instant::now();
     tracing::info!(iface, listen = %args.listen, "gateway in lockstep, waiting for the bench clock");
     while !node.finished() {
+        if let Some(cause) = stop.requested() {
+            let t = node.time();
+            let frames = node.slave_mut().shutdown(t, cause);
+            for f in &frames {
+                send_insist(&mut bus, f)?;
+                if let Some(r) = rec.as_mut() {
+                    let _ = r.record(t, f, Direction::Tx);
+                }
+            }
+            tracing::info!("stopping ({cause}): {} release frames sent", frames.len());
+            break;
+        }
         let mut out: Vec<Frame> = Vec::new();
         loop {
             match udp.recv_from(&mut buf) {
@@ -203,7 +264,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
             Ok(Some(f)) => {
                 last_activity = Instant::now();
                 if let Some(r) = rec.as_mut() {
-                    let _ = r.record(node.time(), &f);
+                    let _ = r.record(node.time(), &f, Direction::Rx);
                 }
                 out.extend(node.on_frame(&f));
             }
@@ -213,7 +274,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
         for f in &out {
             send_insist(&mut bus, f)?;
             if let Some(r) = rec.as_mut() {
-                let _ = r.record(node.time(), f);
+                let _ = r.record(node.time(), f, Direction::Tx);
             }
         }
         if let Some(addr) = master_addr {
@@ -235,7 +296,8 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
     tracing::info!(
         engaged = c.engaged,
         disengaged = c.disengaged,
-        "lockstep run over"
+        "lockstep run over ({})",
+        StopCause::BenchEnded
     );
     Ok(())
 }
@@ -250,301 +312,4 @@ fn send_insist(bus: &mut SocketCanBus, f: &Frame) -> Result<(), String> {
         }
     }
     Err("CAN transmit queue stayed full".into())
-}
-
-enum CanIo {
-    Socket(socketcan::tokio::CanSocket),
-    Down {
-        retry_at: Instant,
-        backoff: Duration,
-    },
-    Embedded(Box<EmbeddedSim>),
-}
-
-struct EmbeddedSim {
-    gw: dbc::embedded_bus::EmbeddedEndpoint,
-    plant_ep: dbc::embedded_bus::EmbeddedEndpoint,
-    plant: plant_vcan::PlantEcus,
-}
-
-fn open_socket(iface: &str) -> Result<socketcan::tokio::CanSocket, BusError> {
-    use socketcan::SocketOptions;
-    let s = socketcan::tokio::CanSocket::open(iface).map_err(|e| classify_io(iface, &e))?;
-    s.set_error_filter_accept_all()
-        .map_err(|e| classify_io(iface, &e))?;
-    Ok(s)
-}
-
-async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> Result<(), String> {
-    let udp = tokio::net::UdpSocket::bind(args.listen)
-        .await
-        .map_err(|e| format!("UDP {}: {e}", args.listen))?;
-    let name = iface.clone().unwrap_or_else(|| "embedded".into());
-    let mut rec = open_recorder(args, &name)?;
-    // Realtime runs on UNIX time: the master stamps its status with the same (GNSS) clock, so
-    // the slave can age it. Monotonic enough for a bench; a tractor's clock is GNSS-disciplined.
-    let start = Instant::now();
-    let t0 = wall_s();
-    let now = |s: &Instant| t0 + s.elapsed().as_secs_f64();
-    let mut io = match &iface {
-        Some(i) => match open_socket(i) {
-            Ok(s) => CanIo::Socket(s),
-            Err(e) => {
-                tracing::warn!("{e}; retrying");
-                CanIo::Down {
-                    retry_at: Instant::now(),
-                    backoff: Duration::from_millis(100),
-                }
-            }
-        },
-        None => {
-            tracing::warn!(
-                "no --iface: driving a simulated tractor on the in-process embedded bus"
-            );
-            let bus = EmbeddedBus::new();
-            let profile = TractorProfile::default_profile().map_err(|e| e.to_string())?;
-            let plant = plant_vcan::PlantEcus::new(profile, plant_vcan::PlantConfig::default())
-                .map_err(|e| e.to_string())?;
-            CanIo::Embedded(Box::new(EmbeddedSim {
-                gw: bus.endpoint(),
-                plant_ep: bus.endpoint(),
-                plant,
-            }))
-        }
-    };
-    let mut pending: Vec<Frame> = slave.start(t0);
-    if let CanIo::Embedded(sim) = &mut io {
-        for f in sim.plant.start(t0) {
-            let _ = sim.plant_ep.transmit(&f);
-        }
-    }
-    // Ticks stay on the control-period grid (a late tick does not push the later ones back).
-    // A silent gateway whose claim stands has nothing to send: it ticks every 100 ms only, so
-    // an idle gateway costs next to no CPU; a fresh command brings the 10 ms tick back at once.
-    let period = Duration::from_secs_f64(args.period);
-    let idle_period = Duration::from_millis(100).max(period);
-    let mut next_tick = tokio::time::Instant::now();
-    let mut buf = [0u8; 2048];
-    let mut last_insecure_warn = Instant::now();
-    let mut dropped_tx: u64 = 0;
-    let mut jitter = Jitter::default();
-    let mut link = LinkHealth::default();
-    loop {
-        let t_now = now(&start);
-        if let Some(d) = args.duration
-            && t_now - t0 >= d
-        {
-            break;
-        }
-        if args.insecure && last_insecure_warn.elapsed() >= Duration::from_secs(60) {
-            tracing::warn!("master link still UNAUTHENTICATED (--insecure)");
-            last_insecure_warn = Instant::now();
-        }
-        // Send what is pending (non-blocking; a full queue drops the frame and counts it).
-        for f in pending.drain(..) {
-            if let Some(r) = rec.as_mut() {
-                let _ = r.record(wall_s(), &f);
-            }
-            match &mut io {
-                CanIo::Socket(s) => {
-                    let cf = to_socketcan(&f).map_err(|e| e.to_string())?;
-                    match s.try_write_frame(cf) {
-                        Ok(()) => link.confirm(&name),
-                        Err(e) => match classify_io(&name, &e) {
-                            BusError::QueueFull => dropped_tx += 1,
-                            err => {
-                                slave.on_bus_error(&err, t_now);
-                                io = link.down(&err);
-                            }
-                        },
-                    }
-                }
-                CanIo::Embedded(sim) => {
-                    let _ = sim.gw.transmit(&f);
-                }
-                CanIo::Down { .. } => {}
-            }
-        }
-        let mut socket_err: Option<BusError> = None;
-        tokio::select! {
-            _ = tokio::time::sleep_until(next_tick) => {
-                let t = now(&start);
-                let idle = !matches!(io, CanIo::Embedded(_))
-                    && *slave.gate_state() == GateState::Silent
-                    && slave.address().is_some();
-                if idle {
-                    jitter.pause();
-                } else {
-                    jitter.add(t);
-                }
-                let step = if idle { idle_period } else { period };
-                next_tick += step;
-                let now_i = tokio::time::Instant::now();
-                if next_tick <= now_i {
-                    let missed = (now_i - next_tick).as_nanos() / step.as_nanos().max(1) + 1;
-                    next_tick += step * u32::try_from(missed).unwrap_or(u32::MAX);
-                }
-                if let CanIo::Down { retry_at, backoff } = &mut io
-                    && Instant::now() >= *retry_at
-                        && let Some(i) = &iface {
-                            match open_socket(i) {
-                                Ok(s) => { tracing::debug!("{i} reopened"); link.reopened = true; io = CanIo::Socket(s); }
-                                Err(_) => { *backoff = (*backoff * 2).min(Duration::from_secs(2)); *retry_at = Instant::now() + *backoff; }
-                            }
-                        }
-                if let CanIo::Embedded(sim) = &mut io {
-                    while let Ok(Some(f)) = sim.plant_ep.receive() {
-                        for r in sim.plant.on_frame(&f, t) { let _ = sim.plant_ep.transmit(&r); }
-                    }
-                    if let Ok(fb) = sim.plant.step(t, args.period) {
-                        for f in fb { let _ = sim.plant_ep.transmit(&f); }
-                    }
-                    while let Ok(Some(f)) = sim.gw.receive() {
-                        if let Some(r) = rec.as_mut() { let _ = r.record(wall_s(), &f); }
-                        pending.extend(slave.on_frame(&f, t));
-                    }
-                }
-                pending.extend(slave.tick(t));
-            }
-            res = async {
-                match &io { CanIo::Socket(s) => s.read_frame().await, _ => std::future::pending().await }
-            } => {
-                let t = now(&start);
-                match res {
-                    Ok(cf) => match from_socketcan(&cf) {
-                        Ok(Some(f)) => {
-                            link.confirm(&name);
-                            if let Some(r) = rec.as_mut() { let _ = r.record(wall_s(), &f); }
-                            pending.extend(slave.on_frame(&f, t));
-                        }
-                        Ok(None) => {}
-                        Err(e) => { tracing::warn!("{e}"); slave.on_bus_error(&e, t); }
-                    },
-                    Err(e) => socket_err = Some(classify_io(&name, &e)),
-                }
-            }
-            res = udp.recv_from(&mut buf) => {
-                let t = now(&start);
-                if let Ok((n, from)) = res
-                    && let Some(reply) = slave.on_datagram(&buf[..n], t) {
-                        let _ = udp.send_to(reply.as_bytes(), from).await;
-                    }
-                if slave.gate().is_engaged() {
-                    // Engaged by this datagram: back to the 10 ms tick now.
-                    next_tick = next_tick.min(tokio::time::Instant::now() + period);
-                }
-            }
-            _ = tokio::signal::ctrl_c() => { tracing::info!("interrupted"); break; }
-        }
-        if let Some(err) = socket_err {
-            slave.on_bus_error(&err, now(&start));
-            if matches!(err, BusError::InterfaceDown { .. } | BusError::Io(_)) {
-                io = link.down(&err);
-            }
-        }
-    }
-    if let Some(r) = rec.as_mut() {
-        let _ = r.flush();
-    }
-    let c = slave.gate().counts();
-    let (mean, max) = jitter.stats(args.period);
-    tracing::info!(
-        engaged = c.engaged,
-        disengaged = c.disengaged,
-        tx_dropped = dropped_tx,
-        jitter_mean_ms = mean * 1e3,
-        jitter_max_ms = max * 1e3,
-        "gateway stopped"
-    );
-    eprintln!(
-        "control-period jitter: mean {:.3} ms, max {:.3} ms over {} periods",
-        mean * 1e3,
-        max * 1e3,
-        jitter.n
-    );
-    Ok(())
-}
-
-/// Down / back reporting and the reopen backoff of the CAN interface: "down" is said once,
-/// "back" only after a frame really went out or came in, and the backoff grows (0.1 s .. 2 s)
-/// until then, so a socket that opens on a still-down interface neither spins nor lies.
-#[derive(Debug)]
-struct LinkHealth {
-    backoff: Duration,
-    reported_down: bool,
-    reopened: bool,
-}
-
-impl Default for LinkHealth {
-    fn default() -> Self {
-        Self {
-            backoff: Duration::from_millis(100),
-            reported_down: false,
-            reopened: false,
-        }
-    }
-}
-
-impl LinkHealth {
-    fn down(&mut self, err: &BusError) -> CanIo {
-        if !self.reported_down {
-            tracing::warn!("{err}; holding the safe state and reopening with backoff");
-            self.reported_down = true;
-        }
-        let wait = self.backoff;
-        self.backoff = (self.backoff * 2).min(Duration::from_secs(2));
-        self.reopened = false;
-        CanIo::Down {
-            retry_at: Instant::now() + wait,
-            backoff: wait,
-        }
-    }
-
-    fn confirm(&mut self, iface: &str) {
-        if self.reopened {
-            tracing::info!("{iface} is back");
-            self.reopened = false;
-            self.reported_down = false;
-            self.backoff = Duration::from_millis(100);
-        }
-    }
-}
-
-/// Control-period jitter (deviation of tick spacing from the period).
-#[derive(Debug, Default)]
-struct Jitter {
-    last: Option<f64>,
-    sum: f64,
-    max: f64,
-    n: u64,
-    gaps: Vec<f64>,
-}
-
-impl Jitter {
-    /// Idle ticks are not control periods: forget the last tick.
-    fn pause(&mut self) {
-        self.last = None;
-    }
-
-    fn add(&mut self, t: f64) {
-        if let Some(l) = self.last
-            && self.gaps.len() < 1_000_000
-        {
-            self.gaps.push(t - l);
-        }
-        self.last = Some(t);
-    }
-    fn stats(&mut self, period: f64) -> (f64, f64) {
-        for g in &self.gaps {
-            let j = (g - period).abs();
-            self.sum += j;
-            self.max = self.max.max(j);
-            self.n += 1;
-        }
-        if self.n == 0 {
-            (0.0, 0.0)
-        } else {
-            (self.sum / self.n as f64, self.max)
-        }
-    }
 }

@@ -1,8 +1,11 @@
-//! A recorder that writes every frame in the `candump -L` log format, so a session replays
-//! with can-utils' `canplayer` and decodes with `tools decode`.
+//! A recorder that writes every frame in the `candump -L -x` log format (with the `R` / `T`
+//! direction mark), so a session replays with can-utils' `canplayer` and decodes with `tools
+//! decode`. The binaries record a transmitted frame only once the socket accepted it, and a
+//! received frame with the kernel's time stamp where SocketCAN gives one.
 
 use dbc::Frame;
-use dbc::candump::format_record;
+pub use dbc::candump::Direction;
+use dbc::candump::format_record_with_direction;
 use std::io::{self, BufWriter, Write};
 
 /// Writes candump -L lines to any writer.
@@ -23,10 +26,14 @@ impl<W: Write> Recorder<W> {
         }
     }
 
-    /// Record one frame seen at `time_s`.
-    pub fn record(&mut self, time_s: f64, frame: &Frame) -> io::Result<()> {
+    /// Record one frame seen (`Rx`) or sent (`Tx`) at `time_s`.
+    pub fn record(&mut self, time_s: f64, frame: &Frame, direction: Direction) -> io::Result<()> {
         self.lines += 1;
-        writeln!(self.out, "{}", format_record(time_s, &self.iface, frame))
+        writeln!(
+            self.out,
+            "{}",
+            format_record_with_direction(time_s, &self.iface, frame, direction)
+        )
     }
 
     /// Lines written.
@@ -60,7 +67,9 @@ mod tests {
         {
             let mut r = Recorder::new(&mut buf, "vcan0");
             for (i, f) in frames.iter().enumerate() {
-                r.record(1_765_000_000.0 + i as f64 * 0.010_001, f).unwrap();
+                let dir = if i == 0 { Direction::Tx } else { Direction::Rx };
+                r.record(1_765_000_000.0 + i as f64 * 0.010_001, f, dir)
+                    .unwrap();
             }
             r.flush().unwrap();
             assert_eq!(r.lines(), 3);
@@ -71,11 +80,16 @@ mod tests {
             back.iter().map(|r| r.frame).collect::<Vec<_>>(),
             frames.to_vec()
         );
-        assert!(text.starts_with("(1765000000.000000) vcan0 0C000080#F1E02EFFFFFFFF42\n"));
+        assert!(text.starts_with("(1765000000.000000) vcan0 0C000080#F1E02EFFFFFFFF42 T\n"));
+        assert_eq!(back[0].direction, Some(Direction::Tx));
+        assert_eq!(back[1].direction, Some(Direction::Rx));
         // Writing what we read gives the same text: the format round-trips.
         let mut again = String::new();
         for r in &back {
-            again.push_str(&dbc::candump::format_record(r.time_s, &r.iface, &r.frame));
+            let dir = r.direction.unwrap_or(Direction::Rx);
+            again.push_str(&format_record_with_direction(
+                r.time_s, &r.iface, &r.frame, dir,
+            ));
             again.push('\n');
         }
         assert_eq!(again, text);

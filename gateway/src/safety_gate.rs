@@ -5,6 +5,30 @@
 use std::fmt;
 
 /// Why the gate is not engaged.
+/// Why the gateway process stops (every way out releases the tractor first).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopCause {
+    /// A signal: SIGTERM (systemd's stop), SIGINT (Ctrl-C), SIGHUP.
+    Signal(&'static str),
+    /// An internal fatal error (the error is logged beside).
+    FatalError,
+    /// `--duration` ran out.
+    DurationOver,
+    /// The bench clock ended the lockstep run.
+    BenchEnded,
+}
+
+impl fmt::Display for StopCause {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StopCause::Signal(name) => write!(f, "{name}"),
+            StopCause::FatalError => write!(f, "fatal error"),
+            StopCause::DurationOver => write!(f, "--duration over"),
+            StopCause::BenchEnded => write!(f, "bench clock ended the run"),
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub enum Reason {
     /// The master sent CS.
@@ -43,6 +67,8 @@ pub enum Reason {
     NoAddress,
     /// The controller rejected its input.
     ControlFault(String),
+    /// The process is stopping.
+    Shutdown(StopCause),
 }
 
 impl fmt::Display for Reason {
@@ -68,6 +94,7 @@ impl fmt::Display for Reason {
             }
             Reason::NoAddress => write!(f, "J1939 address claim does not stand"),
             Reason::ControlFault(e) => write!(f, "controller fault: {e}"),
+            Reason::Shutdown(cause) => write!(f, "gateway stopping ({cause})"),
         }
     }
 }

@@ -14,7 +14,7 @@ use crate::control::{
 use crate::error::GatewayError;
 use crate::feedback::{Feedback, FeedbackKind, Intake};
 use crate::link::{LinkMessage, Signer, Verifier};
-use crate::safety_gate::{Command, GateState, Limits, Reason, SafetyGate, Wish};
+use crate::safety_gate::{Command, GateState, Limits, Reason, SafetyGate, StopCause, Wish};
 use dbc::address_claim::{AddressClaimer, Name, NameFields};
 use dbc::bus::BusError;
 use dbc::geo::LocalTangentPlane;
@@ -843,6 +843,31 @@ impl Slave {
                 Err(e) => self.rate_limited_warn(t, &format!("command not encoded: {e}")),
             }
         }
+    }
+
+    /// The process is stopping (`cause`): disengage, and if this gateway ever commanded the
+    /// tractor and its claim stands, one round of release frames now — TSC1 override disabled,
+    /// TC1 neutral with the driveline disengaged, AGSC not intended to steer with curvature 0.
+    /// Nothing else is to be sent after them (address-claim answers excepted).
+    pub fn shutdown(&mut self, t: f64, cause: StopCause) -> Vec<Frame> {
+        self.gate.disengage(t, Reason::Shutdown(cause));
+        self.mode = Mode::Idle;
+        let mut out = Vec::new();
+        if *self.gate.state() == GateState::Silent || !self.claimer.may_transmit(t) {
+            return out;
+        }
+        self.next_tsc1 = t;
+        self.next_tc1 = t;
+        self.next_agsc = t;
+        self.last_cmd = Command::Release;
+        self.emit(Command::Release, t, &mut out);
+        self.counts.frames_out += out.len() as u64;
+        out
+    }
+
+    /// The control period of the configuration, s.
+    pub fn control_period_s(&self) -> f64 {
+        self.cfg.control_period_s
     }
 
     /// Which feedback kinds are stale now (for status displays).

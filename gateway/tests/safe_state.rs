@@ -337,7 +337,12 @@ fn recorder_log_reads_back_identically() {
     {
         let mut r = gateway::recorder::Recorder::new(&mut buf, "vcan0");
         for s in &rig.seen {
-            r.record(1_765_000_000.0 + s.t, &s.frame).unwrap();
+            r.record(
+                1_765_000_000.0 + s.t,
+                &s.frame,
+                gateway::recorder::Direction::Tx,
+            )
+            .unwrap();
         }
         r.flush().unwrap();
         assert_eq!(r.lines(), rig.seen.len() as u64);
@@ -352,7 +357,15 @@ fn recorder_log_reads_back_identically() {
     }
     let again: String = back
         .iter()
-        .map(|r| dbc::candump::format_record(r.time_s, &r.iface, &r.frame) + "\n")
+        .map(|r| {
+            assert_eq!(r.direction, Some(gateway::recorder::Direction::Tx));
+            dbc::candump::format_record_with_direction(
+                r.time_s,
+                &r.iface,
+                &r.frame,
+                gateway::recorder::Direction::Tx,
+            ) + "\n"
+        })
         .collect();
     assert_eq!(again, text);
 }

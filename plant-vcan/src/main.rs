@@ -29,7 +29,7 @@ const LOCKSTEP_TX_PAUSE: Duration = Duration::from_micros(250);
 const REOPEN_FIRST: Duration = Duration::from_millis(100);
 const REOPEN_MAX: Duration = Duration::from_secs(5);
 /// Realtime: behind the schedule by more than this, the plant skips ahead instead of catching up.
-const MAX_LAG: Duration = Duration::from_millis(100);
+const MAX_CATCH_UP: Duration = Duration::from_secs(5);
 /// Realtime: a status line this often.
 const STATUS_EVERY_S: f64 = 10.0;
 
@@ -167,6 +167,12 @@ struct Cli {
     /// Seed of the fault RNG (drops, noise); the same seed repeats the same faults.
     #[arg(long, value_name = "N", default_value_t = 0)]
     fault_seed: u64,
+
+    /// Realtime only: run the model loop with SCHED_FIFO at this priority (1..=99) and lock
+    /// memory; 0 = normal scheduling. Where the OS refuses, a one-line warning and normal
+    /// scheduling.
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
+    realtime_priority: u8,
 
     /// Log filter for stderr (tracing EnvFilter syntax: error, warn, info, debug,
     /// plant_vcan=debug, ...).
@@ -426,34 +432,58 @@ fn output_error(path: &Path, e: &std::io::Error) -> PlantError {
 }
 
 /// Realtime: step every period on the wall clock; between steps, take every waiting frame.
+///
+/// The steps run on a fixed grid of deadlines. Woken late, the plant catches up: it runs every
+/// model step it missed (so its time stays the wall clock's) but sends each feedback message
+/// at most once, with the newest values, and counts the missed periods. Behind by more than
+/// `MAX_CATCH_UP` it skips ahead instead (counted and logged).
 fn run_realtime(cli: &Cli, iface: &str, mut ecus: PlantEcus) -> Result<(), PlantError> {
     let dt = cli.period;
     let period = Duration::from_secs_f64(dt);
+    let rt = dbc::realtime::request_realtime(cli.realtime_priority);
+    match &rt {
+        dbc::realtime::RealtimeOutcome::NotPermitted { .. } => tracing::warn!("{rt}"),
+        _ => tracing::info!("{rt}"),
+    }
     let mut truth = cli.truth.as_deref().map(TruthFile::create).transpose()?;
     let mut link = Link::new(iface);
     let origin = Instant::now();
     let elapsed = |now: Instant| now.duration_since(origin).as_secs_f64();
-    // Step k runs at origin + k * period; `base` moves forward when the plant skips ahead.
+    let mut schedule = dbc::realtime::DeadlineSchedule::new(origin, period);
+    let mut periods = dbc::realtime::PeriodStats::new(dt);
+    // Step k is due at origin + k * period.
     let mut k: u64 = 0;
     let mut skipped: u64 = 0;
     let mut next_status = STATUS_EVERY_S;
+    let mut batch: Vec<Frame> = Vec::new();
     tracing::info!(iface, period_s = dt, "plant running in realtime");
     loop {
-        let deadline = origin + period.mul_f64(k as f64);
         let now = Instant::now();
+        let deadline = schedule.next_deadline();
         if deadline > now {
             std::thread::sleep(deadline - now);
-        } else if now - deadline > MAX_LAG {
-            // Too far behind (machine stalled): jump to now rather than run a burst of steps.
-            let behind = ((now - deadline).as_secs_f64() / dt).floor() as u64;
+        }
+        let woke = Instant::now();
+        periods.tick(elapsed(woke));
+        let missed = schedule.on_tick(woke);
+        // The steps due up to now: this one and every one that was missed.
+        let mut steps = missed + 1;
+        let max_steps = (MAX_CATCH_UP.as_secs_f64() / dt).ceil() as u64;
+        if steps > max_steps {
+            let behind = steps - 1;
             k += behind;
             skipped += behind;
-            tracing::warn!(skipped_steps = behind, "realtime overrun: skipping ahead");
+            steps = 1;
+            tracing::warn!(
+                skipped_steps = behind,
+                "realtime overrun beyond {} s: skipping ahead",
+                MAX_CATCH_UP.as_secs_f64()
+            );
         }
-        let t = k as f64 * dt;
+        let t_now = (k + steps - 1) as f64 * dt;
         if link.ensure_open(Instant::now()) {
             // (Re)joining the bus: claim the addresses again before sending anything else.
-            for f in ecus.start(t) {
+            for f in ecus.start(t_now) {
                 link.send(&f);
             }
         }
@@ -461,7 +491,7 @@ fn run_realtime(cli: &Cli, iface: &str, mut ecus: PlantEcus) -> Result<(), Plant
         while let Some(bus) = link.bus.as_mut() {
             match bus.receive() {
                 Ok(Some(f)) => {
-                    let at = elapsed(Instant::now()).min(t);
+                    let at = elapsed(Instant::now()).min(t_now);
                     for answer in ecus.on_frame(&f, at) {
                         link.send(&answer);
                     }
@@ -471,23 +501,30 @@ fn run_realtime(cli: &Cli, iface: &str, mut ecus: PlantEcus) -> Result<(), Plant
                 Err(e) => link.rx_error(&e),
             }
         }
-        if k > 0 {
-            let out = ecus.step(t, dt)?;
-            for f in &out {
-                link.send(f);
+        batch.clear();
+        for _ in 0..steps {
+            let t = k as f64 * dt;
+            if k > 0 {
+                batch.extend(ecus.step(t, dt)?);
             }
-        }
-        if let Some(tf) = truth.as_mut() {
-            let row = TruthRow {
-                step: u32::try_from(k).unwrap_or(u32::MAX),
-                t,
-                state: ecus.state(),
-            };
-            tf.write(&truth_line(&row))?;
-            if k.is_multiple_of(100) {
-                tf.flush()?;
+            if let Some(tf) = truth.as_mut() {
+                let row = TruthRow {
+                    step: u32::try_from(k).unwrap_or(u32::MAX),
+                    t,
+                    state: ecus.state(),
+                };
+                tf.write(&truth_line(&row))?;
+                if k.is_multiple_of(100) {
+                    tf.flush()?;
+                }
             }
+            k += 1;
         }
+        k -= 1;
+        for f in newest_per_id(&mut batch) {
+            link.send(f);
+        }
+        let t = k as f64 * dt;
         if t >= next_status {
             next_status += STATUS_EVERY_S;
             let c = ecus.counts();
@@ -505,6 +542,7 @@ fn run_realtime(cli: &Cli, iface: &str, mut ecus: PlantEcus) -> Result<(), Plant
                 sent = link.counts.sent,
                 queue_full = link.counts.queue_full,
                 reopens = link.counts.reopens,
+                missed_periods = schedule.missed(),
                 skipped,
                 "status"
             );
@@ -517,8 +555,29 @@ fn run_realtime(cli: &Cli, iface: &str, mut ecus: PlantEcus) -> Result<(), Plant
     if let Some(tf) = truth.as_mut() {
         tf.flush()?;
     }
-    tracing::info!(counts = ?ecus.counts(), bus = ?link.counts, skipped, "plant stopped");
+    let p = periods.summary();
+    tracing::info!(counts = ?ecus.counts(), bus = ?link.counts, missed_periods = schedule.missed(), skipped, "plant stopped");
+    eprintln!(
+        "plant-vcan: model period {p}; {} missed periods caught up, {skipped} steps skipped ({rt})",
+        schedule.missed()
+    );
     Ok(())
+}
+
+/// The newest frame of each identifier in `frames`, in the order of their newest copies (a
+/// message due at several missed steps goes out once, with the newest values).
+fn newest_per_id(frames: &mut Vec<Frame>) -> &[Frame] {
+    let mut seen: Vec<u32> = Vec::with_capacity(frames.len());
+    let mut keep: Vec<Frame> = Vec::with_capacity(frames.len());
+    for f in frames.iter().rev() {
+        if !seen.contains(&f.id()) {
+            seen.push(f.id());
+            keep.push(*f);
+        }
+    }
+    keep.reverse();
+    *frames = keep;
+    frames
 }
 
 /// Lockstep: every frame goes to the node, every answer back on the bus; End finishes.

@@ -1,0 +1,491 @@
+//! The realtime service (binary only): the control loop on its own thread, fed by a CAN reader
+//! thread and a UDP reader thread through bounded channels, on a fixed grid of deadlines.
+//!
+//! - The control thread owns the [`Slave`]; nothing else touches it. It waits for a frame, a
+//!   datagram or its next deadline, whichever comes first. A late tick counts the periods it
+//!   missed; the command due then goes out at once, once (never a burst).
+//! - `--realtime-priority N` puts the process on SCHED_FIFO (threads inherit it) and locks its
+//!   memory, where permitted; otherwise a one-line warning and normal scheduling.
+//! - Every way out — a signal, `--duration`, a fatal error — sends one round of release frames,
+//!   flushes the recorder and prints the summary.
+//! - The recorder writes a transmitted frame only after the socket accepted it (`T`), and a
+//!   received one with the kernel's time stamp (`R`).
+
+pub mod can_port;
+pub mod interface_state;
+pub mod stop_signals;
+
+use can_port::{CanEvent, CanPort};
+use dbc::Frame;
+use dbc::bus::{Bus, BusError};
+use dbc::embedded_bus::{EmbeddedBus, EmbeddedEndpoint};
+use dbc::realtime::{DeadlineSchedule, PeriodStats, RealtimeOutcome};
+use gateway::recorder::{Direction, Recorder};
+use gateway::safety_gate::{GateState, StopCause};
+use gateway::slave::Slave;
+use std::fs::File;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use stop_signals::StopSignals;
+
+/// Largest datagram read (the link's grammar allows far less; longer ones are truncated and
+/// then rejected by the verifier).
+const MAX_DATAGRAM: usize = 2048;
+/// Queue depths between the reader threads and the control thread.
+const CAN_QUEUE: usize = 4096;
+const UDP_QUEUE: usize = 1024;
+/// How often the release round is retried while the transmit queue is full, 1 ms apart.
+const RELEASE_RETRIES: u32 = 50;
+
+/// What the service needs besides the slave.
+#[derive(Debug)]
+pub struct ServiceOptions {
+    /// CAN interface; `None` = the simulated tractor on the in-process bus.
+    pub iface: Option<String>,
+    /// UDP address of the master link.
+    pub listen: SocketAddr,
+    /// Control period, s.
+    pub period_s: f64,
+    /// Stop after this long, s.
+    pub duration_s: Option<f64>,
+    /// Warn about the unauthenticated link once a minute.
+    pub insecure: bool,
+    /// SCHED_FIFO priority (0 = normal scheduling).
+    pub realtime_priority: u8,
+}
+
+/// The outcome of a run.
+#[derive(Debug)]
+pub struct ServiceExit {
+    /// Why it stopped.
+    pub cause: StopCause,
+    /// The fatal error, when that was the cause.
+    pub error: Option<String>,
+}
+
+fn wall_s() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// The simulated tractor of the no-`--iface` demo.
+struct EmbeddedSim {
+    gw: EmbeddedEndpoint,
+    plant_ep: EmbeddedEndpoint,
+    plant: plant_vcan::PlantEcus,
+}
+
+enum Io {
+    Can(Arc<CanPort>),
+    Embedded(Box<EmbeddedSim>),
+}
+
+/// Counters of the service loop.
+#[derive(Debug, Default)]
+struct Counts {
+    tx_ok: u64,
+    tx_queue_full: u64,
+    tx_errors: u64,
+    rx_frames: u64,
+    datagrams: u64,
+    datagrams_dropped: u64,
+    record_errors: u64,
+}
+
+/// The service: its I/O, its recorder, its statistics.
+struct Service {
+    slave: Slave,
+    io: Io,
+    udp: UdpSocket,
+    rec: Option<Recorder<File>>,
+    iface_name: String,
+    counts: Counts,
+    down_reported: bool,
+    t0_wall: f64,
+    start: Instant,
+}
+
+impl Service {
+    fn now_s(&self) -> f64 {
+        self.t0_wall + self.start.elapsed().as_secs_f64()
+    }
+
+    fn record(&mut self, t: f64, f: &Frame, dir: Direction) {
+        if let Some(r) = self.rec.as_mut()
+            && r.record(t, f, dir).is_err()
+        {
+            self.counts.record_errors += 1;
+            if self.counts.record_errors.is_power_of_two() {
+                tracing::error!(
+                    errors = self.counts.record_errors,
+                    "recorder write failed: frames are not being recorded"
+                );
+            }
+        }
+    }
+
+    /// Send one frame; record it only once the socket accepted it.
+    fn send(&mut self, f: &Frame) {
+        let res = match &mut self.io {
+            Io::Can(port) => port.write(f),
+            Io::Embedded(sim) => sim.gw.transmit(f),
+        };
+        match res {
+            Ok(()) => {
+                self.counts.tx_ok += 1;
+                self.record(wall_s(), f, Direction::Tx);
+            }
+            Err(BusError::QueueFull) => {
+                self.counts.tx_queue_full += 1;
+                if self.counts.tx_queue_full.is_power_of_two() {
+                    tracing::warn!(
+                        dropped = self.counts.tx_queue_full,
+                        "transmit queue full: frame dropped"
+                    );
+                }
+            }
+            Err(e) => {
+                self.counts.tx_errors += 1;
+                let t = self.now_s();
+                self.slave.on_bus_error(&e, t);
+                self.report_down(&e);
+            }
+        }
+    }
+
+    fn send_all(&mut self, frames: Vec<Frame>) {
+        for f in &frames {
+            self.send(f);
+        }
+    }
+
+    fn report_down(&mut self, e: &BusError) {
+        if matches!(e, BusError::InterfaceDown { .. } | BusError::Io(_)) && !self.down_reported {
+            tracing::warn!("{e}; holding the safe state and reopening with backoff");
+            self.down_reported = true;
+        }
+    }
+
+    fn on_can(&mut self, ev: CanEvent) {
+        let t = self.now_s();
+        match ev {
+            CanEvent::Frame { frame, at_s } => {
+                self.counts.rx_frames += 1;
+                if self.down_reported {
+                    tracing::info!("{} is back", self.iface_name);
+                    self.down_reported = false;
+                }
+                self.record(at_s, &frame, Direction::Rx);
+                let out = self.slave.on_frame(&frame, t);
+                self.send_all(out);
+            }
+            CanEvent::Error(e) => {
+                self.slave.on_bus_error(&e, t);
+                self.report_down(&e);
+            }
+            CanEvent::Reopened => tracing::debug!("{} reopened", self.iface_name),
+        }
+    }
+
+    fn on_datagram(&mut self, bytes: &[u8], from: SocketAddr) {
+        self.counts.datagrams += 1;
+        let t = self.now_s();
+        if let Some(reply) = self.slave.on_datagram(bytes, t) {
+            let _ = self.udp.send_to(reply.as_bytes(), from);
+        }
+    }
+
+    /// One control period: the simulated tractor (demo mode) and the slave.
+    fn tick(&mut self, period_s: f64) {
+        let t = self.now_s();
+        if let Io::Embedded(sim) = &mut self.io {
+            while let Ok(Some(f)) = sim.plant_ep.receive() {
+                for r in sim.plant.on_frame(&f, t) {
+                    let _ = sim.plant_ep.transmit(&r);
+                }
+            }
+            if let Ok(fb) = sim.plant.step(t, period_s) {
+                for f in fb {
+                    let _ = sim.plant_ep.transmit(&f);
+                }
+            }
+            let mut rx = Vec::new();
+            while let Ok(Some(f)) = sim.gw.receive() {
+                rx.push(f);
+            }
+            for f in rx {
+                self.counts.rx_frames += 1;
+                self.record(wall_s(), &f, Direction::Rx);
+                let out = self.slave.on_frame(&f, t);
+                self.send_all(out);
+            }
+        }
+        let out = self.slave.tick(t);
+        self.send_all(out);
+    }
+
+    /// The last act: one round of release frames (retried briefly while the queue is full).
+    fn release(&mut self, cause: StopCause) {
+        let t = self.now_s();
+        let frames = self.slave.shutdown(t, cause);
+        let n = frames.len();
+        let mut sent = 0;
+        for f in &frames {
+            for attempt in 0..=RELEASE_RETRIES {
+                let res = match &mut self.io {
+                    Io::Can(port) => port.write(f),
+                    Io::Embedded(sim) => sim.gw.transmit(f),
+                };
+                match res {
+                    Ok(()) => {
+                        sent += 1;
+                        self.counts.tx_ok += 1;
+                        self.record(wall_s(), f, Direction::Tx);
+                        break;
+                    }
+                    Err(BusError::QueueFull) if attempt < RELEASE_RETRIES => {
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    Err(e) => {
+                        tracing::error!("release frame 0x{:08X} not sent: {e}", f.id());
+                        break;
+                    }
+                }
+            }
+        }
+        if n > 0 {
+            tracing::info!(
+                "stopping ({cause}): released the tractor ({sent} of {n} release frames sent)"
+            );
+        } else {
+            tracing::info!("stopping ({cause}): never engaged, nothing to release");
+        }
+    }
+}
+
+/// Run the realtime service until a signal, `--duration` or a fatal error.
+pub fn run(
+    opts: &ServiceOptions,
+    slave: Slave,
+    rec: Option<Recorder<File>>,
+) -> Result<ServiceExit, String> {
+    let stop = StopSignals::install().map_err(|e| format!("signal handlers: {e}"))?;
+    let rt = dbc::realtime::request_realtime(opts.realtime_priority);
+    match &rt {
+        RealtimeOutcome::NotPermitted { .. } => tracing::warn!("{rt}"),
+        RealtimeOutcome::Fifo { .. } => tracing::info!("{rt}"),
+        RealtimeOutcome::NotRequested => {}
+    }
+    let udp = UdpSocket::bind(opts.listen).map_err(|e| format!("UDP {}: {e}", opts.listen))?;
+    udp.set_read_timeout(Some(Duration::from_millis(50)))
+        .map_err(|e| e.to_string())?;
+    let udp_rx_sock = udp.try_clone().map_err(|e| e.to_string())?;
+    let (can_tx, can_rx) = crossbeam_channel::bounded::<CanEvent>(CAN_QUEUE);
+    let (udp_tx, udp_rx) = crossbeam_channel::bounded::<(Vec<u8>, SocketAddr)>(UDP_QUEUE);
+    let running = Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let udp_dropped = Arc::new(std::sync::atomic::AtomicU64::new(0));
+
+    let iface_name = opts.iface.clone().unwrap_or_else(|| "embedded".into());
+    let io = match &opts.iface {
+        Some(i) => {
+            if let Some(note) = interface_state::describe(i) {
+                note.log();
+            }
+            let (port, err) = CanPort::open(i);
+            if let Some(e) = err {
+                tracing::warn!("{e}; retrying");
+            }
+            let reader = Arc::clone(&port);
+            std::thread::Builder::new()
+                .name("can-reader".into())
+                .spawn(move || reader.read_loop(&can_tx))
+                .map_err(|e| format!("CAN reader thread: {e}"))?;
+            Io::Can(port)
+        }
+        None => {
+            tracing::warn!(
+                "no --iface: driving a simulated tractor on the in-process embedded bus"
+            );
+            drop(can_tx);
+            let bus = EmbeddedBus::new();
+            let profile =
+                dbc::profile::TractorProfile::default_profile().map_err(|e| e.to_string())?;
+            let plant = plant_vcan::PlantEcus::new(profile, plant_vcan::PlantConfig::default())
+                .map_err(|e| e.to_string())?;
+            Io::Embedded(Box::new(EmbeddedSim {
+                gw: bus.endpoint(),
+                plant_ep: bus.endpoint(),
+                plant,
+            }))
+        }
+    };
+    {
+        let running = Arc::clone(&running);
+        let dropped = Arc::clone(&udp_dropped);
+        std::thread::Builder::new()
+            .name("udp-reader".into())
+            .spawn(move || {
+                let mut buf = [0u8; MAX_DATAGRAM];
+                while running.load(std::sync::atomic::Ordering::SeqCst) {
+                    match udp_rx_sock.recv_from(&mut buf) {
+                        Ok((n, from)) => {
+                            let d = buf.get(..n).unwrap_or(&[]).to_vec();
+                            match udp_tx.try_send((d, from)) {
+                                Ok(()) => {}
+                                Err(crossbeam_channel::TrySendError::Full(_)) => {
+                                    dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                                }
+                                Err(crossbeam_channel::TrySendError::Disconnected(_)) => return,
+                            }
+                        }
+                        Err(e)
+                            if e.kind() == std::io::ErrorKind::WouldBlock
+                                || e.kind() == std::io::ErrorKind::TimedOut => {}
+                        Err(e) => {
+                            tracing::warn!("UDP receive: {e}");
+                            std::thread::sleep(Duration::from_millis(10));
+                        }
+                    }
+                }
+            })
+            .map_err(|e| format!("UDP reader thread: {e}"))?;
+    }
+
+    let start = Instant::now();
+    let mut svc = Service {
+        slave,
+        io,
+        udp,
+        rec,
+        iface_name,
+        counts: Counts::default(),
+        down_reported: false,
+        t0_wall: wall_s(),
+        start,
+    };
+    if let Io::Embedded(sim) = &mut svc.io {
+        for f in sim.plant.start(svc.t0_wall) {
+            let _ = sim.plant_ep.transmit(&f);
+        }
+    }
+    let t = svc.now_s();
+    let first = svc.slave.start(t);
+    svc.send_all(first);
+
+    // A silent gateway whose claim stands has nothing to send: it ticks every 100 ms only; a
+    // fresh command brings the control period back at once.
+    let period = Duration::from_secs_f64(opts.period_s);
+    let idle_period = Duration::from_millis(100).max(period);
+    let mut schedule = DeadlineSchedule::new(Instant::now(), period);
+    let mut periods = PeriodStats::new(opts.period_s);
+    let mut last_insecure_warn = Instant::now();
+    let exit = loop {
+        if let Some(cause) = stop.requested() {
+            break ServiceExit { cause, error: None };
+        }
+        if let Some(d) = opts.duration_s
+            && start.elapsed().as_secs_f64() >= d
+        {
+            break ServiceExit {
+                cause: StopCause::DurationOver,
+                error: None,
+            };
+        }
+        if opts.insecure && last_insecure_warn.elapsed() >= Duration::from_secs(60) {
+            tracing::warn!("master link still UNAUTHENTICATED (--insecure)");
+            last_insecure_warn = Instant::now();
+        }
+        let wait = schedule
+            .next_deadline()
+            .saturating_duration_since(Instant::now());
+        let mut fatal: Option<String> = None;
+        crossbeam_channel::select! {
+            recv(can_rx) -> ev => match ev {
+                Ok(ev) => svc.on_can(ev),
+                Err(_) => if matches!(svc.io, Io::Can(_)) {
+                    fatal = Some("the CAN reader thread ended".into());
+                },
+            },
+            recv(udp_rx) -> d => match d {
+                Ok((bytes, from)) => {
+                    svc.on_datagram(&bytes, from);
+                    if svc.slave.gate().is_engaged() {
+                        // Engaged by this datagram: back to the control period now.
+                        schedule.set_period(period, Instant::now());
+                    }
+                }
+                Err(_) => fatal = Some("the UDP reader thread ended".into()),
+            },
+            default(wait) => {}
+        }
+        if let Some(error) = fatal {
+            break ServiceExit {
+                cause: StopCause::FatalError,
+                error: Some(error),
+            };
+        }
+        let now = Instant::now();
+        if schedule.is_due(now) {
+            let idle = matches!(svc.io, Io::Can(_))
+                && *svc.slave.gate_state() == GateState::Silent
+                && svc.slave.address().is_some();
+            if idle {
+                periods.pause();
+            } else {
+                periods.tick(svc.now_s());
+            }
+            let missed = schedule.on_tick(now);
+            if missed > 0 && !idle {
+                tracing::debug!(
+                    missed,
+                    "control period(s) missed: the due command goes out now"
+                );
+            }
+            svc.tick(opts.period_s);
+            schedule.set_period(if idle { idle_period } else { period }, now);
+        }
+    };
+    running.store(false, std::sync::atomic::Ordering::SeqCst);
+    svc.counts.datagrams_dropped = udp_dropped.load(std::sync::atomic::Ordering::Relaxed);
+    if let Some(e) = &exit.error {
+        tracing::error!("{e}");
+    }
+    svc.release(exit.cause);
+    if let Io::Can(port) = &svc.io {
+        port.stop();
+    }
+    if let Some(r) = svc.rec.as_mut()
+        && let Err(e) = r.flush()
+    {
+        tracing::error!("recorder flush failed: {e}");
+    }
+    let c = svc.slave.gate().counts();
+    let p = periods.summary();
+    tracing::info!(
+        engaged = c.engaged,
+        disengaged = c.disengaged,
+        tx_ok = svc.counts.tx_ok,
+        tx_dropped = svc.counts.tx_queue_full,
+        tx_errors = svc.counts.tx_errors,
+        rx_frames = svc.counts.rx_frames,
+        datagrams = svc.counts.datagrams,
+        datagrams_dropped = svc.counts.datagrams_dropped,
+        record_errors = svc.counts.record_errors,
+        missed_periods = schedule.missed(),
+        "gateway stopped ({})",
+        exit.cause
+    );
+    eprintln!(
+        "control-period jitter: mean {:.3} ms, max {:.3} ms over {} periods",
+        p.mean_jitter_s * 1e3,
+        p.max_jitter_s * 1e3,
+        p.n
+    );
+    eprintln!(
+        "control period: {p}; {} missed periods ({rt})",
+        schedule.missed()
+    );
+    Ok(exit)
+}
