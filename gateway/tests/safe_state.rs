@@ -369,3 +369,40 @@ fn recorder_log_reads_back_identically() {
         .collect();
     assert_eq!(again, text);
 }
+
+#[test]
+fn shutdown_sends_one_release_round_and_then_only_address_claim_answers() {
+    use dbc::messages::Tc1;
+    let mut rig = engaged(FaultConfig::default());
+    rig.run_until(3.0);
+    assert!(rig.slave.gate().is_engaged());
+    let t = rig.t();
+    let cause = gateway::safety_gate::StopCause::Signal("SIGTERM");
+    let frames = rig.slave.shutdown(t, cause);
+    assert_eq!(
+        rig.slave.gate_state(),
+        &GateState::Disengaged(Reason::Shutdown(cause))
+    );
+    assert_eq!(frames.len(), 3, "{frames:?}");
+    let tsc1 = Tsc1::from_frame(&frames[0]).unwrap();
+    assert_eq!(
+        tsc1.override_ctrl_mode,
+        Tsc1::OVERRIDE_CTRL_MODE_OVERRIDE_DISABLED
+    );
+    let tc1 = Tc1::from_frame(&frames[1]).unwrap();
+    assert_eq!(
+        tc1.disengage_driveline_req,
+        Tc1::DISENGAGE_DRIVELINE_REQ_DISENGAGE
+    );
+    assert_eq!(tc1.req_gear, dbc::Sig::Value(0.0));
+    let agsc = Agsc::from_frame(&frames[2]).unwrap();
+    assert_eq!(
+        agsc.curvature_cmd_status,
+        Agsc::CURVATURE_CMD_STATUS_NOT_INTENDED_TO_STEER
+    );
+    assert_eq!(agsc.commanded_curvature, dbc::Sig::Value(0.0));
+    // A silent gateway (never engaged) has nothing to release.
+    let mut silent = Rig::new(RigOptions::default());
+    silent.run_until(1.0);
+    assert!(silent.slave.shutdown(silent.t(), cause).is_empty());
+}

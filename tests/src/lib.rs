@@ -331,6 +331,21 @@ pub fn start_plant_and_gateway(
     extra_gateway: &[String],
     duration: Option<f64>,
 ) -> Loop {
+    start_plant_and_gateway_with(dir, scenario, law, clock, key, extra_gateway, &[], duration)
+}
+
+/// [`start_plant_and_gateway`] with extra plant-vcan arguments too.
+#[allow(clippy::too_many_arguments)]
+pub fn start_plant_and_gateway_with(
+    dir: &Path,
+    scenario: &str,
+    law: FollowLaw,
+    clock: &str,
+    key: &Path,
+    extra_gateway: &[String],
+    extra_plant: &[String],
+    duration: Option<f64>,
+) -> Loop {
     let mut sc = Scenario::load(scenario).expect("scenario");
     if let Some(d) = duration {
         sc.duration_s = d;
@@ -345,6 +360,7 @@ pub fn start_plant_and_gateway(
             sc.command_at_s + sc.duration_s + 3.0
         ));
     }
+    pargs.extend_from_slice(extra_plant);
     let plant_started = unix_now();
     let plant = Proc::spawn("plant-vcan", dir, &bin("plant-vcan"), &pargs);
     wait_can_receivers(base, 1, "plant-vcan");

@@ -272,6 +272,7 @@ pub fn run(
     rec: Option<Recorder<File>>,
 ) -> Result<ServiceExit, String> {
     let stop = StopSignals::install().map_err(|e| format!("signal handlers: {e}"))?;
+    tracing::info!("control period {} s", opts.period_s);
     let rt = dbc::realtime::request_realtime(opts.realtime_priority);
     match &rt {
         RealtimeOutcome::NotPermitted { .. } => tracing::warn!("{rt}"),

@@ -85,6 +85,10 @@ struct Args {
     /// Gateway configuration file (only its field origin is used, to place the master).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// Realtime clock: send with SCHED_FIFO at this priority (1..=99) and locked memory;
+    /// 0 = normal scheduling (a warning where the OS refuses).
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
+    realtime_priority: u8,
 }
 
 /// Why master-sim stopped.
@@ -222,6 +226,12 @@ fn run_realtime(
     mut link: MasterLink,
     udp: &UdpSocket,
 ) -> Result<(Vec<MasterRow>, u64), MasterSimError> {
+    let rt = dbc::realtime::request_realtime(args.realtime_priority);
+    match &rt {
+        dbc::realtime::RealtimeOutcome::NotPermitted { .. } => tracing::warn!("{rt}"),
+        dbc::realtime::RealtimeOutcome::Fifo { .. } => tracing::info!("{rt}"),
+        dbc::realtime::RealtimeOutcome::NotRequested => {}
+    }
     let epoch = args.epoch.unwrap_or_else(unix_now);
     // The gateway runs on UNIX (GNSS) time: stamp the messages on it.
     sim.set_epoch(epoch);

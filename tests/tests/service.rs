@@ -1,0 +1,354 @@
+//! The gateway as a service on vcan0: a stop signal releases the tractor, and realtime control
+//! under a CPU hog on every (guest) CPU keeps its rates with `--realtime-priority`.
+
+#![allow(clippy::panic, clippy::expect_used, clippy::unwrap_used)]
+
+use dbc::Frame;
+use dbc::decoder::decode;
+use gateway::config::FollowLaw;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+use vcan_tests::{
+    Capture, bus_lock, make_key, pgn_sa, start_plant_and_gateway, start_plant_and_gateway_with,
+    unix_now, work_dir,
+};
+
+/// The gateway's default source address.
+const GW_SA: u8 = 0x80;
+/// PGN of Address Claimed (J1939-81).
+const PGN_ADDRESS_CLAIMED: u32 = 60928;
+
+fn name_of(f: &Frame) -> Option<&'static str> {
+    decode(f).ok().map(|d| d.message.name)
+}
+
+fn sig(f: &Frame, name: &str) -> Option<f64> {
+    decode(f).ok()?.get(name)?.value()
+}
+
+fn from_gateway(f: &Frame) -> bool {
+    pgn_sa(f).is_some_and(|(_, sa)| sa == GW_SA)
+}
+
+fn is_engaged_tsc1(f: &Frame) -> bool {
+    from_gateway(f) && name_of(f) == Some("TSC1") && sig(f, "OverrideCtrlMode") == Some(1.0)
+}
+
+/// The three release frames of the README's safe state.
+fn is_release(f: &Frame) -> Option<&'static str> {
+    if !from_gateway(f) {
+        return None;
+    }
+    match name_of(f)? {
+        "TSC1" if sig(f, "OverrideCtrlMode") == Some(0.0) => Some("TSC1"),
+        "TC1" if sig(f, "DisengageDrivelineReq") == Some(1.0) && sig(f, "ReqGear") == Some(0.0) => {
+            Some("TC1")
+        }
+        "AGSC"
+            if sig(f, "CurvatureCmdStatus") == Some(0.0)
+                && sig(f, "CommandedCurvature") == Some(0.0) =>
+        {
+            Some("AGSC")
+        }
+        _ => None,
+    }
+}
+
+#[test]
+fn sigterm_releases_the_tractor_within_one_period_and_the_recorder_agrees_with_candump() {
+    let _bus = bus_lock();
+    let dir = work_dir("sigterm_release");
+    let key = make_key(&dir);
+    let mut cap = Capture::start(&dir);
+    let rec = dir.join("gateway-record.log");
+    let mut lp = start_plant_and_gateway(
+        &dir,
+        "follow",
+        FollowLaw::Smc,
+        "realtime",
+        &key,
+        &[format!("--record={}", rec.display())],
+        Some(30.0),
+    );
+    lp.start_master("master-sim", "realtime", &["--duration=30".to_string()]);
+    // Engaged: speed-control TSC1 from the gateway for 2 s.
+    cap.wait_for("the engaged gateway", Duration::from_secs(60), |fr| {
+        fr.iter().filter(|(_, f)| is_engaged_tsc1(f)).count() >= 200
+    });
+    let t_kill = unix_now();
+    let st = Command::new("kill")
+        .arg("-TERM")
+        .arg(lp.gateway.pid().to_string())
+        .status()
+        .expect("kill");
+    assert!(st.success());
+    let status = lp
+        .gateway
+        .wait_for(Duration::from_secs(20))
+        .expect("the gateway exits on SIGTERM");
+    assert!(
+        status.success(),
+        "SIGTERM must exit 0 after releasing, got {status}; stderr:\n{}",
+        lp.gateway.stderr()
+    );
+    let frames = cap.stop();
+    let err = lp.gateway.stderr();
+    assert!(
+        err.contains("stopping (SIGTERM): released the tractor (3 of 3 release frames sent)"),
+        "no release report in the gateway's log:\n{err}"
+    );
+    assert!(
+        err.contains("gateway stopped (SIGTERM)"),
+        "no summary:\n{err}"
+    );
+
+    // What the gateway sent after the signal.
+    let after: Vec<&(f64, Frame)> = frames
+        .iter()
+        .filter(|(t, f)| *t >= t_kill && from_gateway(f))
+        .collect();
+    let first_release = after
+        .iter()
+        .position(|(_, f)| is_release(f) == Some("TSC1"))
+        .expect("a release TSC1 after SIGTERM");
+    // Before it, at most one control period's commands (TSC1, TC1, AGSC of the tick that was
+    // due when the signal came).
+    let before: Vec<&str> = after[..first_release]
+        .iter()
+        .filter_map(|(_, f)| name_of(f))
+        .collect();
+    assert!(
+        before.len() <= 3 && before.iter().filter(|n| **n == "TSC1").count() <= 1,
+        "more than one control period of commands went out between SIGTERM and the release: {before:?}"
+    );
+    let round: Vec<&str> = after[first_release..]
+        .iter()
+        .take(3)
+        .filter_map(|(_, f)| is_release(f))
+        .collect();
+    assert_eq!(
+        round,
+        ["TSC1", "TC1", "AGSC"],
+        "the release round is TSC1 override disabled, TC1 neutral with the driveline disengaged, AGSC not intended to steer with curvature 0"
+    );
+    let latency_ms = (after[first_release].0 - t_kill) * 1e3;
+    println!(
+        "sigterm_release: release TSC1 {latency_ms:.2} ms after SIGTERM ({} commands before it)",
+        before.len()
+    );
+    // After the round: nothing but address-claim answers.
+    let later: Vec<String> = after[first_release + 3..]
+        .iter()
+        .filter(|(_, f)| pgn_sa(f).is_some_and(|(p, _)| p != PGN_ADDRESS_CLAIMED))
+        .map(|(t, f)| format!("{t:.6} {:08X}", f.id()))
+        .collect();
+    assert!(
+        later.is_empty(),
+        "the gateway sent after its release round: {later:?}"
+    );
+
+    // The recorder wrote only what the socket accepted, flushed on the way out: its last
+    // transmitted frame is candump's last frame from the gateway.
+    let text = std::fs::read_to_string(&rec).expect("recorder log");
+    let records = dbc::candump::parse_log(&text).expect("recorder log parses");
+    let last_tx = records
+        .iter()
+        .rev()
+        .find(|r| r.direction == Some(dbc::candump::Direction::Tx))
+        .expect("transmitted frames in the recorder");
+    let last_bus = frames
+        .iter()
+        .rev()
+        .find(|(_, f)| from_gateway(f))
+        .expect("gateway frames on the bus");
+    assert_eq!(last_tx.frame, last_bus.1);
+    assert!(
+        records
+            .iter()
+            .any(|r| r.direction == Some(dbc::candump::Direction::Rx)),
+        "received frames are recorded too"
+    );
+}
+
+/// A busy loop on every CPU, at normal priority; killed when dropped.
+struct CpuHog(Vec<Child>);
+
+impl CpuHog {
+    fn start() -> CpuHog {
+        let n = std::thread::available_parallelism().map_or(2, |n| n.get());
+        CpuHog(
+            (0..n)
+                .map(|_| {
+                    Command::new("sh")
+                        .args(["-c", "while :; do :; done"])
+                        .stdin(Stdio::null())
+                        .spawn()
+                        .expect("hog")
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for CpuHog {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Seconds of FOLLOW under the hog and the SCHED_FIFO priority of gateway, plant-vcan and
+/// master-sim: CI runs 30 s at priority 50; `tools/vcan-realtime-bench` runs 120 s at 50 and at
+/// 0 (normal scheduling) through VCAN_run_s and VCAN_HOG_PRIORITY and prints both. The
+/// assertions are the same for every setting.
+fn hog_settings() -> (f64, u8) {
+    let run_s = std::env::var("VCAN_run_s")
+        .ok()
+        .and_then(|v| v.parse::<f64>().ok())
+        .filter(|v| v.is_finite() && *v >= 10.0)
+        .unwrap_or(30.0);
+    let prio = std::env::var("VCAN_HOG_PRIORITY")
+        .ok()
+        .and_then(|v| v.parse::<u8>().ok())
+        .unwrap_or(50);
+    (run_s, prio)
+}
+
+#[test]
+fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
+    let _bus = bus_lock();
+    let (run_s, prio) = hog_settings();
+    let priority = format!("--realtime-priority={prio}");
+    println!("realtime_hog: {run_s} s of FOLLOW, CPU hog on every CPU, {priority}");
+    let dir = work_dir("realtime_hog");
+    let key = make_key(&dir);
+    let hog = CpuHog::start();
+    let cap = Capture::start(&dir);
+    let gw_s = 1.0 + run_s + 1.0;
+    let mut lp = start_plant_and_gateway_with(
+        &dir,
+        "follow",
+        FollowLaw::Smc,
+        "realtime",
+        &key,
+        &[format!("--duration={gw_s}"), priority.clone()],
+        &[priority.clone()],
+        Some(run_s),
+    );
+    lp.start_master(
+        "master-sim",
+        "realtime",
+        &[format!("--duration={run_s}"), priority.clone()],
+    );
+    lp.master()
+        .expect_success(Duration::from_secs_f64(run_s + 60.0));
+    lp.gateway.expect_success(Duration::from_secs(60));
+    let frames = cap.stop();
+    lp.plant.expect_success(Duration::from_secs(60));
+    drop(hog);
+    let err = lp.gateway.stderr();
+    for l in err.lines().filter(|l| l.contains("control period:")) {
+        println!("realtime_hog: gateway {l}");
+    }
+    for l in lp
+        .plant
+        .stderr()
+        .lines()
+        .filter(|l| l.contains("model period"))
+    {
+        println!("realtime_hog: {l}");
+    }
+    let disengaged: Vec<&str> = err
+        .lines()
+        .filter(|l| l.contains("disengaged:") && !l.contains("gateway stopping"))
+        .collect();
+    // The master stops sending at the end: that timeout comes after the window below and is
+    // the run's own end, not a fault.
+    let engaged_at = frames
+        .iter()
+        .find(|(_, f)| is_engaged_tsc1(f))
+        .map(|(t, _)| *t)
+        .expect("the gateway engaged");
+    let (w0, w1) = (engaged_at + 1.0, lp.epoch + 1.0 + run_s - 1.0);
+    let releases_in_window = frames
+        .iter()
+        .filter(|(t, f)| *t >= w0 && *t < w1 && is_release(f) == Some("TSC1"))
+        .count();
+    println!(
+        "realtime_hog: {releases_in_window} release TSC1 frames in the engaged window; gateway log: {} disengagement(s) {disengaged:?}",
+        disengaged.len()
+    );
+    let mut tsc1_times = Vec::new();
+    let mut eec1_times = Vec::new();
+    let mut counts = std::collections::BTreeMap::<&str, usize>::new();
+    for (t, f) in &frames {
+        if *t < w0 || *t >= w1 {
+            continue;
+        }
+        if let Some(n) = name_of(f) {
+            *counts.entry(n).or_default() += 1;
+            if n == "TSC1" {
+                tsc1_times.push(*t);
+            }
+            if n == "EEC1" {
+                eec1_times.push(*t);
+            }
+        }
+    }
+    let pct = |times: &[f64], q: f64| {
+        let mut gaps: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+        gaps.sort_by(f64::total_cmp);
+        if gaps.is_empty() {
+            return 0.0;
+        }
+        let i = ((q * gaps.len() as f64).ceil() as usize).clamp(1, gaps.len()) - 1;
+        gaps[i] * 1e3
+    };
+    println!(
+        "realtime_hog: TSC1 period p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; EEC1 period p99 {:.2} ms (candump, {:.0} s window)",
+        pct(&tsc1_times, 0.5),
+        pct(&tsc1_times, 0.99),
+        pct(&tsc1_times, 1.0),
+        pct(&eec1_times, 0.99),
+        w1 - w0
+    );
+    let expected = [
+        ("TSC1", 100.0),
+        ("TC1", 20.0),
+        ("AGSC", 10.0),
+        ("EEC1", 50.0),
+        ("ETC2", 10.0),
+        ("AGMI", 10.0),
+        ("WBSD", 10.0),
+        ("GBSD", 10.0),
+        ("PositionRapid", 10.0),
+        ("VesselHeading", 10.0),
+        ("CogSogRapid", 4.0),
+    ];
+    let mut wrong = Vec::new();
+    for (name, rate) in expected {
+        let got = counts.get(name).copied().unwrap_or(0) as f64 / (w1 - w0);
+        println!("realtime_hog: {name:<14} {got:7.2}/s (standard {rate}/s)");
+        if (got - rate).abs() > 0.2 * rate {
+            wrong.push(format!("{name}: {got:.2}/s, standard {rate}/s"));
+        }
+    }
+    if prio > 0 {
+        assert!(
+            err.contains(&format!("SCHED_FIFO priority {prio}")),
+            "the gateway did not run with SCHED_FIFO:\n{err}"
+        );
+    }
+    // Judged on the bus: no release frame while the run was on (the master's own end, after
+    // the window, times the link out and is not counted).
+    assert_eq!(
+        releases_in_window, 0,
+        "the gateway disengaged under the hog; its log: {disengaged:?}"
+    );
+    assert!(
+        wrong.is_empty(),
+        "rates off by more than 20 % under the hog: {wrong:?}"
+    );
+}
