@@ -234,7 +234,7 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         "realtime",
         &key,
         &[format!("--duration={gw_s}"), priority.clone()],
-        &[priority.clone()],
+        std::slice::from_ref(&priority),
         Some(run_s),
     );
     lp.start_master(
