@@ -354,6 +354,13 @@ pub fn run(
             .map_err(|e| format!("UDP reader thread: {e}"))?;
     }
 
+    // No CAN reader in the demo mode: its queue never delivers (a closed one would be ready
+    // at once, every time, and spin the loop).
+    let can_rx = if matches!(io, Io::Can(_)) {
+        can_rx
+    } else {
+        crossbeam_channel::never()
+    };
     let start = Instant::now();
     let mut svc = Service {
         slave,
