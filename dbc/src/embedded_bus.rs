@@ -1,5 +1,8 @@
 //! The in-process bus with SocketCAN's semantics: every frame one endpoint transmits is seen by
-//! every other endpoint, in order (like vcan with loopback on and `recv_own_msgs` off).
+//! every other endpoint, in order (like vcan with loopback on and `recv_own_msgs` off). An
+//! endpoint may ask for its own frames back as well ([`EmbeddedEndpoint::set_receive_own`], like
+//! `CAN_RAW_RECV_OWN_MSGS`), and a test may make an endpoint's frames vanish after they were
+//! accepted ([`EmbeddedEndpoint::set_vanish`]: the "accepted but never delivered" fault).
 //!
 //! Receive queues are bounded like a socket's receive buffer: when an endpoint falls behind,
 //! its oldest frames are dropped and counted, never grown without bound.
@@ -12,10 +15,16 @@ use std::sync::{Arc, Mutex};
 /// Default per-endpoint receive queue length (frames).
 pub const DEFAULT_QUEUE: usize = 4096;
 
+/// Which frames of an endpoint are accepted but never delivered (nor echoed).
+pub type VanishFilter = fn(&Frame) -> bool;
+
 #[derive(Debug, Default)]
 struct Shared {
     queues: Vec<VecDeque<Frame>>,
     dropped: Vec<u64>,
+    receive_own: Vec<bool>,
+    vanish: Vec<Option<VanishFilter>>,
+    vanished: Vec<u64>,
     capacity: usize,
     log: Option<Vec<Frame>>,
 }
@@ -70,20 +79,20 @@ impl EmbeddedBus {
         }
     }
 
+    fn add_endpoint(s: &mut Shared) -> usize {
+        s.queues.push(VecDeque::new());
+        s.dropped.push(0);
+        s.receive_own.push(false);
+        s.vanish.push(None);
+        s.vanished.push(0);
+        s.queues.len() - 1
+    }
+
     /// A new endpoint (a socket bound to this bus).
     pub fn endpoint(&self) -> EmbeddedEndpoint {
         let index = match self.shared.lock() {
-            Ok(mut s) => {
-                s.queues.push(VecDeque::new());
-                s.dropped.push(0);
-                s.queues.len() - 1
-            }
-            Err(poisoned) => {
-                let mut s = poisoned.into_inner();
-                s.queues.push(VecDeque::new());
-                s.dropped.push(0);
-                s.queues.len() - 1
-            }
+            Ok(mut s) => Self::add_endpoint(&mut s),
+            Err(poisoned) => Self::add_endpoint(&mut poisoned.into_inner()),
         };
         EmbeddedEndpoint {
             shared: Arc::clone(&self.shared),
@@ -100,6 +109,34 @@ impl EmbeddedEndpoint {
             .map(|s| s.dropped.get(self.index).copied().unwrap_or(0))
             .unwrap_or(0)
     }
+
+    /// Receive this endpoint's own frames too, in bus order (SocketCAN `CAN_RAW_RECV_OWN_MSGS`):
+    /// the echo that confirms a frame reached the bus.
+    pub fn set_receive_own(&mut self, on: bool) {
+        if let Ok(mut s) = self.shared.lock()
+            && let Some(r) = s.receive_own.get_mut(self.index)
+        {
+            *r = on;
+        }
+    }
+
+    /// Frames matching `filter` are accepted by `transmit` (it returns `Ok`) but reach nobody,
+    /// not even this endpoint's echo: a transmit path that loses frames silently. `None` heals it.
+    pub fn set_vanish(&mut self, filter: Option<VanishFilter>) {
+        if let Ok(mut s) = self.shared.lock()
+            && let Some(v) = s.vanish.get_mut(self.index)
+        {
+            *v = filter;
+        }
+    }
+
+    /// Frames accepted but made to vanish so far.
+    pub fn vanished(&self) -> u64 {
+        self.shared
+            .lock()
+            .map(|s| s.vanished.get(self.index).copied().unwrap_or(0))
+            .unwrap_or(0)
+    }
 }
 
 impl Bus for EmbeddedEndpoint {
@@ -113,10 +150,25 @@ impl Bus for EmbeddedEndpoint {
             queues,
             dropped,
             log,
+            receive_own,
+            vanish,
+            vanished,
             ..
         } = &mut *s;
+        if vanish
+            .get(self.index)
+            .copied()
+            .flatten()
+            .is_some_and(|f| f(frame))
+        {
+            if let Some(v) = vanished.get_mut(self.index) {
+                *v += 1;
+            }
+            return Ok(());
+        }
+        let own = receive_own.get(self.index).copied().unwrap_or(false);
         for (i, q) in queues.iter_mut().enumerate() {
-            if i == self.index {
+            if i == self.index && !own {
                 continue;
             }
             if q.len() >= cap {
@@ -167,6 +219,28 @@ mod tests {
             .map(|f| f.id())
             .collect();
         assert_eq!(ids_b, vec![0x100, 0x101, 0x102, 0x103, 0x104]);
+    }
+
+    #[test]
+    fn own_frames_come_back_only_when_asked_and_vanished_frames_reach_nobody() {
+        let bus = EmbeddedBus::new();
+        let mut a = bus.endpoint();
+        let mut b = bus.endpoint();
+        a.transmit(&Frame::extended(1, &[]).unwrap()).unwrap();
+        assert_eq!(a.receive().unwrap(), None);
+        a.set_receive_own(true);
+        a.transmit(&Frame::extended(2, &[]).unwrap()).unwrap();
+        assert_eq!(a.receive().unwrap().map(|f| f.id()), Some(2));
+        a.set_vanish(Some(|f: &Frame| f.id() == 3));
+        a.transmit(&Frame::extended(3, &[]).unwrap()).unwrap();
+        a.transmit(&Frame::extended(4, &[]).unwrap()).unwrap();
+        assert_eq!(a.vanished(), 1);
+        assert_eq!(a.receive().unwrap().map(|f| f.id()), Some(4));
+        assert_eq!(a.receive().unwrap(), None);
+        let ids: Vec<u32> = std::iter::from_fn(|| b.receive().unwrap())
+            .map(|f| f.id())
+            .collect();
+        assert_eq!(ids, vec![1, 2, 4]);
     }
 
     #[test]

@@ -91,6 +91,14 @@ impl SocketCanBus {
         })
     }
 
+    /// Receive our own frames back once they are on the bus (`CAN_RAW_RECV_OWN_MSGS`): the
+    /// echo that confirms a transmission.
+    pub fn set_receive_own(&self, on: bool) -> Result<(), BusError> {
+        self.socket
+            .set_recv_own_msgs(on)
+            .map_err(|e| classify_io(&self.iface, &e))
+    }
+
     /// The interface name.
     pub fn iface(&self) -> &str {
         &self.iface

@@ -160,6 +160,12 @@ pub struct GatewayConfig {
     pub follow: FollowConfig,
     /// Master predictor settings.
     pub predictor: MasterPredictorConfig,
+    /// Transmit confirmation (own-frame echo) settings.
+    pub transmit: crate::transmit_confirmation::TransmitConfig,
+    /// Actuator plausibility settings.
+    pub plausibility: crate::actuator_plausibility::PlausibilityConfig,
+    /// Operator override settings.
+    pub operator: crate::operator_override::OperatorConfig,
 }
 
 impl Default for GatewayConfig {
@@ -174,6 +180,9 @@ impl Default for GatewayConfig {
             goto: GotoConfig::default(),
             follow: FollowConfig::default(),
             predictor: MasterPredictorConfig::default(),
+            transmit: Default::default(),
+            plausibility: Default::default(),
+            operator: Default::default(),
         }
     }
 }
@@ -240,6 +249,25 @@ impl GatewayConfig {
             });
         }
         self.goto.validate()?;
+        pos("transmit.echo_timeout_s", self.transmit.echo_timeout_s)?;
+        pos(
+            "transmit.max_lost_in_row",
+            f64::from(self.transmit.max_lost_in_row),
+        )?;
+        let p = &self.plausibility;
+        for (field, v) in [
+            ("plausibility.delay_window_s", p.delay_window_s),
+            ("plausibility.sustain_s", p.sustain_s),
+            (
+                "plausibility.curvature_tolerance_per_m",
+                p.curvature_tolerance_per_m,
+            ),
+            ("plausibility.rpm_tolerance", p.rpm_tolerance),
+            ("plausibility.gear_margin_s", p.gear_margin_s),
+            ("plausibility.controller_grace_s", p.controller_grace_s),
+        ] {
+            pos(field, v)?;
+        }
         Ok(())
     }
 }

@@ -120,6 +120,10 @@ pub struct Feedback {
     pub curvature_per_m: Option<f64>,
     /// Steering readiness reported.
     pub steering_ready: bool,
+    /// The operator-related AGMI fields (lockout, readiness, input, reset, exit code, switch).
+    pub steering_status: Option<crate::operator_override::SteeringStatus>,
+    /// EEC1 SPN 1483: source address of the device controlling the engine, when reported.
+    pub engine_controller: Option<u8>,
     /// Wheel-based speed, m/s, signed by the direction.
     pub wheel_speed_mps: Option<f64>,
     /// Ground-based speed, m/s.
@@ -219,6 +223,7 @@ impl Feedback {
             FeedbackKind::EngineSpeed => {
                 let m = Eec1::from_frame(frame)?;
                 self.engine_rpm = m.eng_speed.value();
+                self.engine_controller = m.src_addr_ctrl_device.value().map(|a| a as u8);
             }
             FeedbackKind::Gear => {
                 let m = Etc2::from_frame(frame)?;
@@ -229,6 +234,8 @@ impl Feedback {
                 let m = Agmi::from_frame(frame)?;
                 self.curvature_per_m = m.estimated_curvature.value().map(|k| k / 1000.0);
                 self.steering_ready = m.steering_readiness == Agmi::STEERING_READINESS_READY;
+                self.steering_status =
+                    Some(crate::operator_override::SteeringStatus::from_agmi(&m));
             }
             FeedbackKind::WheelSpeed => {
                 let m = Wbsd::from_frame(frame)?;

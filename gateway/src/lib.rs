@@ -1,10 +1,13 @@
 //! Gateway library.
+pub mod actuator_plausibility;
 pub mod config;
 pub mod control;
 pub mod error;
 pub mod feedback;
 pub mod link;
 pub mod lockstep;
+pub mod operator_override;
 pub mod recorder;
 pub mod safety_gate;
 pub mod slave;
+pub mod transmit_confirmation;

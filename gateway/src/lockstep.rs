@@ -68,6 +68,14 @@ impl GatewayNode {
         &self.slave
     }
 
+    /// Whether `frame` is our own frame back from the bus (a command or claim echo, or our
+    /// GatewayDone), so a recorder logs it once.
+    pub fn is_own_echo(&self, frame: &Frame) -> bool {
+        self.slave.is_own_echo(frame)
+            || (matches!(Sync::from_frame(frame), Some(Sync::GatewayDone(_)))
+                && dbc::j1939::J1939Id::from_raw(frame.id()).source == self.source)
+    }
+
     /// Simulated time of the current step, s.
     pub fn time(&self) -> f64 {
         self.t

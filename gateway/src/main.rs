@@ -170,6 +170,7 @@ fn run(args: Args) -> Result<(), String> {
 /// Lockstep: blocking socket, driven by BenchSync frames.
 fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
     let mut bus = SocketCanBus::open(iface).map_err(|e| e.to_string())?;
+    bus.set_receive_own(true).map_err(|e| e.to_string())?;
     let udp = UdpSocket::bind(args.listen).map_err(|e| format!("UDP {}: {e}", args.listen))?;
     udp.set_nonblocking(true).map_err(|e| e.to_string())?;
     let mut rec = open_recorder(args, iface)?;
@@ -202,7 +203,9 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
         ) {
             Ok(Some(f)) => {
                 last_activity = Instant::now();
-                if let Some(r) = rec.as_mut() {
+                if let Some(r) = rec.as_mut()
+                    && !node.is_own_echo(&f)
+                {
                     let _ = r.record(node.time(), &f);
                 }
                 out.extend(node.on_frame(&f));
@@ -237,6 +240,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
         disengaged = c.disengaged,
         "lockstep run over"
     );
+    eprintln!("{}", echo_summary(node.slave()));
     Ok(())
 }
 
@@ -272,6 +276,9 @@ fn open_socket(iface: &str) -> Result<socketcan::tokio::CanSocket, BusError> {
     let s = socketcan::tokio::CanSocket::open(iface).map_err(|e| classify_io(iface, &e))?;
     s.set_error_filter_accept_all()
         .map_err(|e| classify_io(iface, &e))?;
+    // Our own frames come back once on the bus: the transmit confirmation.
+    s.set_recv_own_msgs(true)
+        .map_err(|e| classify_io(iface, &e))?;
     Ok(s)
 }
 
@@ -305,8 +312,10 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
             let profile = TractorProfile::default_profile().map_err(|e| e.to_string())?;
             let plant = plant_vcan::PlantEcus::new(profile, plant_vcan::PlantConfig::default())
                 .map_err(|e| e.to_string())?;
+            let mut gw = bus.endpoint();
+            gw.set_receive_own(true);
             CanIo::Embedded(Box::new(EmbeddedSim {
-                gw: bus.endpoint(),
+                gw,
                 plant_ep: bus.endpoint(),
                 plant,
             }))
@@ -400,7 +409,7 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
                         for f in fb { let _ = sim.plant_ep.transmit(&f); }
                     }
                     while let Ok(Some(f)) = sim.gw.receive() {
-                        if let Some(r) = rec.as_mut() { let _ = r.record(wall_s(), &f); }
+                        if let Some(r) = rec.as_mut() && !slave.is_own_echo(&f) { let _ = r.record(wall_s(), &f); }
                         pending.extend(slave.on_frame(&f, t));
                     }
                 }
@@ -414,7 +423,7 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
                     Ok(cf) => match from_socketcan(&cf) {
                         Ok(Some(f)) => {
                             link.confirm(&name);
-                            if let Some(r) = rec.as_mut() { let _ = r.record(wall_s(), &f); }
+                            if let Some(r) = rec.as_mut() && !slave.is_own_echo(&f) { let _ = r.record(wall_s(), &f); }
                             pending.extend(slave.on_frame(&f, t));
                         }
                         Ok(None) => {}
@@ -462,7 +471,24 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
         max * 1e3,
         jitter.n
     );
+    eprintln!("{}", echo_summary(&slave));
     Ok(())
+}
+
+/// The transmit confirmation's summary line (write-to-echo latency, lost frames).
+fn echo_summary(slave: &Slave) -> String {
+    let c = slave.confirmation();
+    let l = c.latency();
+    let n = c.counts();
+    format!(
+        "write-to-echo: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} echoes; lost commands {}, other {}",
+        l.p50_s * 1e3,
+        l.p99_s * 1e3,
+        l.max_s * 1e3,
+        l.n,
+        n.lost_commands,
+        n.lost_other
+    )
 }
 
 /// Down / back reporting and the reopen backoff of the CAN interface: "down" is said once,

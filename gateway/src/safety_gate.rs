@@ -43,6 +43,17 @@ pub enum Reason {
     NoAddress,
     /// The controller rejected its input.
     ControlFault(String),
+    /// Command frames handed to the bus did not come back as their own echo.
+    CommandsNotReachingBus {
+        /// Command frames lost in a row.
+        lost_in_row: u32,
+        /// Since the first of them was sent, s.
+        for_s: f64,
+    },
+    /// An actuator does not obey its command (sustained).
+    ActuatorImplausible(crate::actuator_plausibility::Violation),
+    /// The operator took over, or the steering system left guidance (AGMI).
+    OperatorOverride(crate::operator_override::OverrideCause),
 }
 
 impl fmt::Display for Reason {
@@ -68,6 +79,12 @@ impl fmt::Display for Reason {
             }
             Reason::NoAddress => write!(f, "J1939 address claim does not stand"),
             Reason::ControlFault(e) => write!(f, "controller fault: {e}"),
+            Reason::CommandsNotReachingBus { lost_in_row, for_s } => write!(
+                f,
+                "commands not reaching the bus: {lost_in_row} command frames without their echo over {for_s:.3} s"
+            ),
+            Reason::ActuatorImplausible(v) => write!(f, "actuator implausible: {v}"),
+            Reason::OperatorOverride(c) => write!(f, "operator override: {c}"),
         }
     }
 }

@@ -6,6 +6,7 @@
 //! guidance frames that are due (10 / 50 / 100 ms). Frames and datagrams go in through
 //! `on_frame` and `on_datagram`; nothing here reads a clock or touches a socket.
 
+use crate::actuator_plausibility::{ActuatorPlausibility, ReadBack};
 use crate::config::{FollowLaw, GatewayConfig};
 use crate::control::{
     FollowController, FollowInput, GotoController, MasterPredictor, MasterStatus, PdFollow, Pose,
@@ -15,6 +16,7 @@ use crate::error::GatewayError;
 use crate::feedback::{Feedback, FeedbackKind, Intake};
 use crate::link::{LinkMessage, Signer, Verifier};
 use crate::safety_gate::{Command, GateState, Limits, Reason, SafetyGate, Wish};
+use crate::transmit_confirmation::TransmitConfirmation;
 use dbc::address_claim::{AddressClaimer, Name, NameFields};
 use dbc::bus::BusError;
 use dbc::geo::LocalTangentPlane;
@@ -167,6 +169,8 @@ pub struct Slave {
     trace: ControlTrace,
     counts: SlaveCounts,
     log: LogLimiter,
+    confirmation: TransmitConfirmation,
+    plausibility: ActuatorPlausibility,
 }
 
 impl std::fmt::Debug for dyn FollowController + Send {
@@ -210,6 +214,8 @@ impl Slave {
         };
         let gate = SafetyGate::new(limits, Vec::new());
         let predictor = MasterPredictor::new(cfg.predictor)?;
+        let confirmation = TransmitConfirmation::new(cfg.transmit);
+        let plausibility = ActuatorPlausibility::new(cfg.plausibility, &profile);
         let mut s = Self {
             cfg,
             profile,
@@ -231,6 +237,8 @@ impl Slave {
             trace: ControlTrace::default(),
             counts: SlaveCounts::default(),
             log: LogLimiter::new(),
+            confirmation,
+            plausibility,
         };
         s.refresh_whitelist();
         Ok(s)
@@ -259,8 +267,29 @@ impl Slave {
     /// Start the address claim (J1939-81): the first frames to send.
     pub fn start(&mut self, t: f64) -> Vec<Frame> {
         let out = self.claimer.start(t);
-        self.counts.frames_out += out.len() as u64;
+        self.sent(&out, t);
         out
+    }
+
+    /// Count frames handed to the bus and await their echoes.
+    fn sent(&mut self, out: &[Frame], t: f64) {
+        self.counts.frames_out += out.len() as u64;
+        for f in out {
+            let command = f.is_extended()
+                && matches!(dbc::j1939::pgn_of(f.id()), Tsc1::PGN | Tc1::PGN | Agsc::PGN);
+            self.confirmation.on_sent(f, t, command);
+        }
+    }
+
+    /// Transmit confirmation (echo matching, write-to-echo latency).
+    pub fn confirmation(&self) -> &TransmitConfirmation {
+        &self.confirmation
+    }
+
+    /// Whether `frame` would be taken as the echo of one we sent (for recorders, which log a
+    /// frame once).
+    pub fn is_own_echo(&self, frame: &Frame) -> bool {
+        self.confirmation.is_pending(frame)
     }
 
     /// The gate's state.
@@ -331,6 +360,10 @@ impl Slave {
 
     /// A received CAN frame. Returns frames to send at once (address-claim answers).
     pub fn on_frame(&mut self, frame: &Frame, t: f64) -> Vec<Frame> {
+        // Our own frame back from the bus: the confirmation, not another node's frame.
+        if self.confirmation.on_received(frame, t) {
+            return Vec::new();
+        }
         self.counts.frames_in += 1;
         let before = self.claimer.address();
         let out = self.claimer.on_frame(frame, t);
@@ -366,7 +399,7 @@ impl Slave {
                 self.rate_limited_warn(t, &format!("rejected GNSS fix jumping {jump_m:.1} m"))
             }
         }
-        self.counts.frames_out += out.len() as u64;
+        self.sent(&out, t);
         out
     }
 
@@ -400,7 +433,60 @@ impl Slave {
                 message: k.def().name,
             });
         }
+        if let Some(c) = self
+            .feedback
+            .steering_status
+            .as_ref()
+            .and_then(|s| crate::operator_override::override_cause(s, &self.cfg.operator))
+        {
+            return Some(Reason::OperatorOverride(c));
+        }
+        if let Some(run) = self.confirmation.lost_run() {
+            return Some(Reason::CommandsNotReachingBus {
+                lost_in_row: run.lost_in_row,
+                for_s: t - run.since_t,
+            });
+        }
         None
+    }
+
+    /// The read-back checks of one control period: commands confirmed by their echoes, and
+    /// actuators that obey the command that was on the bus.
+    fn read_back(&mut self, t: f64, dt: f64) -> Option<Reason> {
+        // Expire overdue echoes; a run of lost commands is reported by `fault`.
+        let _ = self.confirmation.poll(t);
+        if !self.gate.is_engaged() {
+            self.plausibility.reset();
+            return None;
+        }
+        let Command::Control {
+            rpm,
+            gear,
+            curvature_per_m,
+        } = self.last_cmd
+        else {
+            // Nothing commanded yet in this engagement: references start at the next period.
+            self.plausibility.reset();
+            return None;
+        };
+        let rb = ReadBack {
+            commanded_curvature_per_m: curvature_per_m,
+            commanded_rpm: rpm,
+            commanded_gear: gear,
+            measured_curvature_per_m: self.feedback.curvature_per_m,
+            measured_rpm: self.feedback.engine_rpm,
+            measured_gear: self.feedback.current_gear,
+            engine_controller: self.feedback.engine_controller,
+            our_address: self.claimer.address(),
+        };
+        self.plausibility
+            .check(t, dt, &rb)
+            .map(Reason::ActuatorImplausible)
+    }
+
+    /// Actuator plausibility settings in force.
+    pub fn plausibility(&self) -> &ActuatorPlausibility {
+        &self.plausibility
     }
 
     fn geometry(&self) -> VehicleGeometry {
@@ -699,8 +785,9 @@ impl Slave {
         if self.claimer.address().is_some() {
             self.refresh_whitelist();
         }
+        let read_back = self.read_back(t, dt);
         if self.gate.is_engaged() {
-            let fault = self.fault(t).or_else(|| self.gnss_frozen(t));
+            let fault = self.fault(t).or(read_back).or_else(|| self.gnss_frozen(t));
             if let Some(r) = fault {
                 self.gate.disengage(t, r);
                 self.mode = Mode::Idle;
@@ -750,7 +837,7 @@ impl Slave {
         if cmd != Command::Silent && self.claimer.may_transmit(t) {
             self.emit(cmd, t, &mut out);
         }
-        self.counts.frames_out += out.len() as u64;
+        self.sent(&out, t);
         out
     }
 

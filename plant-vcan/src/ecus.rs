@@ -122,6 +122,13 @@ pub struct PlantEcus {
     counts: PlantCounts,
     log: Vec<(f64, String)>,
     holding: bool,
+    /// Source address of the last accepted speed-control TSC1 (EEC1 SPN 1483).
+    tsc1_source: Option<u8>,
+    /// Whether the engine is under TSC1 speed control now.
+    speed_controlled: bool,
+    /// Values an actuator holds while a fault makes it disobey.
+    held_curvature: Option<f64>,
+    held_rpm: Option<f64>,
 }
 
 const MAX_LOG: usize = 256;
@@ -183,6 +190,10 @@ impl PlantEcus {
             counts: PlantCounts::default(),
             log: Vec::new(),
             holding: cfg.hold_until_commanded,
+            tsc1_source: None,
+            speed_controlled: false,
+            held_curvature: None,
+            held_rpm: None,
         })
     }
 
@@ -323,6 +334,7 @@ impl PlantEcus {
                 self.counts.tsc1_ok += 1;
                 let rpm = if m.override_ctrl_mode == Tsc1::OVERRIDE_CTRL_MODE_SPEED_CONTROL {
                     self.holding = false;
+                    self.tsc1_source = Some(J1939Id::from_raw(frame.id()).source);
                     m.req_speed.value()
                 } else {
                     None
@@ -351,6 +363,29 @@ impl PlantEcus {
                 self.note(t, what.to_string());
             }
         }
+        self.speed_controlled = rpm.is_some();
+        let state = self.tractor.state();
+        // Disobeying actuators (faults): each holds where it was when the fault began.
+        let curv = if self.faults.steering_ignores_commands(t) {
+            Some(
+                *self
+                    .held_curvature
+                    .get_or_insert(state.estimated_curvature_per_m),
+            )
+        } else {
+            self.held_curvature = None;
+            curv
+        };
+        let rpm = if self.faults.engine_held(t) {
+            Some(*self.held_rpm.get_or_insert(state.engine_rpm))
+        } else {
+            self.held_rpm = None;
+            rpm
+        };
+        let gear = match gear {
+            Some(g) if g != 0 && self.faults.gear_refused(t) => Some(state.gear_current),
+            g => g,
+        };
         let cmds = PlantCommands {
             engine_rpm: rpm,
             gear,
@@ -401,12 +436,20 @@ impl PlantEcus {
         if self.due(0, t, Eec1::CYCLE_MS)
             && let Some(sa) = sa_engine
         {
+            // SPN 1483: the device whose TSC1 controls the engine, else the engine itself.
+            let controller = if self.faults.engine_held(t) {
+                crate::faults::ENGINE_HELD_BY
+            } else if self.speed_controlled {
+                self.tsc1_source.unwrap_or(sa)
+            } else {
+                sa
+            };
             let m = Eec1 {
                 eng_torque_mode: Sig::NotAvailable,
                 drivers_demand_torque: Sig::NotAvailable,
                 actual_eng_torque: Sig::NotAvailable,
                 eng_speed: Sig::Value(s.engine_rpm.clamp(0.0, 8031.875)),
-                src_addr_ctrl_device: Sig::NotAvailable,
+                src_addr_ctrl_device: Sig::Value(f64::from(controller)),
                 eng_starter_mode: Sig::NotAvailable,
                 eng_demand_torque: Sig::NotAvailable,
             };
@@ -425,16 +468,34 @@ impl PlantEcus {
         if self.due(2, t, Agmi::CYCLE_MS)
             && let Some(sa) = sa_steer
         {
+            let manual = self.faults.cfg.manual_steering_at_s.is_some_and(|a| t >= a);
+            let grabbed = self.faults.operator_holds(t);
             let m = Agmi {
                 estimated_curvature: Sig::Value(
                     (s.estimated_curvature_per_m * 1000.0).clamp(-8032.0, 8031.75),
                 ),
                 mechanical_system_lockout: Agmi::MECHANICAL_SYSTEM_LOCKOUT_NOT_ACTIVE,
-                steering_readiness: Agmi::STEERING_READINESS_READY,
-                steering_input_position: Sig::NotAvailable,
-                request_reset_cmd_status: Sig::NotAvailable,
+                steering_readiness: if manual {
+                    Agmi::STEERING_READINESS_NOT_READY
+                } else {
+                    Agmi::STEERING_READINESS_READY
+                },
+                steering_input_position: if grabbed {
+                    Agmi::STEERING_INPUT_POSITION_ACTIVE
+                } else {
+                    Sig::NotAvailable
+                },
+                request_reset_cmd_status: if grabbed {
+                    Agmi::REQUEST_RESET_CMD_STATUS_RESET_REQUIRED
+                } else {
+                    Sig::NotAvailable
+                },
                 guidance_limit_status: Agmi::GUIDANCE_LIMIT_STATUS_NOT_LIMITED,
-                exit_reason_code: Sig::NotAvailable,
+                exit_reason_code: if grabbed {
+                    Agmi::EXIT_REASON_CODE_OPERATOR_OVERRIDE
+                } else {
+                    Sig::NotAvailable
+                },
                 remote_engage_switch: Sig::NotAvailable,
             };
             frames.push((EcuRole::Steering, m.to_frame(sa, 0xFF)));

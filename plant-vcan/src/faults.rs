@@ -1,5 +1,7 @@
 //! Injected faults for the plant's outgoing frames (scenario flags): frame loss, extra delay,
-//! a frozen sensor, GNSS noise and jumps, an ECU that stops. All randomness is seeded.
+//! a frozen sensor, GNSS noise and jumps, an ECU that stops; and actuators that disobey:
+//! stuck steering, steering in manual mode, an operator who grabs the wheel, an engine held by
+//! another controller, a transmission that refuses gears. All randomness is seeded.
 
 use crate::error::PlantError;
 use rand::{Rng, SeedableRng};
@@ -57,7 +59,28 @@ pub struct FaultConfig {
     pub stop_ecu_at_s: f64,
     /// RNG seed.
     pub seed: u64,
+    /// Stuck steering: from this time on the wheel angle stays where it is (the estimated
+    /// curvature freezes), whatever the guidance command says, s.
+    pub stuck_steering_at_s: Option<f64>,
+    /// Steering in manual mode from this time on: guidance commands ignored, AGMI readiness
+    /// "not ready" (SPN 5242), s.
+    pub manual_steering_at_s: Option<f64>,
+    /// The operator grabs the wheel at this time: AGMI steering input active (SPN 5241), exit
+    /// reason 3 "operator override" (SPN 5725), reset requested (SPN 5240); the wheel goes
+    /// where the operator turns it (held), s.
+    pub operator_grabs_at_s: Option<f64>,
+    /// ... and lets go at this time (AGMI clear again, guidance commands obeyed), s.
+    pub operator_releases_at_s: Option<f64>,
+    /// From this time on another controller holds the engine: TSC1 ignored, engine speed held,
+    /// EEC1 SPN 1483 names `ENGINE_HELD_BY`, s.
+    pub engine_held_at_s: Option<f64>,
+    /// From this time on the transmission refuses gear changes (neutral still engages), s.
+    pub gear_refused_at_s: Option<f64>,
 }
+
+/// The source address of the other controller that holds the engine in the
+/// `engine_held_at_s` fault (0x27: an implement ECU, any address but the gateway's).
+pub const ENGINE_HELD_BY: u8 = 0x27;
 
 impl FaultConfig {
     /// Checks every setting.
@@ -83,6 +106,27 @@ impl FaultConfig {
             ("GNSS freeze time, s", self.freeze_gnss_at_s.unwrap_or(0.0)),
             ("GNSS jump time, s", self.gnss_jump_at_s.unwrap_or(0.0)),
             ("GNSS jump, m", self.gnss_jump_m),
+            (
+                "stuck steering time, s",
+                self.stuck_steering_at_s.unwrap_or(0.0),
+            ),
+            (
+                "manual steering time, s",
+                self.manual_steering_at_s.unwrap_or(0.0),
+            ),
+            (
+                "operator grab time, s",
+                self.operator_grabs_at_s.unwrap_or(0.0),
+            ),
+            (
+                "operator release time, s",
+                self.operator_releases_at_s.unwrap_or(0.0),
+            ),
+            ("engine held time, s", self.engine_held_at_s.unwrap_or(0.0)),
+            (
+                "gear refused time, s",
+                self.gear_refused_at_s.unwrap_or(0.0),
+            ),
         ] {
             if !v.is_finite() {
                 return bad(what, v, "finite");
@@ -129,6 +173,30 @@ impl Faults {
         let u1: f64 = self.rng.random::<f64>().max(1e-12);
         let u2: f64 = self.rng.random::<f64>();
         (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+
+    /// Whether the operator holds the wheel at `t`.
+    pub fn operator_holds(&self, t: f64) -> bool {
+        self.cfg.operator_grabs_at_s.is_some_and(|a| t >= a)
+            && self.cfg.operator_releases_at_s.is_none_or(|r| t < r)
+    }
+
+    /// Whether the steering ignores guidance commands at `t` (stuck, manual or operator).
+    pub fn steering_ignores_commands(&self, t: f64) -> bool {
+        let from = |o: Option<f64>| o.is_some_and(|a| t >= a);
+        from(self.cfg.stuck_steering_at_s)
+            || from(self.cfg.manual_steering_at_s)
+            || self.operator_holds(t)
+    }
+
+    /// Whether another controller holds the engine at `t`.
+    pub fn engine_held(&self, t: f64) -> bool {
+        self.cfg.engine_held_at_s.is_some_and(|a| t >= a)
+    }
+
+    /// Whether the transmission refuses gear changes at `t`.
+    pub fn gear_refused(&self, t: f64) -> bool {
+        self.cfg.gear_refused_at_s.is_some_and(|a| t >= a)
     }
 
     /// Whether `role` has stopped at `t`.

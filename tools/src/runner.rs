@@ -48,6 +48,9 @@ pub struct RunOptions {
     pub config: GatewayConfig,
     /// Stop the master link (silence) from this time on (fault tests).
     pub master_silent_from_s: Option<f64>,
+    /// From this time on the gateway's frames are accepted by its endpoint but never delivered
+    /// (nor echoed); the bench-sync frames still go (fault tests), s.
+    pub gateway_tx_vanish_from_s: Option<f64>,
 }
 
 impl Default for RunOptions {
@@ -59,6 +62,7 @@ impl Default for RunOptions {
             capture: false,
             config: GatewayConfig::default(),
             master_silent_from_s: None,
+            gateway_tx_vanish_from_s: None,
         }
     }
 }
@@ -172,12 +176,22 @@ pub fn run_embedded(sc: &Scenario, opts: &RunOptions) -> Result<RunOutput, RunEr
     let mut m_ep = bus.endpoint();
     let mut p_ep = bus.endpoint();
     let mut g_ep = bus.endpoint();
+    // The gateway reads its own frames back (CAN_RAW_RECV_OWN_MSGS on vcan0).
+    g_ep.set_receive_own(true);
     let mut master = MasterNode::new(MasterSim::new(sc, ltp), master_link, sc.dt_s);
     let mut plant = PlantNode::new(plant, sc.dt_s, PLANT_SYNC_SA, true);
     let mut gw = GatewayNode::new(slave, sc.dt_s, GATEWAY_SYNC_SA, true);
     let steps = sc.steps();
     let io = |e: dbc::bus::BusError| RunError::Setup(e.to_string());
     for k in 0..=steps {
+        if opts
+            .gateway_tx_vanish_from_s
+            .is_some_and(|s| f64::from(k) * sc.dt_s >= s - 1e-9)
+        {
+            g_ep.set_vanish(Some(|f: &Frame| {
+                dbc::bench_sync::Sync::from_frame(f).is_none()
+            }));
+        }
         let (dgs, tick) = master.begin_step(k);
         let silent = opts
             .master_silent_from_s

@@ -172,7 +172,9 @@ impl Rig {
         });
         let bus = EmbeddedBus::new();
         let plant_ep = bus.endpoint();
-        let slave_ep = bus.endpoint();
+        let mut slave_ep = bus.endpoint();
+        // The slave reads its own frames back (transmit confirmation), as on SocketCAN.
+        slave_ep.set_receive_own(true);
         let aux_ep = bus.endpoint();
         Self {
             bus,

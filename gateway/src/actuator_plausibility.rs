@@ -1,0 +1,544 @@
+//! Actuator plausibility: the slave reads its commands back from the actuators' feedback and
+//! checks that each actuator obeys, within the envelope the tractor profile gives its dynamics
+//! (openpilot keeps commanded values close to measured ones; here the measured ones must stay
+//! close to what the commanded ones can have produced).
+//!
+//! - Steering: a reference of the steering actuator (angle limit, rate limit, first-order lag;
+//!   profile `[steering]`) is driven by the commanded curvature (PGN 44288); the estimated
+//!   curvature (AGMI, PGN 44032, SPN 5238) must lie within the range the reference took over the
+//!   last `delay_window_s`, widened by the tolerance.
+//! - Engine: a reference governor (100 rpm grid, slew; profile `[engine]`) is driven by the TSC1
+//!   request (SPN 898); EEC1 engine speed (SPN 190) must lie in its window range ± tolerance.
+//! - Transmission: ETC2 current gear (SPN 523) must reach the TC1 requested gear (SPN 525)
+//!   within the profile's shift time plus a margin, counted from the last progress.
+//! - Engine controller: EEC1 SPN 1483 (source address of the controlling device) must name us
+//!   while engaged, after a grace period for the first EEC1 to reflect our TSC1.
+//!
+//! A violation must last `sustain_s` (steering, engine) before it counts. Pure logic, time
+//! passed in.
+
+use dbc::profile::TractorProfile;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use std::fmt;
+
+/// Settings (`[plausibility]` in the configuration file).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlausibilityConfig {
+    /// Check the actuators at all.
+    pub enabled: bool,
+    /// Feedback may lag the reference by up to this (frame period, bus and ECU delay), s.
+    pub delay_window_s: f64,
+    /// A steering or engine violation must last this long, s.
+    pub sustain_s: f64,
+    /// Curvature tolerance around the steering envelope, 1/m.
+    pub curvature_tolerance_per_m: f64,
+    /// Engine-speed tolerance around the governor envelope, rpm.
+    pub rpm_tolerance: f64,
+    /// Added to the profile's shift time before a gear that was not reached counts, s.
+    pub gear_margin_s: f64,
+    /// How long EEC1 may name another controlling device (SPN 1483) while engaged, s.
+    pub controller_grace_s: f64,
+}
+
+impl Default for PlausibilityConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            delay_window_s: 0.3,
+            sustain_s: 0.5,
+            curvature_tolerance_per_m: 0.02,
+            rpm_tolerance: 150.0,
+            gear_margin_s: 1.0,
+            controller_grace_s: 0.3,
+        }
+    }
+}
+
+/// Which actuator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Actuator {
+    /// The steering controller (guidance command vs. estimated curvature).
+    Steering,
+    /// The engine governor (TSC1 speed vs. EEC1 speed).
+    Engine,
+    /// The transmission (TC1 requested vs. ETC2 current gear).
+    Transmission,
+    /// The engine's controlling device (EEC1 SPN 1483 vs. our address).
+    EngineController,
+}
+
+/// A sustained violation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Violation {
+    /// Which actuator.
+    pub actuator: Actuator,
+    /// What we commanded (1/m, rpm, gear, or our address).
+    pub commanded: f64,
+    /// What it reports (same unit).
+    pub measured: f64,
+    /// How long the violation has lasted, s.
+    pub for_s: f64,
+}
+
+impl fmt::Display for Violation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (c, m, s) = (self.commanded, self.measured, self.for_s);
+        match self.actuator {
+            Actuator::Steering => write!(
+                f,
+                "steering does not follow: commanded curvature {c:.4} 1/m, measured {m:.4} 1/m for {s:.2} s"
+            ),
+            Actuator::Engine => write!(
+                f,
+                "engine does not follow TSC1: commanded {c:.0} rpm, measured {m:.0} rpm for {s:.2} s"
+            ),
+            Actuator::Transmission => write!(
+                f,
+                "transmission does not reach the gear: commanded gear {c:.0}, current gear {m:.0} for {s:.2} s"
+            ),
+            Actuator::EngineController => write!(
+                f,
+                "engine controlled by another device: SPN 1483 = 0x{:02X}, not us (0x{:02X}) for {s:.2} s",
+                m as u8, c as u8
+            ),
+        }
+    }
+}
+
+/// What was on the bus during the last period and what the ECUs report now.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ReadBack {
+    /// Commanded curvature, 1/m.
+    pub commanded_curvature_per_m: f64,
+    /// Commanded engine speed, rpm.
+    pub commanded_rpm: f64,
+    /// Requested gear.
+    pub commanded_gear: i32,
+    /// AGMI estimated curvature, 1/m.
+    pub measured_curvature_per_m: Option<f64>,
+    /// EEC1 engine speed, rpm.
+    pub measured_rpm: Option<f64>,
+    /// ETC2 current gear.
+    pub measured_gear: Option<i32>,
+    /// EEC1 SPN 1483, when the engine reports it.
+    pub engine_controller: Option<u8>,
+    /// Our claimed address.
+    pub our_address: Option<u8>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    t: f64,
+    kappa: f64,
+    rpm: f64,
+}
+
+/// Most reference samples kept (a window of 0.3 s at 10 ms is 31).
+const MAX_SAMPLES: usize = 1024;
+
+/// The checker.
+#[derive(Debug, Clone)]
+pub struct ActuatorPlausibility {
+    cfg: PlausibilityConfig,
+    wheelbase_m: f64,
+    max_angle_rad: f64,
+    max_rate_rad_s: f64,
+    lag_s: f64,
+    idle_rpm: f64,
+    rated_rpm: f64,
+    step_rpm: f64,
+    slew_rpm_per_s: f64,
+    shift_delay_s: f64,
+    angle_ref: Option<f64>,
+    rpm_ref: Option<f64>,
+    window: VecDeque<Sample>,
+    steering_since: Option<f64>,
+    engine_since: Option<f64>,
+    gear_since: Option<(f64, i32)>,
+    controller_since: Option<f64>,
+}
+
+impl ActuatorPlausibility {
+    /// A checker for the tractor `profile`.
+    pub fn new(cfg: PlausibilityConfig, profile: &TractorProfile) -> Self {
+        Self {
+            cfg,
+            wheelbase_m: profile.wheelbase_m(),
+            max_angle_rad: profile.steering.max_angle_rad,
+            max_rate_rad_s: profile.steering.max_rate_rad_s,
+            lag_s: profile.steering.lag_s,
+            idle_rpm: profile.engine.idle_rpm,
+            rated_rpm: profile.engine.rated_rpm,
+            step_rpm: profile.engine.step_rpm,
+            slew_rpm_per_s: profile.engine.slew_rpm_per_s,
+            shift_delay_s: profile.transmission.shift_delay_s,
+            angle_ref: None,
+            rpm_ref: None,
+            window: VecDeque::new(),
+            steering_since: None,
+            engine_since: None,
+            gear_since: None,
+            controller_since: None,
+        }
+    }
+
+    /// Settings.
+    pub fn config(&self) -> PlausibilityConfig {
+        self.cfg
+    }
+
+    /// Forget everything (not engaged): the next check starts the references from the
+    /// measured values.
+    pub fn reset(&mut self) {
+        self.angle_ref = None;
+        self.rpm_ref = None;
+        self.window.clear();
+        self.steering_since = None;
+        self.engine_since = None;
+        self.gear_since = None;
+        self.controller_since = None;
+    }
+
+    fn quantise(&self, rpm: f64) -> f64 {
+        if !rpm.is_finite() || self.step_rpm <= 0.0 {
+            return self.idle_rpm;
+        }
+        let k = ((rpm - self.idle_rpm) / self.step_rpm).round();
+        (self.idle_rpm + k * self.step_rpm).clamp(self.idle_rpm, self.rated_rpm)
+    }
+
+    fn step_steering(&mut self, commanded: f64, dt: f64) -> f64 {
+        let max = self.max_angle_rad;
+        let target = if commanded.is_finite() {
+            (self.wheelbase_m * commanded).atan().clamp(-max, max)
+        } else {
+            0.0
+        };
+        let angle = self.angle_ref.unwrap_or(0.0);
+        let wish_rate = if self.lag_s > 0.0 {
+            (target - angle) / self.lag_s
+        } else if dt > 0.0 {
+            (target - angle) / dt
+        } else {
+            0.0
+        };
+        let rate = wish_rate.clamp(-self.max_rate_rad_s, self.max_rate_rad_s);
+        let mut next = angle + rate * dt;
+        // Never overshoot the target within one step.
+        if (target - angle) * (target - next) < 0.0 {
+            next = target;
+        }
+        self.angle_ref = Some(next);
+        next.tan() / self.wheelbase_m
+    }
+
+    fn step_engine(&mut self, commanded: f64, dt: f64) -> f64 {
+        let target = self.quantise(commanded);
+        let rpm = self.rpm_ref.unwrap_or(target);
+        let max = self.slew_rpm_per_s * dt;
+        let next = rpm + (target - rpm).clamp(-max, max);
+        self.rpm_ref = Some(next);
+        next
+    }
+
+    /// One control period at `t` (`dt` since the last) while engaged; `Some` on a sustained
+    /// violation.
+    pub fn check(&mut self, t: f64, dt: f64, rb: &ReadBack) -> Option<Violation> {
+        if !self.cfg.enabled || !t.is_finite() {
+            return None;
+        }
+        let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
+        // Start the references where the actuators are.
+        if self.angle_ref.is_none() {
+            let k = rb.measured_curvature_per_m.unwrap_or(0.0);
+            let a = (self.wheelbase_m * k).atan();
+            self.angle_ref = Some(if a.is_finite() { a } else { 0.0 });
+        }
+        if self.rpm_ref.is_none() {
+            self.rpm_ref = rb.measured_rpm.filter(|r| r.is_finite());
+        }
+        let kappa = self.step_steering(rb.commanded_curvature_per_m, dt);
+        let rpm = self.step_engine(rb.commanded_rpm, dt);
+        if self.window.len() >= MAX_SAMPLES {
+            self.window.pop_front();
+        }
+        self.window.push_back(Sample { t, kappa, rpm });
+        while self
+            .window
+            .front()
+            .is_some_and(|s| t - s.t > self.cfg.delay_window_s + 1e-9)
+        {
+            self.window.pop_front();
+        }
+        let (mut kmin, mut kmax, mut rmin, mut rmax) = (kappa, kappa, rpm, rpm);
+        for s in &self.window {
+            kmin = kmin.min(s.kappa);
+            kmax = kmax.max(s.kappa);
+            rmin = rmin.min(s.rpm);
+            rmax = rmax.max(s.rpm);
+        }
+        let sustain = self.cfg.sustain_s;
+        if let Some(m) = rb.measured_curvature_per_m {
+            let tol = self.cfg.curvature_tolerance_per_m;
+            let outside = m < kmin - tol || m > kmax + tol || !m.is_finite();
+            if let Some(v) = sustained(&mut self.steering_since, outside, t, sustain) {
+                return Some(Violation {
+                    actuator: Actuator::Steering,
+                    commanded: rb.commanded_curvature_per_m,
+                    measured: m,
+                    for_s: v,
+                });
+            }
+        }
+        if let Some(m) = rb.measured_rpm {
+            let tol = self.cfg.rpm_tolerance;
+            let outside = m < rmin - tol || m > rmax + tol || !m.is_finite();
+            if let Some(v) = sustained(&mut self.engine_since, outside, t, sustain) {
+                return Some(Violation {
+                    actuator: Actuator::Engine,
+                    commanded: rb.commanded_rpm,
+                    measured: m,
+                    for_s: v,
+                });
+            }
+        }
+        if let Some(g) = rb.measured_gear {
+            if g == rb.commanded_gear {
+                self.gear_since = None;
+            } else {
+                match self.gear_since {
+                    // Progress (the current gear moved) restarts the shift clock.
+                    Some((_, last)) if last != g => self.gear_since = Some((t, g)),
+                    None => self.gear_since = Some((t, g)),
+                    Some(_) => {}
+                }
+                if let Some((since, _)) = self.gear_since
+                    && t - since > self.shift_delay_s + self.cfg.gear_margin_s + 1e-9
+                {
+                    return Some(Violation {
+                        actuator: Actuator::Transmission,
+                        commanded: f64::from(rb.commanded_gear),
+                        measured: f64::from(g),
+                        for_s: t - since,
+                    });
+                }
+            }
+        }
+        if let (Some(c), Some(us)) = (rb.engine_controller, rb.our_address) {
+            let grace = self.cfg.controller_grace_s;
+            if let Some(v) = sustained(&mut self.controller_since, c != us, t, grace) {
+                return Some(Violation {
+                    actuator: Actuator::EngineController,
+                    commanded: f64::from(us),
+                    measured: f64::from(c),
+                    for_s: v,
+                });
+            }
+        }
+        None
+    }
+}
+
+/// Track how long `outside` has held; `Some(duration)` once it exceeds `sustain`.
+fn sustained(since: &mut Option<f64>, outside: bool, t: f64, sustain: f64) -> Option<f64> {
+    if !outside {
+        *since = None;
+        return None;
+    }
+    let s = *since.get_or_insert(t);
+    (t - s > sustain + 1e-9).then_some(t - s)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::panic)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 0.01;
+
+    fn checker() -> ActuatorPlausibility {
+        ActuatorPlausibility::new(
+            PlausibilityConfig::default(),
+            &TractorProfile::default_profile().unwrap(),
+        )
+    }
+
+    fn rb(kc: f64, km: f64) -> ReadBack {
+        ReadBack {
+            commanded_curvature_per_m: kc,
+            commanded_rpm: 1500.0,
+            commanded_gear: 3,
+            measured_curvature_per_m: Some(km),
+            measured_rpm: Some(1500.0),
+            measured_gear: Some(3),
+            engine_controller: Some(0x80),
+            our_address: Some(0x80),
+        }
+    }
+
+    /// Run `steps` periods; the first violation's (time, violation).
+    fn run(
+        c: &mut ActuatorPlausibility,
+        steps: usize,
+        mut f: impl FnMut(f64) -> ReadBack,
+    ) -> Option<(f64, Violation)> {
+        for k in 0..steps {
+            let t = k as f64 * DT;
+            if let Some(v) = c.check(t, DT, &f(t)) {
+                return Some((t, v));
+            }
+        }
+        None
+    }
+
+    #[test]
+    fn a_steering_that_follows_its_actuator_model_with_a_delay_never_trips() {
+        // The plant's own actuator (exact solution) seen through 150 ms of delay, sampled at 10 Hz.
+        let profile = TractorProfile::default_profile().unwrap();
+        let mut plant = plant_like::Steering::new(profile.steering.clone(), profile.wheelbase_m());
+        let mut c = checker();
+        let mut history: Vec<(f64, f64)> = Vec::new();
+        let cmd = |t: f64| 0.3 * (t * 0.8).sin().signum() * (t * 0.8).sin().abs().min(0.8);
+        let got = run(&mut c, 3000, |t| {
+            plant.step(cmd(t), DT);
+            history.push((t, plant.kappa()));
+            let seen_t = ((t - 0.15) / 0.1).floor() * 0.1;
+            let km = history
+                .iter()
+                .rev()
+                .find(|(ht, _)| *ht <= seen_t + 1e-9)
+                .map_or(0.0, |h| h.1);
+            rb(cmd(t), km)
+        });
+        assert_eq!(got, None);
+    }
+
+    #[test]
+    fn stuck_steering_trips_within_the_bound_and_names_the_values() {
+        let mut c = checker();
+        // Commanded curvature ramps at the gate's 0.5 1/m/s from 0; the wheel stays at 0.
+        let got = run(&mut c, 500, |t| rb((0.5 * t).min(0.3), 0.0)).unwrap();
+        let (t, v) = got;
+        assert_eq!(v.actuator, Actuator::Steering);
+        assert_eq!(v.measured, 0.0);
+        assert!(v.for_s > 0.5);
+        // Reference leaves the tolerance after ~0.2 s, then the 0.3 s window, then 0.5 s.
+        assert!(t < 1.2, "tripped at {t}");
+        assert!(v.to_string().contains("steering does not follow"), "{v}");
+    }
+
+    #[test]
+    fn an_engine_that_ignores_tsc1_or_names_another_controller_trips() {
+        let mut c = checker();
+        let got = run(&mut c, 500, |t| {
+            let mut r = rb(0.0, 0.0);
+            r.commanded_rpm = if t < 0.5 { 1500.0 } else { 2200.0 };
+            r
+        })
+        .unwrap();
+        assert_eq!(got.1.actuator, Actuator::Engine);
+        assert!(got.0 < 1.5, "{got:?}");
+        let mut c = checker();
+        let got = run(&mut c, 100, |_| {
+            let mut r = rb(0.0, 0.0);
+            r.engine_controller = Some(0x27);
+            r
+        })
+        .unwrap();
+        assert_eq!(got.1.actuator, Actuator::EngineController);
+        assert!((got.0 - 0.31).abs() < 1e-9, "{got:?}");
+        assert!(got.1.to_string().contains("0x27"), "{}", got.1);
+    }
+
+    #[test]
+    fn a_governor_at_its_slew_rate_and_a_shift_in_time_do_not_trip() {
+        let mut c = checker();
+        let mut rpm: f64 = 800.0;
+        let mut gear = 1;
+        let got = run(&mut c, 1000, |t| {
+            let cmd = if t < 2.0 { 2600.0 } else { 800.0 };
+            rpm += (cmd - rpm).clamp(-8.0, 8.0);
+            // The gear requested at 1 s arrives 0.5 s later plus a lost ETC2.
+            let want = if t >= 1.0 { 2 } else { 1 };
+            if t >= 1.7 {
+                gear = 2;
+            }
+            ReadBack {
+                commanded_rpm: cmd,
+                commanded_gear: want,
+                measured_rpm: Some(rpm),
+                measured_gear: Some(gear),
+                ..rb(0.0, 0.0)
+            }
+        });
+        assert_eq!(got, None);
+    }
+
+    #[test]
+    fn a_refused_gear_trips_after_the_shift_time_and_margin() {
+        let mut c = checker();
+        let got = run(&mut c, 500, |t| ReadBack {
+            commanded_gear: if t >= 1.0 { 4 } else { 3 },
+            ..rb(0.0, 0.0)
+        })
+        .unwrap();
+        assert_eq!(got.1.actuator, Actuator::Transmission);
+        assert!((got.0 - 2.51).abs() < 1e-9, "{got:?}");
+        assert_eq!((got.1.commanded, got.1.measured), (4.0, 3.0));
+    }
+
+    #[test]
+    fn reset_and_disabled() {
+        let mut c = checker();
+        for k in 0..40 {
+            let t = f64::from(k) * DT;
+            assert_eq!(c.check(t, DT, &rb(0.3, 0.0)), None);
+        }
+        c.reset();
+        assert_eq!(c.check(0.4, DT, &rb(0.0, 0.3)), None);
+        let mut off = ActuatorPlausibility::new(
+            PlausibilityConfig {
+                enabled: false,
+                ..PlausibilityConfig::default()
+            },
+            &TractorProfile::default_profile().unwrap(),
+        );
+        assert_eq!(run(&mut off, 500, |_| rb(0.3, 0.0)), None);
+    }
+
+    /// An independent exact steering actuator (as plant-vcan's, which the library may not use).
+    mod plant_like {
+        use dbc::profile::SteeringParams;
+
+        pub struct Steering {
+            p: SteeringParams,
+            l: f64,
+            a: f64,
+        }
+
+        impl Steering {
+            pub fn new(p: SteeringParams, l: f64) -> Self {
+                Self { p, l, a: 0.0 }
+            }
+
+            pub fn step(&mut self, kappa: f64, dt: f64) {
+                let target = (self.l * kappa)
+                    .atan()
+                    .clamp(-self.p.max_angle_rad, self.p.max_angle_rad);
+                // Fine sub-steps approximate the exact solution.
+                let h = dt / 100.0;
+                for _ in 0..100 {
+                    let r = ((target - self.a) / self.p.lag_s)
+                        .clamp(-self.p.max_rate_rad_s, self.p.max_rate_rad_s);
+                    self.a += r * h;
+                }
+            }
+
+            pub fn kappa(&self) -> f64 {
+                self.a.tan() / self.l
+            }
+        }
+    }
+}
