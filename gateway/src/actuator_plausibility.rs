@@ -397,7 +397,7 @@ mod tests {
     fn a_steering_that_follows_its_actuator_model_with_a_delay_never_trips() {
         // The plant's own actuator (exact solution) seen through 150 ms of delay, sampled at 10 Hz.
         let profile = TractorProfile::default_profile().unwrap();
-        let mut plant = plant_like::Steering::new(profile.steering.clone(), profile.wheelbase_m());
+        let mut plant = plant_like::Steering::new(profile.steering, profile.wheelbase_m());
         let mut c = checker();
         let mut history: Vec<(f64, f64)> = Vec::new();
         let cmd = |t: f64| 0.3 * (t * 0.8).sin().signum() * (t * 0.8).sin().abs().min(0.8);

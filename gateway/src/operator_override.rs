@@ -94,11 +94,28 @@ fn exit_reason_name(code: u8) -> &'static str {
         .map_or("manufacturer specific", |(_, n)| n)
 }
 
+/// A 2-bit state as the standard names it: 0 off / not ready, 1 on / ready.
+fn state_name(s: Sig) -> &'static str {
+    match s {
+        Sig::Value(v) if v < 0.5 => "off",
+        Sig::Value(_) => "on",
+        Sig::Error => "error",
+        Sig::NotAvailable => "not available",
+        Sig::Special(_) => "undefined",
+    }
+}
+
 impl fmt::Display for OverrideCause {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             OverrideCause::Lockout => write!(f, "mechanical system lockout active (SPN 5243)"),
-            OverrideCause::NotReady(s) => write!(f, "steering system not ready ({s:?}, SPN 5242)"),
+            OverrideCause::NotReady(s) => {
+                write!(
+                    f,
+                    "steering system not ready ({}, SPN 5242)",
+                    state_name(*s)
+                )
+            }
             OverrideCause::SteeringInput => {
                 write!(f, "operator steering input active (SPN 5241)")
             }
@@ -110,9 +127,11 @@ impl fmt::Display for OverrideCause {
                 "steering exit reason code {c} {} (SPN 5725)",
                 exit_reason_name(*c)
             ),
-            OverrideCause::OperatorAbsent(s) => {
-                write!(f, "operator-present input (remote engage switch) {s:?}")
-            }
+            OverrideCause::OperatorAbsent(s) => write!(
+                f,
+                "operator-present input (remote engage switch, SPN 9726) {}",
+                state_name(*s)
+            ),
         }
     }
 }

@@ -168,6 +168,9 @@ struct Cli {
     #[arg(long, value_name = "N", default_value_t = 0)]
     fault_seed: u64,
 
+    #[command(flatten)]
+    disobey: DisobeyArgs,
+
     /// Log filter for stderr (tracing EnvFilter syntax: error, warn, info, debug,
     /// plant_vcan=debug, ...).
     #[arg(long, value_name = "FILTER", default_value = "info")]
@@ -250,6 +253,7 @@ fn build_plant(cli: &Cli) -> Result<PlantEcus, PlantError> {
             stop_ecu: cli.stop_ecu,
             stop_ecu_at_s: cli.stop_ecu_at,
             seed: cli.fault_seed,
+            ..cli.disobey.faults()
         },
         ..defaults
     };
@@ -565,4 +569,43 @@ fn run_lockstep(cli: &Cli, iface: &str, ecus: PlantEcus) -> Result<(), PlantErro
     }
     tracing::info!(counts = ?node.ecus().counts(), bus = ?link.counts, "lockstep run ended");
     Ok(())
+}
+
+/// Fault flags of actuators that disobey the gateway (the gateway's read-back checks).
+#[derive(Debug, Clone, Copy, clap::Args)]
+struct DisobeyArgs {
+    /// Fault: the steering sticks (wheel angle and estimated curvature frozen) from this time, s.
+    #[arg(long, value_name = "S")]
+    stuck_steering_at: Option<f64>,
+    /// Fault: the steering goes to manual mode (guidance ignored, AGMI not ready) at this time, s.
+    #[arg(long, value_name = "S")]
+    manual_steering_at: Option<f64>,
+    /// Fault: the operator grabs the wheel (AGMI steering input active, exit reason 3) at this
+    /// time, s.
+    #[arg(long, value_name = "S")]
+    operator_grabs_at: Option<f64>,
+    /// Fault: the operator lets go of the wheel at this time, s.
+    #[arg(long, value_name = "S")]
+    operator_releases_at: Option<f64>,
+    /// Fault: another controller holds the engine (TSC1 ignored, EEC1 SPN 1483 = 0x27) from this
+    /// time, s.
+    #[arg(long, value_name = "S")]
+    engine_held_at: Option<f64>,
+    /// Fault: the transmission refuses gear changes (neutral still engages) from this time, s.
+    #[arg(long, value_name = "S")]
+    gear_refused_at: Option<f64>,
+}
+
+impl DisobeyArgs {
+    fn faults(self) -> FaultConfig {
+        FaultConfig {
+            stuck_steering_at_s: self.stuck_steering_at,
+            manual_steering_at_s: self.manual_steering_at,
+            operator_grabs_at_s: self.operator_grabs_at,
+            operator_releases_at_s: self.operator_releases_at,
+            engine_held_at_s: self.engine_held_at,
+            gear_refused_at_s: self.gear_refused_at,
+            ..FaultConfig::default()
+        }
+    }
 }

@@ -7,6 +7,7 @@ pub mod metrics;
 pub mod monte_carlo;
 pub mod plot;
 pub mod processes;
+pub mod read_back;
 pub mod report;
 pub mod runner;
 pub mod scenario;

@@ -57,6 +57,9 @@ pub struct McRun {
     pub lead_s: f64,
     /// Its figures.
     pub metrics: GotoMetrics,
+    /// Disengagements by a read-back check (transmit confirmation, actuator plausibility,
+    /// operator override): false trips in a fault-free run.
+    pub read_back_trips: usize,
 }
 
 /// The sampled values of run `seed`: (scenario, crossing angle deg, master speed, lead s).
@@ -118,6 +121,7 @@ pub fn run_many(
             master_mps,
             lead_s,
             metrics: m,
+            read_back_trips: crate::read_back::read_back_trips(&o.transitions).len(),
         });
         progress(i + 1);
     }
@@ -137,6 +141,8 @@ pub struct McSummary {
     pub median_closest_m: f64,
     /// (seed, closest) of the five closest runs.
     pub closest5: Vec<(u64, f64)>,
+    /// Read-back disengagements over all runs (false trips).
+    pub read_back_trips: usize,
 }
 
 /// Summarise runs.
@@ -149,6 +155,7 @@ pub fn summarise(runs: &[McRun]) -> McSummary {
         min_closest_m: v.first().map_or(f64::NAN, |x| x.1),
         median_closest_m: v.get(v.len() / 2).map_or(f64::NAN, |x| x.1),
         closest5: v.into_iter().take(5).collect(),
+        read_back_trips: runs.iter().map(|r| r.read_back_trips).sum(),
     }
 }
 
@@ -177,6 +184,11 @@ impl std::fmt::Display for McSummary {
         writeln!(f, "|{:-<30}|{:->14}|", "", "")?;
         writeln!(f, "| {:<28} | {:>12} |", "runs", self.runs)?;
         writeln!(f, "| {:<28} | {:>12} |", "contacts", self.contacts)?;
+        writeln!(
+            f,
+            "| {:<28} | {:>12} |",
+            "read-back disengagements", self.read_back_trips
+        )?;
         writeln!(
             f,
             "| {:<28} | {:>12.3} |",

@@ -69,6 +69,10 @@ struct Args {
     /// Monte Carlo: exit non-zero if any run touches the master.
     #[arg(long)]
     assert_no_contact: bool,
+    /// Monte Carlo: exit non-zero if any run disengages by a read-back check (transmit
+    /// confirmation, actuator plausibility, operator override): a false trip.
+    #[arg(long)]
+    assert_no_false_trips: bool,
     /// Do not write plots.
     #[arg(long)]
     no_plots: bool,
@@ -142,6 +146,12 @@ fn monte_carlo(args: &Args) -> Result<(), String> {
         csv.display()
     );
     println!("{summary}");
+    if args.assert_no_false_trips && summary.read_back_trips > 0 {
+        return Err(format!(
+            "{} read-back disengagements (false trips) in {} runs",
+            summary.read_back_trips, summary.runs
+        ));
+    }
     if args.assert_no_contact && summary.contacts > 0 {
         return Err(format!(
             "{} of {} runs touched the master",
