@@ -331,6 +331,21 @@ pub fn start_plant_and_gateway(
     extra_gateway: &[String],
     duration: Option<f64>,
 ) -> Loop {
+    start_plant_and_gateway_with(dir, scenario, law, clock, key, &[], extra_gateway, duration)
+}
+
+/// As [`start_plant_and_gateway`], with extra plant-vcan arguments (fault flags).
+#[allow(clippy::too_many_arguments)]
+pub fn start_plant_and_gateway_with(
+    dir: &Path,
+    scenario: &str,
+    law: FollowLaw,
+    clock: &str,
+    key: &Path,
+    extra_plant: &[String],
+    extra_gateway: &[String],
+    duration: Option<f64>,
+) -> Loop {
     let mut sc = Scenario::load(scenario).expect("scenario");
     if let Some(d) = duration {
         sc.duration_s = d;
@@ -339,6 +354,7 @@ pub fn start_plant_and_gateway(
     std::fs::write(&cfg_path, gateway_config_toml(&sc, law)).expect("write gateway config");
     let base = can_receivers(IFACE);
     let mut pargs = plant_args(&sc, clock, &dir.join("plant-truth.csv"));
+    pargs.extend_from_slice(extra_plant);
     if clock == "realtime" {
         pargs.push(format!(
             "--duration={}",
