@@ -481,13 +481,14 @@ fn echo_summary(slave: &Slave) -> String {
     let l = c.latency();
     let n = c.counts();
     format!(
-        "write-to-echo: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} echoes; lost commands {}, other {}",
+        "write-to-echo: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} echoes; lost commands {}, other {} (late echoes {})",
         l.p50_s * 1e3,
         l.p99_s * 1e3,
         l.max_s * 1e3,
         l.n,
         n.lost_commands,
-        n.lost_other
+        n.lost_other,
+        n.late
     )
 }
 

@@ -79,6 +79,9 @@ pub struct ConfirmationCounts {
     pub lost_other: u64,
     /// Frames not tracked because too many were pending (bounded memory).
     pub untracked: u64,
+    /// Echoes that arrived after their frame had been counted lost (a stalled host, not a
+    /// lost frame): still ours, never taken for another node's frame.
+    pub late: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -90,6 +93,8 @@ struct Pending {
 
 /// Most frames awaiting their echo (at 10 ms TSC1 + claims this is seconds of traffic).
 pub const MAX_PENDING: usize = 512;
+/// Most frames remembered after they were counted lost, so a late echo is still known as ours.
+pub const MAX_LATE: usize = 64;
 
 /// Microsecond buckets below 1 ms, then 10 us buckets to 100 ms; one overflow bucket.
 const FINE_BUCKETS: usize = 1000;
@@ -172,6 +177,7 @@ impl Histogram {
 pub struct TransmitConfirmation {
     cfg: TransmitConfig,
     pending: VecDeque<Pending>,
+    overdue: VecDeque<Pending>,
     lost_in_row: u32,
     first_lost_t: Option<f64>,
     counts: ConfirmationCounts,
@@ -184,6 +190,7 @@ impl TransmitConfirmation {
         Self {
             cfg,
             pending: VecDeque::new(),
+            overdue: VecDeque::new(),
             lost_in_row: 0,
             first_lost_t: None,
             counts: ConfirmationCounts::default(),
@@ -219,10 +226,21 @@ impl TransmitConfirmation {
         if !self.cfg.confirm {
             return false;
         }
-        let Some(i) = self.pending.iter().position(|p| p.frame == *frame) else {
-            return false;
+        let found = match self.pending.iter().position(|p| p.frame == *frame) {
+            Some(i) => self.pending.remove(i),
+            None => {
+                let late = self
+                    .overdue
+                    .iter()
+                    .position(|p| p.frame == *frame)
+                    .and_then(|i| self.overdue.remove(i));
+                if late.is_some() {
+                    self.counts.late += 1;
+                }
+                late
+            }
         };
-        let Some(p) = self.pending.remove(i) else {
+        let Some(p) = found else {
             return false;
         };
         self.counts.confirmed += 1;
@@ -251,6 +269,10 @@ impl TransmitConfirmation {
             } else {
                 self.counts.lost_other += 1;
             }
+            if self.overdue.len() >= MAX_LATE {
+                self.overdue.pop_front();
+            }
+            self.overdue.push_back(p);
         }
         self.lost_run()
     }
@@ -267,9 +289,15 @@ impl TransmitConfirmation {
         }
     }
 
-    /// Whether `frame` is awaiting its echo (it would be taken as ours).
+    /// Whether `frame` is awaiting its echo, or was counted lost recently (it would be taken as
+    /// ours).
     pub fn is_pending(&self, frame: &Frame) -> bool {
-        self.cfg.confirm && self.pending.iter().any(|p| p.frame == *frame)
+        self.cfg.confirm
+            && self
+                .pending
+                .iter()
+                .chain(self.overdue.iter())
+                .any(|p| p.frame == *frame)
     }
 
     /// Forget the run of lost commands (after the safe state was entered: a new engagement
@@ -360,6 +388,27 @@ mod tests {
         );
         c.reset_run();
         assert_eq!(c.poll(2.0), None);
+    }
+
+    #[test]
+    fn a_late_echo_is_still_ours_and_ends_the_run() {
+        let cfg = TransmitConfig {
+            confirm: true,
+            echo_timeout_s: 0.05,
+            max_lost_in_row: 3,
+        };
+        let mut c = TransmitConfirmation::new(cfg);
+        c.on_sent(&f(1, 1), 0.0, true);
+        c.on_sent(&f(1, 2), 0.0, true);
+        assert_eq!(c.poll(0.2), None);
+        assert_eq!(c.lost_in_row(), 2);
+        assert!(c.is_pending(&f(1, 1)));
+        // The host stalled: the echoes arrive after the bound.
+        assert!(c.on_received(&f(1, 1), 0.21));
+        assert_eq!(c.lost_in_row(), 0);
+        assert_eq!(c.counts().late, 1);
+        assert!((c.latency().max_s - 0.21).abs() < 1e-9);
+        assert!(!c.on_received(&f(1, 1), 0.22), "one echo per frame");
     }
 
     #[test]
