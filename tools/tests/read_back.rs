@@ -152,6 +152,60 @@ fn an_engine_held_by_another_controller_trips_on_spn_1483() {
     );
 }
 
+/// The same fault with the SPN 1483 check out of the way (an engine that does not report who
+/// controls it): the engine-speed envelope trips once the request moves away from the held speed.
+#[test]
+fn an_engine_that_ignores_tsc1_trips_the_governor_envelope() {
+    let onset = 1.0;
+    let mut config = GatewayConfig::default();
+    config.plausibility.controller_grace_s = 1e6;
+    let out = follow(
+        30.0,
+        FaultConfig {
+            engine_held_at_s: Some(onset),
+            ..FaultConfig::default()
+        },
+        RunOptions {
+            config: config.clone(),
+            ..RunOptions::default()
+        },
+    );
+    let held = out
+        .plant
+        .iter()
+        .find(|r| r.t >= onset - 1e-9)
+        .unwrap()
+        .state
+        .engine_rpm;
+    let profile = dbc::profile::TractorProfile::default_profile().unwrap();
+    let p = config.plausibility;
+    // When the request first leaves the held speed by the tolerance plus one grid step.
+    let departs = out
+        .gateway
+        .iter()
+        .find(|g| {
+            g.engaged
+                && g.trace.t >= onset
+                && (g.trace.rpm - held).abs() > p.rpm_tolerance + profile.engine.step_rpm
+        })
+        .map(|g| g.trace.t)
+        .unwrap();
+    let bound = (departs - onset)
+        + (p.rpm_tolerance + profile.engine.step_rpm) / profile.engine.slew_rpm_per_s
+        + p.delay_window_s
+        + p.sustain_s
+        + 0.02
+        + CONTROL_PERIOD_S;
+    eprintln!("engine ignores TSC1: held at {held:.0} rpm, request departs at {departs:.2} s");
+    assert_tripped(
+        "engine ignores TSC1",
+        &out,
+        onset,
+        bound,
+        "actuator implausible: engine does not follow TSC1",
+    );
+}
+
 #[test]
 fn a_refused_gear_trips_the_transmission_plausibility() {
     // The master speeds up from 0.5 m/s: the spacing control shifts up soon after engaging.
