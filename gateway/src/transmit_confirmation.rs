@@ -14,7 +14,9 @@ use std::collections::VecDeque;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TransmitConfig {
-    /// Check that every frame comes back as its echo (off only for a bus without echo).
+    /// Trip on a run of lost commands (off only for a bus without echo). Echoes are recognised
+    /// as ours either way, so a socket with own-frame reception never mistakes them for another
+    /// node's frames.
     pub confirm: bool,
     /// A frame whose echo has not arrived this long after it was handed to the bus is lost, s.
     pub echo_timeout_s: f64,
@@ -205,9 +207,6 @@ impl TransmitConfirmation {
 
     /// A frame handed to the bus at `t`; `command` for TSC1 / TC1 / guidance command.
     pub fn on_sent(&mut self, frame: &Frame, t: f64, command: bool) {
-        if !self.cfg.confirm {
-            return;
-        }
         if self.pending.len() >= MAX_PENDING {
             self.counts.untracked += 1;
             return;
@@ -223,9 +222,6 @@ impl TransmitConfirmation {
     /// A frame received at `t`. `true` when it is the echo of one we sent (then it is ours and
     /// nothing else should take it as another node's frame).
     pub fn on_received(&mut self, frame: &Frame, t: f64) -> bool {
-        if !self.cfg.confirm {
-            return false;
-        }
         let found = match self.pending.iter().position(|p| p.frame == *frame) {
             Some(i) => self.pending.remove(i),
             None => {
@@ -292,12 +288,10 @@ impl TransmitConfirmation {
     /// Whether `frame` is awaiting its echo, or was counted lost recently (it would be taken as
     /// ours).
     pub fn is_pending(&self, frame: &Frame) -> bool {
-        self.cfg.confirm
-            && self
-                .pending
-                .iter()
-                .chain(self.overdue.iter())
-                .any(|p| p.frame == *frame)
+        self.pending
+            .iter()
+            .chain(self.overdue.iter())
+            .any(|p| p.frame == *frame)
     }
 
     /// Forget the run of lost commands (after the safe state was entered: a new engagement
@@ -412,14 +406,21 @@ mod tests {
     }
 
     #[test]
-    fn off_tracks_nothing_and_pending_stays_bounded() {
+    fn off_never_trips_but_still_knows_its_echoes_and_pending_stays_bounded() {
         let mut c = TransmitConfirmation::new(TransmitConfig {
             confirm: false,
             ..TransmitConfig::default()
         });
         c.on_sent(&f(1, 0), 0.0, true);
-        assert!(!c.on_received(&f(1, 0), 0.0));
+        assert!(
+            c.on_received(&f(1, 0), 0.0),
+            "an echo is ours even when off"
+        );
+        for k in 0..20 {
+            c.on_sent(&f(1, k), 0.0, true);
+        }
         assert_eq!(c.poll(10.0), None);
+        assert_eq!(c.lost_run(), None);
         let mut c = TransmitConfirmation::new(TransmitConfig::default());
         for k in 0..(MAX_PENDING as u32 + 10) {
             c.on_sent(&f(k, 0), 0.0, false);
