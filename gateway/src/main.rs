@@ -219,6 +219,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
     let stop = service::stop_signals::StopSignals::install()
         .map_err(|e| format!("signal handlers: {e}"))?;
     let mut bus = SocketCanBus::open(iface).map_err(|e| e.to_string())?;
+    bus.set_receive_own(true).map_err(|e| e.to_string())?;
     let udp = UdpSocket::bind(args.listen).map_err(|e| format!("UDP {}: {e}", args.listen))?;
     udp.set_nonblocking(true).map_err(|e| e.to_string())?;
     let mut rec = open_recorder(args, iface)?;
@@ -263,7 +264,10 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
         ) {
             Ok(Some(f)) => {
                 last_activity = Instant::now();
-                if let Some(r) = rec.as_mut() {
+                // Our own frames come back as echoes: recorded once, when sent.
+                if let Some(r) = rec.as_mut()
+                    && !node.is_own_echo(&f)
+                {
                     let _ = r.record(node.time(), &f, Direction::Rx);
                 }
                 out.extend(node.on_frame(&f));
@@ -299,6 +303,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
         "lockstep run over ({})",
         StopCause::BenchEnded
     );
+    eprintln!("{}", echo_summary(node.slave()));
     Ok(())
 }
 
@@ -312,4 +317,21 @@ fn send_insist(bus: &mut SocketCanBus, f: &Frame) -> Result<(), String> {
         }
     }
     Err("CAN transmit queue stayed full".into())
+}
+
+/// The write-to-echo line of the summary (transmit confirmation).
+pub(crate) fn echo_summary(slave: &Slave) -> String {
+    let c = slave.confirmation();
+    let l = c.latency();
+    let n = c.counts();
+    format!(
+        "write-to-echo: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} echoes; lost commands {}, other {} (late echoes {})",
+        l.p50_s * 1e3,
+        l.p99_s * 1e3,
+        l.max_s * 1e3,
+        l.n,
+        n.lost_commands,
+        n.lost_other,
+        n.late
+    )
 }

@@ -75,13 +75,9 @@ fn sigterm_releases_the_tractor_within_one_period_and_the_recorder_agrees_with_c
     cap.wait_for("the engaged gateway", Duration::from_secs(60), |fr| {
         fr.iter().filter(|(_, f)| is_engaged_tsc1(f)).count() >= 200
     });
+    let pid = nix::unistd::Pid::from_raw(i32::try_from(lp.gateway.pid()).expect("pid"));
     let t_kill = unix_now();
-    let st = Command::new("kill")
-        .arg("-TERM")
-        .arg(lp.gateway.pid().to_string())
-        .status()
-        .expect("kill");
-    assert!(st.success());
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("kill");
     let status = lp
         .gateway
         .wait_for(Duration::from_secs(20))
@@ -94,7 +90,7 @@ fn sigterm_releases_the_tractor_within_one_period_and_the_recorder_agrees_with_c
     let frames = cap.stop();
     let err = lp.gateway.stderr();
     assert!(
-        err.contains("stopping (SIGTERM): released the tractor (3 of 3 release frames sent)"),
+        err.contains("stopping (SIGTERM): released the tractor (3 of 3 release frames sent, 3 seen on the bus)"),
         "no release report in the gateway's log:\n{err}"
     );
     assert!(
@@ -233,8 +229,8 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         FollowLaw::Smc,
         "realtime",
         &key,
-        &[format!("--duration={gw_s}"), priority.clone()],
         std::slice::from_ref(&priority),
+        &[format!("--duration={gw_s}"), priority.clone()],
         Some(run_s),
     );
     lp.start_master(

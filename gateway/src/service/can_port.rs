@@ -46,6 +46,10 @@ fn open(iface: &str) -> Result<CanSocket, BusError> {
         .map_err(|e| classify_io(iface, &e))?;
     s.set_recv_timestamp(true)
         .map_err(|e| classify_io(iface, &e))?;
+    // Our own frames come back once they are on the bus: the transmit confirmation, and the
+    // recorder's `T` lines.
+    s.set_recv_own_msgs(true)
+        .map_err(|e| classify_io(iface, &e))?;
     Ok(s)
 }
 

@@ -8,8 +8,10 @@
 //!   memory, where permitted; otherwise a one-line warning and normal scheduling.
 //! - Every way out — a signal, `--duration`, a fatal error — sends one round of release frames,
 //!   flushes the recorder and prints the summary.
-//! - The recorder writes a transmitted frame only after the socket accepted it (`T`), and a
-//!   received one with the kernel's time stamp (`R`).
+//! - The socket receives our own frames once they are on the bus (`CAN_RAW_RECV_OWN_MSGS`, the
+//!   transmit confirmation). The recorder writes a transmitted frame from that echo, with the
+//!   kernel's time stamp (`T`): only frames that reached the bus are in the log; a received one
+//!   also with the kernel's time stamp (`R`).
 
 pub mod can_port;
 pub mod interface_state;
@@ -37,6 +39,8 @@ const CAN_QUEUE: usize = 4096;
 const UDP_QUEUE: usize = 1024;
 /// How often the release round is retried while the transmit queue is full, 1 ms apart.
 const RELEASE_RETRIES: u32 = 50;
+/// How long the service waits for the release frames' echoes before it exits.
+const ECHO_WAIT: Duration = Duration::from_millis(200);
 
 /// What the service needs besides the slave.
 #[derive(Debug)]
@@ -98,6 +102,7 @@ struct Counts {
 struct Service {
     slave: Slave,
     io: Io,
+    can_rx: crossbeam_channel::Receiver<CanEvent>,
     udp: UdpSocket,
     rec: Option<Recorder<File>>,
     iface_name: String,
@@ -133,10 +138,7 @@ impl Service {
             Io::Embedded(sim) => sim.gw.transmit(f),
         };
         match res {
-            Ok(()) => {
-                self.counts.tx_ok += 1;
-                self.record(wall_s(), f, Direction::Tx);
-            }
+            Ok(()) => self.counts.tx_ok += 1,
             Err(BusError::QueueFull) => {
                 self.counts.tx_queue_full += 1;
                 if self.counts.tx_queue_full.is_power_of_two() {
@@ -177,7 +179,13 @@ impl Service {
                     tracing::info!("{} is back", self.iface_name);
                     self.down_reported = false;
                 }
-                self.record(at_s, &frame, Direction::Rx);
+                // Our own frame back from the bus: recorded as transmitted, at its bus time.
+                let dir = if self.slave.is_own_echo(&frame) {
+                    Direction::Tx
+                } else {
+                    Direction::Rx
+                };
+                self.record(at_s, &frame, dir);
                 let out = self.slave.on_frame(&frame, t);
                 self.send_all(out);
             }
@@ -217,7 +225,12 @@ impl Service {
             }
             for f in rx {
                 self.counts.rx_frames += 1;
-                self.record(wall_s(), &f, Direction::Rx);
+                let dir = if self.slave.is_own_echo(&f) {
+                    Direction::Tx
+                } else {
+                    Direction::Rx
+                };
+                self.record(wall_s(), &f, dir);
                 let out = self.slave.on_frame(&f, t);
                 self.send_all(out);
             }
@@ -242,7 +255,6 @@ impl Service {
                     Ok(()) => {
                         sent += 1;
                         self.counts.tx_ok += 1;
-                        self.record(wall_s(), f, Direction::Tx);
                         break;
                     }
                     Err(BusError::QueueFull) if attempt < RELEASE_RETRIES => {
@@ -255,13 +267,57 @@ impl Service {
                 }
             }
         }
+        let echoed = self.await_echoes(&frames);
         if n > 0 {
             tracing::info!(
-                "stopping ({cause}): released the tractor ({sent} of {n} release frames sent)"
+                "stopping ({cause}): released the tractor ({sent} of {n} release frames sent, {echoed} seen on the bus)"
             );
         } else {
             tracing::info!("stopping ({cause}): never engaged, nothing to release");
         }
+    }
+}
+
+impl Service {
+    /// After the release round: take what arrives for a bounded while (at most
+    /// `ECHO_WAIT`), so that the release frames' own echoes reach the recorder; returns how
+    /// many of `frames` came back.
+    fn await_echoes(&mut self, frames: &[Frame]) -> usize {
+        let end = Instant::now() + ECHO_WAIT;
+        let mut seen = 0;
+        while seen < frames.len() && Instant::now() < end {
+            let ev = match &mut self.io {
+                Io::Can(_) => match self.can_rx.recv_timeout(Duration::from_millis(5)) {
+                    Ok(ev) => Some(ev),
+                    Err(crossbeam_channel::RecvTimeoutError::Timeout) => None,
+                    Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+                },
+                Io::Embedded(sim) => match sim.gw.receive() {
+                    Ok(Some(frame)) => Some(CanEvent::Frame {
+                        frame,
+                        at_s: wall_s(),
+                    }),
+                    _ => break,
+                },
+            };
+            let Some(CanEvent::Frame { frame, at_s }) = ev else {
+                continue;
+            };
+            if frames.contains(&frame) && self.slave.is_own_echo(&frame) {
+                seen += 1;
+                self.record(at_s, &frame, Direction::Tx);
+                let t = self.now_s();
+                let _ = self.slave.on_frame(&frame, t);
+            } else {
+                let dir = if self.slave.is_own_echo(&frame) {
+                    Direction::Tx
+                } else {
+                    Direction::Rx
+                };
+                self.record(at_s, &frame, dir);
+            }
+        }
+        seen
     }
 }
 
@@ -311,12 +367,15 @@ pub fn run(
             );
             drop(can_tx);
             let bus = EmbeddedBus::new();
+            let mut gw = bus.endpoint();
+            // Our own frames back, as CAN_RAW_RECV_OWN_MSGS gives them (transmit confirmation).
+            gw.set_receive_own(true);
             let profile =
                 dbc::profile::TractorProfile::default_profile().map_err(|e| e.to_string())?;
             let plant = plant_vcan::PlantEcus::new(profile, plant_vcan::PlantConfig::default())
                 .map_err(|e| e.to_string())?;
             Io::Embedded(Box::new(EmbeddedSim {
-                gw: bus.endpoint(),
+                gw,
                 plant_ep: bus.endpoint(),
                 plant,
             }))
@@ -365,6 +424,7 @@ pub fn run(
     let mut svc = Service {
         slave,
         io,
+        can_rx: can_rx.clone(),
         udp,
         rec,
         iface_name,
@@ -426,7 +486,13 @@ pub fn run(
                 }
                 Err(_) => fatal = Some("the UDP reader thread ended".into()),
             },
+            recv(stop.wake()) -> _ => {}
             default(wait) => {}
+        }
+        // A stop goes before the tick that may be due: the release round is the next thing
+        // the gateway sends.
+        if let Some(cause) = stop.requested() {
+            break ServiceExit { cause, error: None };
         }
         if let Some(error) = fatal {
             break ServiceExit {
@@ -495,5 +561,6 @@ pub fn run(
         "control period: {p}; {} missed periods ({rt})",
         schedule.missed()
     );
+    eprintln!("{}", crate::echo_summary(&svc.slave));
     Ok(exit)
 }

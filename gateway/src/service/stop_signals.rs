@@ -6,10 +6,12 @@ use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicI32, Ordering};
 
-/// The stop request, set from the signal thread, read by the control loop every wake-up.
+/// The stop request, set from the signal thread, read by the control loop every wake-up; the
+/// signal thread also wakes the loop at once through [`StopSignals::wake`].
 #[derive(Debug, Clone)]
 pub struct StopSignals {
     signal: Arc<AtomicI32>,
+    wake: crossbeam_channel::Receiver<()>,
 }
 
 fn name(sig: i32) -> &'static str {
@@ -27,6 +29,7 @@ impl StopSignals {
         let mut signals = signal_hook::iterator::Signals::new([SIGTERM, SIGINT, SIGHUP])?;
         let signal = Arc::new(AtomicI32::new(0));
         let flag = Arc::clone(&signal);
+        let (tx, wake) = crossbeam_channel::bounded::<()>(1);
         std::thread::Builder::new()
             .name("stop-signals".into())
             .spawn(move || {
@@ -35,9 +38,15 @@ impl StopSignals {
                         eprintln!("gateway: second {}: exiting at once", name(sig));
                         std::process::exit(128 + sig);
                     }
+                    let _ = tx.try_send(());
                 }
             })?;
-        Ok(Self { signal })
+        Ok(Self { signal, wake })
+    }
+
+    /// Ready once a stop signal came (for the control loop's wait).
+    pub fn wake(&self) -> &crossbeam_channel::Receiver<()> {
+        &self.wake
     }
 
     /// The stop asked for, if any.
