@@ -73,8 +73,6 @@ impl Default for Identity {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SafetyConfig {
-    /// Disengage when the master's newest status is older than this, s (two missed 2 Hz updates).
-    pub master_timeout_s: f64,
     /// Disengage when a feedback message is older than this many of its periods.
     pub feedback_periods: f64,
     /// Largest commanded curvature rate, 1/m per s.
@@ -94,7 +92,6 @@ pub struct SafetyConfig {
 impl Default for SafetyConfig {
     fn default() -> Self {
         Self {
-            master_timeout_s: 1.0,
             feedback_periods: 3.0,
             curvature_rate_per_m_s: 0.5,
             rpm_rate_per_s: 2000.0,
@@ -103,6 +100,55 @@ impl Default for SafetyConfig {
             frozen_gnss_min_move_m: 0.05,
             gnss_jump_m: 5.0,
         }
+    }
+}
+
+/// The master link: who may command, and when the master counts as alive.
+///
+/// Liveness is judged on the slave's own clock: the master is alive while an authenticated
+/// datagram from one of `master_ids` was *received* within `missed_updates` status periods
+/// (default 3 x 0.5 s = 1.5 s). That tolerates any single lost 2 Hz status with 0.1 s delay
+/// and 0.3 s of jitter (1.3 s between received statuses) and releases within 1.5 s plus one
+/// control period of the last received datagram. The master's time stamp is used only to
+/// predict its motion; a stamp ahead of our clock by more than `max_stamp_ahead_s`, or behind
+/// it by more than `max_stamp_age_s` (a replay from before a restart), is rejected and counted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinkConfig {
+    /// Sender ids allowed to command this gateway (1..=16 ids, never our own).
+    pub master_ids: Vec<String>,
+    /// The master's status period, s, in [0.05, 2] (2 Hz in the paper).
+    pub status_period_s: f64,
+    /// Missed status periods before the link times out, in [1, 10].
+    pub missed_updates: u32,
+    /// Largest lead of a master stamp over our clock, s, in [0, 5].
+    pub max_stamp_ahead_s: f64,
+    /// Largest lag of a master stamp behind our clock, s, in [0.5, 60].
+    pub max_stamp_age_s: f64,
+    /// UDP receive buffer (SO_RCVBUF) asked for, bytes, in [65536, 67108864].
+    pub receive_buffer_bytes: u32,
+}
+
+/// Longest master-link timeout allowed, s.
+pub const MAX_MASTER_TIMEOUT_S: f64 = 5.0;
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            master_ids: vec!["master1".to_owned()],
+            status_period_s: 0.5,
+            missed_updates: 3,
+            max_stamp_ahead_s: 0.5,
+            max_stamp_age_s: 5.0,
+            receive_buffer_bytes: 4 << 20,
+        }
+    }
+}
+
+impl LinkConfig {
+    /// The link timeout, s: `missed_updates` status periods.
+    pub fn master_timeout_s(&self) -> f64 {
+        self.status_period_s * f64::from(self.missed_updates)
     }
 }
 
@@ -160,6 +206,8 @@ pub struct GatewayConfig {
     pub follow: FollowConfig,
     /// Master predictor settings.
     pub predictor: MasterPredictorConfig,
+    /// The master link.
+    pub link: LinkConfig,
 }
 
 impl Default for GatewayConfig {
@@ -174,6 +222,7 @@ impl Default for GatewayConfig {
             goto: GotoConfig::default(),
             follow: FollowConfig::default(),
             predictor: MasterPredictorConfig::default(),
+            link: LinkConfig::default(),
         }
     }
 }
@@ -203,34 +252,62 @@ impl GatewayConfig {
             .and_then(|c| c.validate().map(|()| c))
     }
 
-    /// Reject values that make no sense.
+    /// Reject values outside their documented ranges (README, "Configuration ranges").
     pub fn validate(&self) -> Result<(), GatewayError> {
-        let pos = |field: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(GatewayError::Config {
-                    field,
-                    value: v.to_string(),
-                    why: "must be a positive number",
-                })
-            }
-        };
-        pos("control_period_s", self.control_period_s)?;
-        pos("safety.master_timeout_s", self.safety.master_timeout_s)?;
-        pos("safety.feedback_periods", self.safety.feedback_periods)?;
-        pos(
-            "safety.curvature_rate_per_m_s",
-            self.safety.curvature_rate_per_m_s,
+        let s = &self.safety;
+        within("control_period_s", self.control_period_s, 0.001, 1.0)?;
+        within("link_latency_s", self.link_latency_s, 0.0, 2.0)?;
+        within("safety.feedback_periods", s.feedback_periods, 1.0, 20.0)?;
+        within("safety.curvature_rate_per_m_s", s.curvature_rate_per_m_s, 0.001, 10.0)?;
+        within("safety.rpm_rate_per_s", s.rpm_rate_per_s, 1.0, 10_000.0)?;
+        within("safety.frozen_gnss_speed_mps", s.frozen_gnss_speed_mps, 0.05, 5.0)?;
+        within("safety.frozen_gnss_window_s", s.frozen_gnss_window_s, 0.2, 10.0)?;
+        within("safety.frozen_gnss_min_move_m", s.frozen_gnss_min_move_m, 0.001, 5.0)?;
+        within("safety.gnss_jump_m", s.gnss_jump_m, 0.5, 100.0)?;
+        within("origin.lat_deg", self.origin.lat_deg, -89.0, 89.0)?;
+        within("origin.lon_deg", self.origin.lon_deg, -180.0, 180.0)?;
+        let p = &self.predictor;
+        within("predictor.max_extrapolation_s", p.max_extrapolation_s, 0.0, 10.0)?;
+        within("predictor.max_yaw_rate_gap_s", p.max_yaw_rate_gap_s, 0.01, 10.0)?;
+        within("predictor.max_yaw_rate_radps", p.max_yaw_rate_radps, 0.0, 10.0)?;
+        let l = &self.link;
+        within("link.status_period_s", l.status_period_s, 0.05, 2.0)?;
+        within("link.missed_updates", f64::from(l.missed_updates), 1.0, 10.0)?;
+        within("link.max_stamp_ahead_s", l.max_stamp_ahead_s, 0.0, 5.0)?;
+        within("link.max_stamp_age_s", l.max_stamp_age_s, 0.5, 60.0)?;
+        within(
+            "link.receive_buffer_bytes",
+            f64::from(l.receive_buffer_bytes),
+            65_536.0,
+            67_108_864.0,
         )?;
-        pos("safety.rpm_rate_per_s", self.safety.rpm_rate_per_s)?;
-        pos("safety.gnss_jump_m", self.safety.gnss_jump_m)?;
-        if !(self.link_latency_s.is_finite() && self.link_latency_s >= 0.0) {
+        if l.master_timeout_s() > MAX_MASTER_TIMEOUT_S {
             return Err(GatewayError::Config {
-                field: "link_latency_s",
-                value: self.link_latency_s.to_string(),
-                why: "must be >= 0",
+                field: "link.missed_updates",
+                value: format!("{} x {} s", l.missed_updates, l.status_period_s),
+                why: "the master timeout (missed_updates x status_period_s) must be <= 5 s",
             });
+        }
+        if l.master_ids.is_empty() || l.master_ids.len() > 16 {
+            return Err(GatewayError::Config {
+                field: "link.master_ids",
+                value: l.master_ids.len().to_string(),
+                why: "name 1 to 16 master sender ids",
+            });
+        }
+        for id in &l.master_ids {
+            let ok = !id.is_empty()
+                && id.len() <= 16
+                && id
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+            if !ok {
+                return Err(GatewayError::Config {
+                    field: "link.master_ids",
+                    value: format!("{:?}", id.chars().take(32).collect::<String>()),
+                    why: "a sender id is 1 to 16 of [A-Za-z0-9_-]",
+                });
+            }
         }
         if self.identity.preferred_address > 253 {
             return Err(GatewayError::Config {
@@ -239,7 +316,37 @@ impl GatewayConfig {
                 why: "J1939 addresses are 0..=253",
             });
         }
+        if self.identity.identity_number > 0x1F_FFFF {
+            return Err(GatewayError::Config {
+                field: "identity.identity_number",
+                value: self.identity.identity_number.to_string(),
+                why: "the NAME identity number has 21 bits (0..=2097151)",
+            });
+        }
+        if self.identity.manufacturer_code > 0x7FF {
+            return Err(GatewayError::Config {
+                field: "identity.manufacturer_code",
+                value: self.identity.manufacturer_code.to_string(),
+                why: "the NAME manufacturer code has 11 bits (0..=2047)",
+            });
+        }
         self.goto.validate()?;
+        crate::control::SlidingModeFollow::new(self.follow.smc)?;
+        crate::control::PdFollow::new(self.follow.pd)?;
         Ok(())
+    }
+}
+
+/// `Ok` when `v` is finite and within `[min, max]`; else a one-line error naming the range.
+pub fn within(field: &'static str, v: f64, min: f64, max: f64) -> Result<(), GatewayError> {
+    if v.is_finite() && v >= min && v <= max {
+        Ok(())
+    } else {
+        Err(GatewayError::Range {
+            field,
+            value: v.to_string(),
+            min,
+            max,
+        })
     }
 }

@@ -15,6 +15,18 @@ pub enum GatewayError {
         /// Why it is rejected.
         why: &'static str,
     },
+    /// A configuration value or option outside its documented range.
+    #[error("{field} = {value} is outside [{min}, {max}]")]
+    Range {
+        /// Which field or option.
+        field: &'static str,
+        /// The offending value, printed.
+        value: String,
+        /// Smallest allowed value.
+        min: f64,
+        /// Largest allowed value.
+        max: f64,
+    },
     /// The configuration file does not parse.
     #[error("configuration file {path}: {detail}")]
     ConfigFile {

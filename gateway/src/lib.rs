@@ -1,6 +1,7 @@
 //! Gateway library.
 pub mod config;
 pub mod control;
+pub mod counters;
 pub mod error;
 pub mod feedback;
 pub mod link;

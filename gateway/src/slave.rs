@@ -7,6 +7,7 @@
 //! `on_frame` and `on_datagram`; nothing here reads a clock or touches a socket.
 
 use crate::config::{FollowLaw, GatewayConfig};
+use crate::counters::{LinkReport, LogKind, LogLimits};
 use crate::control::{
     FollowController, FollowInput, GotoController, MasterPredictor, MasterStatus, PdFollow, Pose,
     SlidingModeFollow, VehicleGeometry, VehicleMotion,
@@ -93,50 +94,7 @@ pub struct SlaveCounts {
     pub logs_suppressed: u64,
 }
 
-/// Warnings allowed in a burst.
-pub const LOG_BURST: f64 = 20.0;
-/// Sustained warnings per second once the burst is spent.
-pub const LOG_PER_S: f64 = 1.0;
-
-/// A token bucket for warnings: a flood of bad input costs at most `LOG_BURST` lines and then
-/// `LOG_PER_S` a second, and the next line written says how many were suppressed.
-#[derive(Debug, Clone, Copy)]
-struct LogLimiter {
-    tokens: f64,
-    last_t: Option<f64>,
-    suppressed_since: u64,
-}
-
-impl LogLimiter {
-    fn new() -> Self {
-        Self {
-            tokens: LOG_BURST,
-            last_t: None,
-            suppressed_since: 0,
-        }
-    }
-
-    /// `Some(suppressed before this one)` when a line may be written at `t`.
-    fn admit(&mut self, t: f64) -> Option<u64> {
-        if t.is_finite() {
-            if let Some(last) = self.last_t
-                && t > last
-            {
-                self.tokens = (self.tokens + (t - last) * LOG_PER_S).min(LOG_BURST);
-            }
-            if self.last_t.is_none_or(|l| t > l) {
-                self.last_t = Some(t);
-            }
-        }
-        if self.tokens >= 1.0 {
-            self.tokens -= 1.0;
-            Some(std::mem::take(&mut self.suppressed_since))
-        } else {
-            self.suppressed_since += 1;
-            None
-        }
-    }
-}
+pub use crate::counters::{LOG_BURST, LOG_PER_S};
 
 #[derive(Debug)]
 enum ReplySigner {
@@ -166,7 +124,12 @@ pub struct Slave {
     frozen_ref: Option<(f64, f64, f64)>,
     trace: ControlTrace,
     counts: SlaveCounts,
-    log: LogLimiter,
+    log: LogLimits,
+    /// Our monotonic time of the last authenticated datagram from a master (liveness).
+    last_master_rx: Option<f64>,
+    /// Our time of the last master status (M) the predictor accepted.
+    last_status_rx: Option<f64>,
+    report: LinkReport,
 }
 
 impl std::fmt::Debug for dyn FollowController + Send {
@@ -210,6 +173,9 @@ impl Slave {
         };
         let gate = SafetyGate::new(limits, Vec::new());
         let predictor = MasterPredictor::new(cfg.predictor)?;
+        let mut verifier = verifier;
+        let own: Vec<String> = signer.iter().map(|s| s.sender().to_owned()).collect();
+        verifier.bind_roles(&cfg.link.master_ids, &own)?;
         let mut s = Self {
             cfg,
             profile,
@@ -230,7 +196,10 @@ impl Slave {
             frozen_ref: None,
             trace: ControlTrace::default(),
             counts: SlaveCounts::default(),
-            log: LogLimiter::new(),
+            log: LogLimits::default(),
+            last_master_rx: None,
+            last_status_rx: None,
+            report: LinkReport::default(),
         };
         s.refresh_whitelist();
         Ok(s)
@@ -315,8 +284,50 @@ impl Slave {
         Some(Pose { x, y, heading })
     }
 
-    fn rate_limited_warn(&mut self, t: f64, text: &str) {
-        match self.log.admit(t) {
+    /// The link and safe-state counters (rejections by reason, accepted per sender,
+    /// re-engagements, disengagements by reason).
+    pub fn link_report(&self) -> LinkReport {
+        LinkReport {
+            verifier: self.verifier.counts(),
+            accepted_by: self.verifier.accepted_by_sender().to_vec(),
+            ..self.report.clone()
+        }
+    }
+
+    /// Our time of the last authenticated master datagram.
+    pub fn last_master_rx(&self) -> Option<f64> {
+        self.last_master_rx
+    }
+
+    /// Drop to the safe state for `reason`, counted by reason (no-op unless engaged).
+    fn disengage(&mut self, t: f64, reason: Reason) {
+        if self.gate.is_engaged() {
+            self.report.count_disengage(&reason);
+        }
+        self.gate.disengage(t, reason);
+    }
+
+    /// Ask the gate to engage; an engagement out of a link timeout counts as a re-engagement.
+    fn engage(&mut self, t: f64) -> bool {
+        let after_timeout = matches!(
+            self.gate.state(),
+            GateState::Disengaged(Reason::MasterTimeout { .. })
+        );
+        // Engaging also needs a fresh master status (a command alone gives no master state).
+        let status_age = self.last_status_rx.map_or(f64::INFINITY, |rx| t - rx);
+        let fault = self.fault(t).or_else(|| {
+            (!(status_age <= self.cfg.link.master_timeout_s()))
+                .then_some(Reason::MasterTimeout { age_s: status_age })
+        });
+        let ok = self.gate.request_engage(t, fault).is_ok();
+        if ok && after_timeout {
+            self.report.reengaged += 1;
+        }
+        ok
+    }
+
+    fn rate_limited_warn(&mut self, t: f64, kind: LogKind, text: &str) {
+        match self.log.admit(kind, t) {
             Some(0) => {
                 self.counts.logs_written += 1;
                 tracing::warn!(t, "{text}");
@@ -337,7 +348,7 @@ impl Slave {
         if self.claimer.address() != before {
             self.refresh_whitelist();
             if self.claimer.address().is_none() {
-                self.gate.disengage(t, Reason::NoAddress);
+                self.disengage(t, Reason::NoAddress);
             }
         }
         let ecus = self.cfg.ecus;
@@ -349,9 +360,10 @@ impl Slave {
             Intake::WrongSource { kind, source, .. } => {
                 self.rate_limited_warn(
                     t,
+                    LogKind::WrongSource,
                     &format!("{} from wrong source 0x{source:02X}", kind.def().name),
                 );
-                self.gate.disengage(
+                self.disengage(
                     t,
                     Reason::WrongSource {
                         message: kind.def().name,
@@ -360,10 +372,10 @@ impl Slave {
                 );
             }
             Intake::Malformed(kind, e) => {
-                self.rate_limited_warn(t, &format!("dropped malformed {}: {e}", kind.def().name))
+                self.rate_limited_warn(t, LogKind::FrameMalformed, &format!("dropped malformed {}: {e}", kind.def().name))
             }
             Intake::GnssJump { jump_m } => {
-                self.rate_limited_warn(t, &format!("rejected GNSS fix jumping {jump_m:.1} m"))
+                self.rate_limited_warn(t, LogKind::GnssJump, &format!("rejected GNSS fix jumping {jump_m:.1} m"))
             }
         }
         self.counts.frames_out += out.len() as u64;
@@ -374,8 +386,8 @@ impl Slave {
     pub fn on_bus_error(&mut self, err: &BusError, t: f64) {
         self.counts.bus_errors += 1;
         match err {
-            BusError::BusOff => self.gate.disengage(t, Reason::BusOff),
-            BusError::InterfaceDown { .. } => self.gate.disengage(t, Reason::InterfaceLost),
+            BusError::BusOff => self.disengage(t, Reason::BusOff),
+            BusError::InterfaceDown { .. } => self.disengage(t, Reason::InterfaceLost),
             BusError::QueueFull | BusError::ErrorFrame(_) | BusError::Io(_) => {}
         }
     }
@@ -385,11 +397,13 @@ impl Slave {
         if !self.claimer.may_transmit(t) {
             return Some(Reason::NoAddress);
         }
-        let age = self
-            .predictor
-            .last_status()
-            .map_or(f64::INFINITY, |s| t - s.stamp_t);
-        if age > self.cfg.safety.master_timeout_s {
+        // Liveness on our own clock: the time since an authenticated master datagram was
+        // received; the master's stamp only feeds the predictor.
+        let age = match (self.last_master_rx, self.predictor.last_status()) {
+            (Some(rx), Some(_)) => t - rx,
+            _ => f64::INFINITY,
+        };
+        if !(age <= self.cfg.link.master_timeout_s()) {
             return Some(Reason::MasterTimeout { age_s: age });
         }
         if let Some(k) = self
@@ -417,11 +431,38 @@ impl Slave {
             Ok(v) => v,
             Err(e) => {
                 self.counts.datagrams_rejected += 1;
-                self.rate_limited_warn(t, &format!("dropped datagram: {e}"));
+                self.rate_limited_warn(t, LogKind::DatagramRejected, &format!("dropped datagram: {e}"));
                 return None;
             }
         };
+        // The stamp is the master's clock: far ahead of ours is a wrong (or hostile) clock,
+        // far behind is a datagram from before a restart (replayed). Neither keeps us alive.
+        let stamp = verified.message.t();
+        let lk = &self.cfg.link;
+        if stamp - t > lk.max_stamp_ahead_s {
+            self.report.stamp_ahead += 1;
+            self.counts.datagrams_rejected += 1;
+            let text = format!(
+                "dropped datagram from {}: stamp {stamp:.3} is {:.3} s ahead of our clock",
+                verified.sender,
+                stamp - t
+            );
+            self.rate_limited_warn(t, LogKind::StampAhead, &text);
+            return None;
+        }
+        if t - stamp > lk.max_stamp_age_s {
+            self.report.stamp_stale += 1;
+            self.counts.datagrams_rejected += 1;
+            let text = format!(
+                "dropped datagram from {}: stamp {stamp:.3} is {:.3} s old",
+                verified.sender,
+                t - stamp
+            );
+            self.rate_limited_warn(t, LogKind::StampStale, &text);
+            return None;
+        }
         self.counts.datagrams_ok += 1;
+        self.last_master_rx = Some(self.last_master_rx.map_or(t, |l| l.max(t)));
         let reply = self.apply(verified.message, t);
         let reply = reply?;
         match &mut self.signer {
@@ -461,10 +502,22 @@ impl Slave {
                     },
                     speed: speed_mps,
                 };
-                if let Err(e) = self.predictor.update(status, t) {
-                    self.rate_limited_warn(t, &format!("master status rejected: {e}"));
+                match self.predictor.update(status, t) {
+                    Ok(()) => self.last_status_rx = Some(t),
+                    Err(e) => self.rate_limited_warn(
+                        t,
+                        LogKind::StatusRejected,
+                        &format!("master status rejected: {e}"),
+                    ),
                 }
-                None
+                // After a link timeout the slave tells the master it stands (SS) on each of
+                // its statuses; the master re-issues its command, and only that fresh command
+                // engages again (never after CS, never by itself).
+                matches!(
+                    self.gate.state(),
+                    GateState::Disengaged(Reason::MasterTimeout { .. })
+                )
+                .then_some(LinkMessage::StopStatus { t: stamp })
             }
             LinkMessage::GotoCommand {
                 t: tm,
@@ -484,15 +537,14 @@ impl Slave {
                         gcfg.max_steer_rad.min(self.profile.steering.max_angle_rad);
                     match GotoController::to_target(start, target, gcfg) {
                         Ok(g) => {
-                            let fault = self.fault(t);
-                            if self.gate.request_engage(t, fault).is_ok() {
+                            if self.engage(t) {
                                 self.mode = Mode::Goto(Box::new(g));
                             }
                         }
-                        Err(e) => self.rate_limited_warn(t, &format!("GOTO refused: {e}")),
+                        Err(e) => self.rate_limited_warn(t, LogKind::CommandRefused, &format!("GOTO refused: {e}")),
                     }
                 } else {
-                    self.rate_limited_warn(t, "GOTO refused: no GNSS pose");
+                    self.rate_limited_warn(t, LogKind::CommandRefused, "GOTO refused: no GNSS pose");
                 }
                 let (lat, lon, h) = self.situation();
                 Some(LinkMessage::GotoStatus {
@@ -516,8 +568,7 @@ impl Slave {
                     };
                 match controller {
                     Ok(c) => {
-                        let fault = self.fault(t);
-                        if self.gate.request_engage(t, fault).is_ok() {
+                        if self.engage(t) {
                             self.mode = Mode::Follow {
                                 controller: c,
                                 d_m: distance_m,
@@ -525,7 +576,7 @@ impl Slave {
                             };
                         }
                     }
-                    Err(e) => self.rate_limited_warn(t, &format!("FOLLOW refused: {e}")),
+                    Err(e) => self.rate_limited_warn(t, LogKind::CommandRefused, &format!("FOLLOW refused: {e}")),
                 }
                 Some(LinkMessage::FollowStatus {
                     t: tm,
@@ -534,7 +585,7 @@ impl Slave {
                 })
             }
             LinkMessage::StopCommand { t: tm } => {
-                self.gate.disengage(t, Reason::StopCommand);
+                self.disengage(t, Reason::StopCommand);
                 self.mode = Mode::Idle;
                 Some(LinkMessage::StopStatus { t: tm })
             }
@@ -702,7 +753,7 @@ impl Slave {
         if self.gate.is_engaged() {
             let fault = self.fault(t).or_else(|| self.gnss_frozen(t));
             if let Some(r) = fault {
-                self.gate.disengage(t, r);
+                self.disengage(t, r);
                 self.mode = Mode::Idle;
             }
         }
@@ -715,7 +766,7 @@ impl Slave {
                     } else {
                         Reason::ControlFault(e)
                     };
-                    self.gate.disengage(t, reason);
+                    self.disengage(t, reason);
                     self.mode = Mode::Idle;
                     None
                 }
@@ -838,9 +889,9 @@ impl Slave {
             match f {
                 Ok(frame) if self.gate.allow(frame.id()) => out.push(frame),
                 Ok(frame) => {
-                    self.rate_limited_warn(t, &format!("whitelist blocked 0x{:08X}", frame.id()))
+                    self.rate_limited_warn(t, LogKind::Transmit, &format!("whitelist blocked 0x{:08X}", frame.id()))
                 }
-                Err(e) => self.rate_limited_warn(t, &format!("command not encoded: {e}")),
+                Err(e) => self.rate_limited_warn(t, LogKind::Transmit, &format!("command not encoded: {e}")),
             }
         }
     }

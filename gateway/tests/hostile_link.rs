@@ -247,7 +247,10 @@ fn a_silent_master_still_times_out() {
         rig.run_step();
     }
     let last = rig.master.as_ref().unwrap().last_sent.unwrap();
-    common::assert_safe_within_one_period(&rig, last + 1.0);
+    common::assert_safe_within_one_period(
+        &rig,
+        last + gateway::config::LinkConfig::default().master_timeout_s(),
+    );
     assert!(matches!(
         rig.slave.gate_state(),
         GateState::Disengaged(gateway::safety_gate::Reason::MasterTimeout { .. })

@@ -61,12 +61,16 @@ fn master_status_timeout() {
     rig.master.as_mut().unwrap().on = false;
     rig.run_until(5.0);
     let last = rig.master.as_ref().unwrap().last_sent.unwrap();
-    assert_safe_within_one_period(&rig, last + 1.0);
+    assert_safe_within_one_period(
+        &rig,
+        last + gateway::config::LinkConfig::default().master_timeout_s(),
+    );
     let GateState::Disengaged(Reason::MasterTimeout { age_s }) = rig.slave.gate_state().clone()
     else {
         panic!("{:?}", rig.slave.gate_state())
     };
-    assert!(age_s > 1.0 && age_s <= 1.0 + DT + 1e-9);
+    let timeout = gateway::config::LinkConfig::default().master_timeout_s();
+    assert!(age_s > timeout && age_s <= timeout + DT + 1e-9);
     assert_logged(&rig, &Reason::MasterTimeout { age_s });
 }
 
@@ -206,7 +210,7 @@ fn reengage_only_on_a_fresh_command_after_the_cause_cleared() {
     let mut rig = engaged(FaultConfig::default());
     rig.run_until(T_TRIGGER);
     rig.master.as_mut().unwrap().on = false;
-    rig.run_until(4.5);
+    rig.run_until(5.0);
     // The cause persists: refused, counted, logged; still released.
     rig.follow().unwrap();
     assert!(matches!(
@@ -227,21 +231,21 @@ fn reengage_only_on_a_fresh_command_after_the_cause_cleared() {
     {
         let m = rig.master.as_mut().unwrap();
         m.on = true;
-        m.next = 5.0;
+        m.next = 5.5;
     }
-    rig.run_until(5.5);
+    rig.run_until(6.0);
     assert!(!rig.slave.gate().is_engaged());
     assert!(
-        rig.commands_after(Tsc1::PGN, 4.0)
+        rig.commands_after(Tsc1::PGN, 4.6)
             .iter()
             .all(|s| common::is_safe(&s.frame))
     );
     // ... which engages again.
     rig.follow().unwrap();
     assert!(rig.slave.gate().is_engaged());
-    rig.run_until(6.0);
+    rig.run_until(6.5);
     assert!(
-        rig.commands_after(Tsc1::PGN, 5.5)
+        rig.commands_after(Tsc1::PGN, 6.0)
             .iter()
             .all(|s| common::tsc1_controls(&s.frame))
     );

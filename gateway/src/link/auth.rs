@@ -17,8 +17,9 @@
 //! over `AUTH1 <sender> <seq> <message>`. It is compared in constant time. The sequence number
 //! must strictly increase per sender; a verifier remembers the last one it accepted from each
 //! of at most [`MAX_SENDERS`] senders. A sender should start its sequence above anything it has
-//! used before (the binaries start from the wall clock in milliseconds), because a restarted
-//! verifier accepts any first sequence number from a sender.
+//! used before (the binaries start from the wall clock in microseconds), because a restarted
+//! verifier accepts any first sequence number from a sender (the gateway also rejects master
+//! stamps older than `link.max_stamp_age_s`, so a previous run's datagrams do not pass).
 //!
 //! Example: `AUTH1 master 17 CS,12.000 3f9c...` (64 hex digits).
 //!
@@ -31,7 +32,8 @@
 //! One line: the header, one space, the 32-byte key as 64 hex digits (the `keygen` tool writes
 //! lowercase from /dev/urandom), an optional final newline and nothing else. A short or long
 //! key, non-hex digits, a wrong header, extra lines and an all-zero key are rejected. A file
-//! that group or others may read or write is loaded with a warning (it should be mode 0600).
+//! that group or others may read or write is refused (it must be mode 0600 or stricter)
+//! unless the caller allows it explicitly (`--allow-insecure-key-permissions`, tests only).
 //! There is no default key: a gateway without a key file runs only with `--insecure`.
 
 use std::fmt;
@@ -102,15 +104,26 @@ impl Key {
         Self::from_bytes(bytes)
     }
 
-    /// Load a key file. A file readable or writable by group or others is accepted with a
-    /// `tracing` warning.
+    /// Load a key file. A file readable or writable by group or others is refused.
     pub fn load(path: &Path) -> Result<Self, LinkError> {
+        Self::load_with(path, false)
+    }
+
+    /// Load a key file; with `allow_insecure_permissions` a file that group or others may
+    /// access is loaded with a `tracing` warning instead of being refused (tests only).
+    pub fn load_with(path: &Path, allow_insecure_permissions: bool) -> Result<Self, LinkError> {
         let io = |e: std::io::Error| LinkError::KeyIo {
             path: path.display().to_string(),
             reason: e.to_string(),
         };
         let meta = std::fs::metadata(path).map_err(io)?;
         if let Some(warning) = key_file_mode_warning(permissions_mode(&meta)) {
+            if !allow_insecure_permissions {
+                return Err(LinkError::KeyPermissions {
+                    path: path.display().to_string(),
+                    mode: permissions_mode(&meta) & 0o7777,
+                });
+            }
             tracing::warn!(path = %path.display(), "{warning}");
         }
         let text = std::fs::read_to_string(path).map_err(io)?;
@@ -252,6 +265,8 @@ pub struct RejectCounts {
     pub unknown_sender: u64,
     /// Sequence number not above the sender's last accepted one.
     pub replayed: u64,
+    /// Signed by a slave id (our own replies sent back to us).
+    pub reflected: u64,
     /// Authentic envelope around a message that does not parse (or, insecure, a bad message).
     pub malformed: u64,
 }
@@ -265,6 +280,7 @@ impl RejectCounts {
             + self.bad_tag
             + self.unknown_sender
             + self.replayed
+            + self.reflected
             + self.malformed
     }
 }
@@ -274,6 +290,7 @@ enum Mode {
     Authenticated {
         key: Key,
         allowed: Option<Vec<String>>,
+        slaves: Vec<String>,
     },
     Insecure,
 }
@@ -286,6 +303,7 @@ enum Mode {
 pub struct Verifier {
     mode: Mode,
     last_seq: Vec<(String, u64)>,
+    accepted_by: Vec<(String, u64)>,
     counts: RejectCounts,
 }
 
@@ -294,8 +312,13 @@ impl Verifier {
     /// that send an accepted datagram; further senders are rejected as unknown.
     pub fn new(key: Key) -> Self {
         Self {
-            mode: Mode::Authenticated { key, allowed: None },
+            mode: Mode::Authenticated {
+                key,
+                allowed: None,
+                slaves: Vec::new(),
+            },
             last_seq: Vec::new(),
+            accepted_by: Vec::new(),
             counts: RejectCounts::default(),
         }
     }
@@ -314,8 +337,10 @@ impl Verifier {
             mode: Mode::Authenticated {
                 key,
                 allowed: Some(allowed),
+                slaves: Vec::new(),
             },
             last_seq: Vec::new(),
+            accepted_by: Vec::new(),
             counts: RejectCounts::default(),
         })
     }
@@ -328,8 +353,39 @@ impl Verifier {
         Self {
             mode: Mode::Insecure,
             last_seq: Vec::new(),
+            accepted_by: Vec::new(),
             counts: RejectCounts::default(),
         }
+    }
+
+    /// Bind senders to roles: accept only `masters` (1..=[`MAX_SENDERS`] ids); a datagram
+    /// signed as one of `slaves` (our own id: a reflected reply) is rejected as
+    /// [`LinkError::Reflected`]. No-op for an insecure verifier (it has no senders).
+    pub fn bind_roles(&mut self, masters: &[String], slaves: &[String]) -> Result<(), LinkError> {
+        for s in masters.iter().chain(slaves) {
+            check_sender(s)?;
+        }
+        if masters.is_empty() || masters.len() > MAX_SENDERS {
+            return Err(LinkError::BadSender(format!("{} master ids", masters.len())));
+        }
+        if let Some(m) = masters.iter().find(|m| slaves.contains(m)) {
+            return Err(LinkError::Reflected(m.clone()));
+        }
+        if let Mode::Authenticated {
+            allowed,
+            slaves: own,
+            ..
+        } = &mut self.mode
+        {
+            *allowed = Some(masters.to_vec());
+            *own = slaves.to_vec();
+        }
+        Ok(())
+    }
+
+    /// Datagrams accepted per sender id, in order of first acceptance.
+    pub fn accepted_by_sender(&self) -> &[(String, u64)] {
+        &self.accepted_by
     }
 
     /// True for a verifier made by [`Verifier::insecure`].
@@ -358,9 +414,11 @@ impl Verifier {
                 seq: self.counts.accepted,
                 message,
             }),
-            Mode::Authenticated { key, allowed } => {
-                check_authenticated(key, allowed.as_deref(), &self.last_seq, datagram)
-            }
+            Mode::Authenticated {
+                key,
+                allowed,
+                slaves,
+            } => check_authenticated(key, allowed.as_deref(), slaves, &self.last_seq, datagram),
         };
         match result {
             Ok(v) => {
@@ -370,6 +428,14 @@ impl Verifier {
                         Some(entry) => entry.1 = v.seq,
                         None => self.last_seq.push((v.sender.clone(), v.seq)),
                     }
+                }
+                let full = self.accepted_by.len() >= MAX_SENDERS;
+                match self.accepted_by.iter_mut().find(|(s, _)| *s == v.sender) {
+                    Some(entry) => entry.1 += 1,
+                    None if !full => {
+                        self.accepted_by.push((v.sender.clone(), 1));
+                    }
+                    None => {}
                 }
                 Ok(v)
             }
@@ -382,6 +448,7 @@ impl Verifier {
                     LinkError::BadTag => &mut c.bad_tag,
                     LinkError::UnknownSender(_) => &mut c.unknown_sender,
                     LinkError::Replayed { .. } => &mut c.replayed,
+                    LinkError::Reflected(_) => &mut c.reflected,
                     LinkError::Empty
                     | LinkError::BadChar { .. }
                     | LinkError::BadEnvelope { .. }
@@ -404,13 +471,23 @@ impl Verifier {
 fn check_authenticated(
     key: &Key,
     allowed: Option<&[String]>,
+    slaves: &[String],
     last_seq: &[(String, u64)],
     datagram: &[u8],
 ) -> Result<Verified, LinkError> {
+    // Bounded work before any allocation: length (<= 256 bytes), UTF-8 and characters are
+    // checked on the borrowed bytes, the fields split without a Vec, one HMAC at most.
     let text = datagram_text(datagram)?;
     check_chars(text, true)?;
-    let parts: Vec<&str> = text.split(' ').collect();
-    let &[version, sender, seq_text, payload, tag_text] = parts.as_slice() else {
+    let mut it = text.split(' ');
+    let (Some(version), Some(sender), Some(seq_text), Some(payload), Some(tag_text), None) = (
+        it.next(),
+        it.next(),
+        it.next(),
+        it.next(),
+        it.next(),
+        it.next(),
+    ) else {
         return Err(LinkError::BadEnvelope {
             reason: "expected `AUTH1 <sender> <seq> <message> <tag>`",
         });
@@ -434,6 +511,9 @@ fn check_authenticated(
         .iter()
         .find(|(s, _)| s == sender)
         .map(|&(_, seq)| seq);
+    if slaves.iter().any(|s| s == sender) {
+        return Err(LinkError::Reflected(sender.to_owned()));
+    }
     let known = match allowed {
         Some(list) => list.iter().any(|s| s == sender),
         None => last.is_some() || last_seq.len() < MAX_SENDERS,
@@ -814,7 +894,27 @@ mod tests {
             path: path.display().to_string(),
             reason: e.to_string(),
         })?;
-        assert_eq!(Key::load(&path)?, Key(random));
+        let chmod = |mode: u32| {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode))
+        };
+        for mode in [0o644, 0o640, 0o604, 0o660, 0o602] {
+            chmod(mode).map_err(|_| LinkError::KeyFormat("chmod"))?;
+            assert_eq!(
+                Key::load(&path),
+                Err(LinkError::KeyPermissions {
+                    path: path.display().to_string(),
+                    mode
+                }),
+                "{mode:o}"
+            );
+            // Tests may opt in explicitly.
+            assert_eq!(Key::load_with(&path, true)?, Key(random));
+        }
+        for mode in [0o600, 0o400] {
+            chmod(mode).map_err(|_| LinkError::KeyFormat("chmod"))?;
+            assert_eq!(Key::load(&path)?, Key(random));
+        }
         let _ = std::fs::remove_dir_all(&dir);
         assert!(matches!(
             Key::load(&dir.join("missing")),

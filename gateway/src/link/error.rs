@@ -84,6 +84,9 @@ pub enum LinkError {
     /// A sender that is not allowed, or a new sender when the sender table is full.
     #[error("unknown sender {0:?}")]
     UnknownSender(String),
+    /// A datagram signed with this gateway's own id (or another slave's): a reflected reply.
+    #[error("sender {0:?} is a slave, not a master: reflected reply rejected")]
+    Reflected(String),
     /// A sequence number not above the last one accepted from the same sender.
     #[error("sender {sender:?}: seq {seq} replayed or reordered (last accepted {last})")]
     Replayed {
@@ -104,6 +107,16 @@ pub enum LinkError {
         path: String,
         /// The I/O error.
         reason: String,
+    },
+    /// The key file may be read or written by group or others.
+    #[error(
+        "key file {path}: mode {mode:04o} gives group/others access; chmod 600 it (or pass --allow-insecure-key-permissions, tests only)"
+    )]
+    KeyPermissions {
+        /// The file.
+        path: String,
+        /// Its permission bits.
+        mode: u32,
     },
     /// The key file does not start with the `tractor-link-key-v1` header.
     #[error("key file: wrong header {0:?}, expected \"tractor-link-key-v1\"")]
