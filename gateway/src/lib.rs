@@ -6,6 +6,7 @@ pub mod error;
 pub mod feedback;
 pub mod link;
 pub mod lockstep;
+pub mod options;
 pub mod recorder;
 pub mod safety_gate;
 pub mod slave;

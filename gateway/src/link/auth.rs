@@ -191,6 +191,26 @@ fn parse_seq(text: &str) -> Result<u64, LinkError> {
         .map_err(|_| LinkError::BadSeq(text.chars().take(32).collect()))
 }
 
+/// The first sequence number of a sender started at `unix_s` (the wall clock in µs), so a
+/// restarted sender's numbers lie above everything its previous run used (at fewer than a
+/// million datagrams per second).
+pub fn first_seq_at(unix_s: f64) -> u64 {
+    if unix_s.is_finite() && unix_s > 0.0 {
+        // Saturates at u64::MAX for absurd clocks (an `as` cast of a finite f64 cannot panic).
+        (unix_s * 1e6) as u64
+    } else {
+        1
+    }
+}
+
+/// [`first_seq_at`] now.
+pub fn first_seq_now() -> u64 {
+    let unix_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    first_seq_at(unix_s)
+}
+
 /// Signs outgoing messages as one sender, with strictly increasing sequence numbers.
 #[derive(Debug, Clone)]
 pub struct Signer {
@@ -881,6 +901,16 @@ mod tests {
         assert_eq!(key_file_mode_warning(0o400), None);
         assert!(key_file_mode_warning(0o644).is_some_and(|w| w.contains("0644")));
         assert!(key_file_mode_warning(0o640).is_some());
+    }
+
+    #[test]
+    fn first_seq_follows_the_wall_clock() {
+        assert_eq!(first_seq_at(1_765_000_000.5), 1_765_000_000_500_000);
+        assert!(first_seq_at(1_765_000_001.0) > first_seq_at(1_765_000_000.999_998) + 1);
+        assert_eq!(first_seq_at(f64::NAN), 1);
+        assert_eq!(first_seq_at(-5.0), 1);
+        assert_eq!(first_seq_at(1e300), u64::MAX);
+        assert!(first_seq_now() > 1_700_000_000_000_000);
     }
 
     #[test]

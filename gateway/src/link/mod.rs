@@ -7,10 +7,11 @@
 pub mod auth;
 pub mod error;
 pub mod message;
+pub mod udp;
 
 pub use auth::{
-    Key, RejectCounts, Signer, Verified, Verifier, generate_key_file_contents,
-    key_file_mode_warning,
+    Key, RejectCounts, Signer, Verified, Verifier, first_seq_at, first_seq_now,
+    generate_key_file_contents, key_file_mode_warning,
 };
 pub use error::LinkError;
 pub use message::LinkMessage;

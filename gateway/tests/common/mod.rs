@@ -59,6 +59,8 @@ pub struct MasterSim {
     pub on: bool,
     pub next: f64,
     pub last_sent: Option<f64>,
+    /// The master's clock minus ours, s (a master clock running ahead > 0).
+    pub stamp_offset_s: f64,
 }
 
 impl MasterSim {
@@ -97,6 +99,8 @@ pub struct RigOptions {
     pub master: Option<(f64, f64, f64, f64)>,
     pub master_period_s: f64,
     pub key: Option<Key>,
+    /// First sequence number of the slave's replies (the binary uses the wall clock in µs).
+    pub slave_first_seq: u64,
 }
 
 impl Default for RigOptions {
@@ -110,6 +114,7 @@ impl Default for RigOptions {
             master: Some((0.0, 0.0, 0.0, 1.0)),
             master_period_s: 0.1,
             key: Some(test_key()),
+            slave_first_seq: 1,
         }
     }
 }
@@ -140,7 +145,7 @@ impl Rig {
         let (verifier, signer) = match &opts.key {
             Some(k) => (
                 Verifier::new(k.clone()),
-                Some(Signer::new("slave1", k.clone(), 1).unwrap()),
+                Some(Signer::new("slave1", k.clone(), opts.slave_first_seq).unwrap()),
             ),
             None => (Verifier::insecure(), None),
         };
@@ -169,6 +174,7 @@ impl Rig {
             on: true,
             next: 0.0,
             last_sent: None,
+            stamp_offset_s: 0.0,
         });
         let bus = EmbeddedBus::new();
         let plant_ep = bus.endpoint();
@@ -324,7 +330,8 @@ impl Rig {
             .as_ref()
             .is_some_and(|m| m.on && t + 1e-9 >= m.next);
         if due {
-            let msg = self.master_state(t);
+            let offset = self.master.as_ref().map_or(0.0, |m| m.stamp_offset_s);
+            let msg = self.master_state(t + offset);
             let m = self.master.as_mut().unwrap();
             m.next = t + m.period_s;
             m.last_sent = Some(t);
