@@ -258,21 +258,61 @@ impl GatewayConfig {
         within("control_period_s", self.control_period_s, 0.001, 1.0)?;
         within("link_latency_s", self.link_latency_s, 0.0, 2.0)?;
         within("safety.feedback_periods", s.feedback_periods, 1.0, 20.0)?;
-        within("safety.curvature_rate_per_m_s", s.curvature_rate_per_m_s, 0.001, 10.0)?;
+        within(
+            "safety.curvature_rate_per_m_s",
+            s.curvature_rate_per_m_s,
+            0.001,
+            10.0,
+        )?;
         within("safety.rpm_rate_per_s", s.rpm_rate_per_s, 1.0, 10_000.0)?;
-        within("safety.frozen_gnss_speed_mps", s.frozen_gnss_speed_mps, 0.05, 5.0)?;
-        within("safety.frozen_gnss_window_s", s.frozen_gnss_window_s, 0.2, 10.0)?;
-        within("safety.frozen_gnss_min_move_m", s.frozen_gnss_min_move_m, 0.001, 5.0)?;
+        within(
+            "safety.frozen_gnss_speed_mps",
+            s.frozen_gnss_speed_mps,
+            0.05,
+            5.0,
+        )?;
+        within(
+            "safety.frozen_gnss_window_s",
+            s.frozen_gnss_window_s,
+            0.2,
+            10.0,
+        )?;
+        within(
+            "safety.frozen_gnss_min_move_m",
+            s.frozen_gnss_min_move_m,
+            0.001,
+            5.0,
+        )?;
         within("safety.gnss_jump_m", s.gnss_jump_m, 0.5, 100.0)?;
         within("origin.lat_deg", self.origin.lat_deg, -89.0, 89.0)?;
         within("origin.lon_deg", self.origin.lon_deg, -180.0, 180.0)?;
         let p = &self.predictor;
-        within("predictor.max_extrapolation_s", p.max_extrapolation_s, 0.0, 10.0)?;
-        within("predictor.max_yaw_rate_gap_s", p.max_yaw_rate_gap_s, 0.01, 10.0)?;
-        within("predictor.max_yaw_rate_radps", p.max_yaw_rate_radps, 0.0, 10.0)?;
+        within(
+            "predictor.max_extrapolation_s",
+            p.max_extrapolation_s,
+            0.0,
+            10.0,
+        )?;
+        within(
+            "predictor.max_yaw_rate_gap_s",
+            p.max_yaw_rate_gap_s,
+            0.01,
+            10.0,
+        )?;
+        within(
+            "predictor.max_yaw_rate_radps",
+            p.max_yaw_rate_radps,
+            0.0,
+            10.0,
+        )?;
         let l = &self.link;
         within("link.status_period_s", l.status_period_s, 0.05, 2.0)?;
-        within("link.missed_updates", f64::from(l.missed_updates), 1.0, 10.0)?;
+        within(
+            "link.missed_updates",
+            f64::from(l.missed_updates),
+            1.0,
+            10.0,
+        )?;
         within("link.max_stamp_ahead_s", l.max_stamp_ahead_s, 0.0, 5.0)?;
         within("link.max_stamp_age_s", l.max_stamp_age_s, 0.5, 60.0)?;
         within(

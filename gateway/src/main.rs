@@ -84,21 +84,47 @@ struct Args {
     /// Stop after this many seconds of the chosen clock.
     #[arg(long)]
     duration: Option<f64>,
-    /// Log filter, e.g. info or gateway=debug (RUST_LOG overrides).
+    /// Log filter, e.g. info or gateway=debug (RUST_LOG overrides); an unknown level is an error.
     #[arg(long, default_value = "info")]
     log: String,
+    /// Rotate the --record file when it reaches this size, MB, in [1, 1e6]
+    /// (gw.log -> gw.log.1 ... gw.log.9).
+    #[arg(long, value_name = "MB")]
+    record_max_mb: Option<f64>,
+    /// Load a key file that group or others may read (tests only; refused otherwise).
+    #[arg(long)]
+    allow_insecure_key_permissions: bool,
+}
+
+/// Every option within its documented range, before anything starts.
+fn check_args(args: &Args) -> Result<String, gateway::error::GatewayError> {
+    use gateway::options as o;
+    o::check_period(args.period)?;
+    if let Some(d) = args.duration {
+        o::check_duration(d)?;
+    }
+    if let Some(mb) = args.record_max_mb {
+        o::check_record_max_mb(mb)?;
+    }
+    o::log_filter(&args.log, std::env::var("RUST_LOG").ok().as_deref())
 }
 
 fn main() {
     let args = Args::parse();
-    let filter = std::env::var("RUST_LOG").unwrap_or_else(|_| args.log.clone());
+    let filter = match check_args(&args) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("gateway: {e}");
+            std::process::exit(2);
+        }
+    };
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     if let Err(e) = run(args) {
-        tracing::error!("{e}");
+        // Printed once (not also through the log).
         eprintln!("gateway: {e}");
         std::process::exit(1);
     }
@@ -122,8 +148,12 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
     };
     let (verifier, signer) = match (&args.key, args.insecure) {
         (Some(path), _) => {
-            let key = Key::load(path).map_err(|e| format!("key file {}: {e}", path.display()))?;
-            let signer = Signer::new(&args.sender_id, key.clone(), 1).map_err(|e| e.to_string())?;
+            let key = Key::load_with(path, args.allow_insecure_key_permissions)
+                .map_err(|e| e.to_string())?;
+            // Replies never reuse a sequence number across restarts: start from the µs clock.
+            let first_seq = gateway::link::first_seq_now();
+            let signer =
+                Signer::new(&args.sender_id, key.clone(), first_seq).map_err(|e| e.to_string())?;
             (Verifier::new(key), Some(signer))
         }
         (None, true) => {
@@ -143,9 +173,12 @@ fn wall_s() -> f64 {
 
 fn open_recorder(args: &Args, iface: &str) -> Result<Option<Recorder<File>>, String> {
     match &args.record {
-        Some(p) => File::create(p)
-            .map(|f| Some(Recorder::new(f, iface)))
-            .map_err(|e| format!("record file {}: {e}", p.display())),
+        Some(p) => {
+            let max = args.record_max_mb.map(|mb| (mb * 1e6) as u64);
+            Recorder::create(p, iface, max)
+                .map(Some)
+                .map_err(|e| format!("record file {}: {e}", p.display()))
+        }
         None => Ok(None),
     }
 }
@@ -237,6 +270,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str) -> Result<(), String> {
         disengaged = c.disengaged,
         "lockstep run over"
     );
+    eprintln!("gateway: {}", node.slave().link_report().summary());
     Ok(())
 }
 
@@ -276,9 +310,16 @@ fn open_socket(iface: &str) -> Result<socketcan::tokio::CanSocket, BusError> {
 }
 
 async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> Result<(), String> {
-    let udp = tokio::net::UdpSocket::bind(args.listen)
-        .await
+    let rcvbuf = slave.config().link.receive_buffer_bytes as usize;
+    let (udp, granted) = gateway::link::udp::bind(args.listen, rcvbuf)
         .map_err(|e| format!("UDP {}: {e}", args.listen))?;
+    tracing::info!(
+        requested = rcvbuf,
+        granted,
+        "master link UDP receive buffer"
+    );
+    let udp = tokio::net::UdpSocket::from_std(udp).map_err(|e| format!("UDP: {e}"))?;
+    let mut report = gateway::counters::PeriodicReport::default();
     let name = iface.clone().unwrap_or_else(|| "embedded".into());
     let mut rec = open_recorder(args, &name)?;
     // Realtime runs on UNIX time: the master stamps its status with the same (GNSS) clock, so
@@ -405,6 +446,9 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
                     }
                 }
                 pending.extend(slave.tick(t));
+                if let Some(line) = report.due(t, &slave.link_report()) {
+                    tracing::info!("{line}");
+                }
             }
             res = async {
                 match &io { CanIo::Socket(s) => s.read_frame().await, _ => std::future::pending().await }
@@ -427,8 +471,14 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
                 let t = now(&start);
                 if let Ok((n, from)) = res
                     && let Some(reply) = slave.on_datagram(&buf[..n], t) {
-                        let _ = udp.send_to(reply.as_bytes(), from).await;
+                        let _ = udp.try_send_to(reply.as_bytes(), from);
                     }
+                // Drain the socket to empty (bounded) so a flood cannot queue up behind us.
+                gateway::link::udp::drain(&mut buf, |b| udp.try_recv_from(b), |d, from| {
+                    if let Some(reply) = slave.on_datagram(d, t) {
+                        let _ = udp.try_send_to(reply.as_bytes(), from);
+                    }
+                });
                 if slave.gate().is_engaged() {
                     // Engaged by this datagram: back to the 10 ms tick now.
                     next_tick = next_tick.min(tokio::time::Instant::now() + period);
@@ -462,6 +512,15 @@ async fn run_realtime(args: &Args, mut slave: Slave, iface: Option<String>) -> R
         max * 1e3,
         jitter.n
     );
+    eprintln!("gateway: {}", slave.link_report().summary());
+    if let Some(r) = rec.as_ref() {
+        eprintln!(
+            "gateway: recorded {} lines in {} rotations, {} lost to write errors",
+            r.lines(),
+            r.rotations(),
+            r.errors()
+        );
+    }
     Ok(())
 }
 

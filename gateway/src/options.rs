@@ -21,7 +21,12 @@ pub fn check_period(period_s: f64) -> Result<(), GatewayError> {
 
 /// `--duration`: finite, within [0, 1e7] s.
 pub fn check_duration(duration_s: f64) -> Result<(), GatewayError> {
-    within("--duration", duration_s, DURATION_RANGE_S.0, DURATION_RANGE_S.1)
+    within(
+        "--duration",
+        duration_s,
+        DURATION_RANGE_S.0,
+        DURATION_RANGE_S.1,
+    )
 }
 
 /// `--record-max-mb`: within [1, 1e6] MB.
@@ -44,7 +49,9 @@ pub fn check_log_filter(source: &'static str, filter: &str) -> Result<(), Gatewa
         why,
     };
     if filter.trim().is_empty() {
-        return Err(bad("empty log filter; give a level: trace, debug, info, warn, error or off"));
+        return Err(bad(
+            "empty log filter; give a level: trace, debug, info, warn, error or off",
+        ));
     }
     for directive in filter.split(',') {
         let directive = directive.trim();
@@ -55,14 +62,18 @@ pub fn check_log_filter(source: &'static str, filter: &str) -> Result<(), Gatewa
                         .bytes()
                         .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b':' || b == b'-');
                 if !ok_target {
-                    return Err(bad("a directive is `level` or `target=level` (target: a crate or module path)"));
+                    return Err(bad(
+                        "a directive is `level` or `target=level` (target: a crate or module path)",
+                    ));
                 }
                 level
             }
             None => directive,
         };
         if !LOG_LEVELS.iter().any(|l| l.eq_ignore_ascii_case(level)) {
-            return Err(bad("unknown log level; use trace, debug, info, warn, error or off"));
+            return Err(bad(
+                "unknown log level; use trace, debug, info, warn, error or off",
+            ));
         }
     }
     Ok(())
@@ -95,7 +106,10 @@ mod tests {
         assert!(check_period(0.001).is_ok() && check_period(1.0).is_ok());
         for bad in [0.0, -0.01, 0.000_9, 1.01, 1e30, f64::NAN, f64::INFINITY] {
             let e = check_period(bad).unwrap_err().to_string();
-            assert!(e.starts_with("--period = ") && e.contains("[0.001, 1]"), "{e}");
+            assert!(
+                e.starts_with("--period = ") && e.contains("[0.001, 1]"),
+                "{e}"
+            );
             assert!(!e.contains('\n'));
         }
         assert!(check_duration(0.0).is_ok() && check_duration(20.0).is_ok());
@@ -107,10 +121,24 @@ mod tests {
 
     #[test]
     fn log_levels_typos_and_empty() {
-        for ok in ["info", "WARN", "gateway=debug", "info,gateway::slave=trace", "off"] {
+        for ok in [
+            "info",
+            "WARN",
+            "gateway=debug",
+            "info,gateway::slave=trace",
+            "off",
+        ] {
             assert!(check_log_filter("--log", ok).is_ok(), "{ok}");
         }
-        for bad in ["warning", "", " ", "gateway=loud", "=info", "info,", "a b=info"] {
+        for bad in [
+            "warning",
+            "",
+            " ",
+            "gateway=loud",
+            "=info",
+            "info,",
+            "a b=info",
+        ] {
             let e = check_log_filter("--log", bad).unwrap_err().to_string();
             assert!(e.starts_with("configuration: --log = "), "{e}");
         }

@@ -180,7 +180,11 @@ mod tests {
     use dbc::candump::parse_log;
 
     fn frame() -> Frame {
-        Frame::extended(0x0C00_0080, &[0xF1, 0xE0, 0x2E, 0xFF, 0xFF, 0xFF, 0xFF, 0x42]).unwrap()
+        Frame::extended(
+            0x0C00_0080,
+            &[0xF1, 0xE0, 0x2E, 0xFF, 0xFF, 0xFF, 0xFF, 0x42],
+        )
+        .unwrap()
     }
 
     #[test]

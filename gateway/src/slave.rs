@@ -7,11 +7,11 @@
 //! `on_frame` and `on_datagram`; nothing here reads a clock or touches a socket.
 
 use crate::config::{FollowLaw, GatewayConfig};
-use crate::counters::{LinkReport, LogKind, LogLimits};
 use crate::control::{
     FollowController, FollowInput, GotoController, MasterPredictor, MasterStatus, PdFollow, Pose,
     SlidingModeFollow, VehicleGeometry, VehicleMotion,
 };
+use crate::counters::{LinkReport, LogKind, LogLimits};
 use crate::error::GatewayError;
 use crate::feedback::{Feedback, FeedbackKind, Intake};
 use crate::link::{LinkMessage, Signer, Verifier};
@@ -284,6 +284,11 @@ impl Slave {
         Some(Pose { x, y, heading })
     }
 
+    /// The configuration.
+    pub fn config(&self) -> &GatewayConfig {
+        &self.cfg
+    }
+
     /// The link and safe-state counters (rejections by reason, accepted per sender,
     /// re-engagements, disengagements by reason).
     pub fn link_report(&self) -> LinkReport {
@@ -371,12 +376,16 @@ impl Slave {
                     },
                 );
             }
-            Intake::Malformed(kind, e) => {
-                self.rate_limited_warn(t, LogKind::FrameMalformed, &format!("dropped malformed {}: {e}", kind.def().name))
-            }
-            Intake::GnssJump { jump_m } => {
-                self.rate_limited_warn(t, LogKind::GnssJump, &format!("rejected GNSS fix jumping {jump_m:.1} m"))
-            }
+            Intake::Malformed(kind, e) => self.rate_limited_warn(
+                t,
+                LogKind::FrameMalformed,
+                &format!("dropped malformed {}: {e}", kind.def().name),
+            ),
+            Intake::GnssJump { jump_m } => self.rate_limited_warn(
+                t,
+                LogKind::GnssJump,
+                &format!("rejected GNSS fix jumping {jump_m:.1} m"),
+            ),
         }
         self.counts.frames_out += out.len() as u64;
         out
@@ -431,7 +440,11 @@ impl Slave {
             Ok(v) => v,
             Err(e) => {
                 self.counts.datagrams_rejected += 1;
-                self.rate_limited_warn(t, LogKind::DatagramRejected, &format!("dropped datagram: {e}"));
+                self.rate_limited_warn(
+                    t,
+                    LogKind::DatagramRejected,
+                    &format!("dropped datagram: {e}"),
+                );
                 return None;
             }
         };
@@ -541,10 +554,18 @@ impl Slave {
                                 self.mode = Mode::Goto(Box::new(g));
                             }
                         }
-                        Err(e) => self.rate_limited_warn(t, LogKind::CommandRefused, &format!("GOTO refused: {e}")),
+                        Err(e) => self.rate_limited_warn(
+                            t,
+                            LogKind::CommandRefused,
+                            &format!("GOTO refused: {e}"),
+                        ),
                     }
                 } else {
-                    self.rate_limited_warn(t, LogKind::CommandRefused, "GOTO refused: no GNSS pose");
+                    self.rate_limited_warn(
+                        t,
+                        LogKind::CommandRefused,
+                        "GOTO refused: no GNSS pose",
+                    );
                 }
                 let (lat, lon, h) = self.situation();
                 Some(LinkMessage::GotoStatus {
@@ -576,7 +597,11 @@ impl Slave {
                             };
                         }
                     }
-                    Err(e) => self.rate_limited_warn(t, LogKind::CommandRefused, &format!("FOLLOW refused: {e}")),
+                    Err(e) => self.rate_limited_warn(
+                        t,
+                        LogKind::CommandRefused,
+                        &format!("FOLLOW refused: {e}"),
+                    ),
                 }
                 Some(LinkMessage::FollowStatus {
                     t: tm,
@@ -888,10 +913,16 @@ impl Slave {
         for f in frames {
             match f {
                 Ok(frame) if self.gate.allow(frame.id()) => out.push(frame),
-                Ok(frame) => {
-                    self.rate_limited_warn(t, LogKind::Transmit, &format!("whitelist blocked 0x{:08X}", frame.id()))
-                }
-                Err(e) => self.rate_limited_warn(t, LogKind::Transmit, &format!("command not encoded: {e}")),
+                Ok(frame) => self.rate_limited_warn(
+                    t,
+                    LogKind::Transmit,
+                    &format!("whitelist blocked 0x{:08X}", frame.id()),
+                ),
+                Err(e) => self.rate_limited_warn(
+                    t,
+                    LogKind::Transmit,
+                    &format!("command not encoded: {e}"),
+                ),
             }
         }
     }

@@ -44,7 +44,11 @@ fn a_single_lost_status_with_jitter_does_not_disengage() {
     // The status of 3.5 s is lost and the one of 4.0 s arrives 0.3 s late.
     rig.master.as_mut().unwrap().next = last + 1.3;
     rig.run_until(8.0);
-    assert!(rig.slave.gate().is_engaged(), "{:?}", rig.slave.gate_state());
+    assert!(
+        rig.slave.gate().is_engaged(),
+        "{:?}",
+        rig.slave.gate_state()
+    );
     assert_eq!(rig.slave.gate().counts().disengaged, 0);
     assert_eq!(rig.slave.link_report().disengaged.iter().sum::<u64>(), 0);
 }
@@ -116,10 +120,14 @@ fn reflected_replies_and_other_slaves_are_rejected() {
     assert_eq!(rig.datagram(reply.as_bytes()), None);
     // Even a fresh "command" signed as slave1 (our id) is a reflection.
     let mut as_me = Signer::new("slave1", test_key(), 1 << 40).unwrap();
-    let stop = as_me.sign(&LinkMessage::StopCommand { t: rig.t() }).unwrap();
+    let stop = as_me
+        .sign(&LinkMessage::StopCommand { t: rig.t() })
+        .unwrap();
     assert_eq!(rig.datagram(stop.as_bytes()), None);
     let mut other = Signer::new("slave2", test_key(), 1).unwrap();
-    let stop = other.sign(&LinkMessage::StopCommand { t: rig.t() }).unwrap();
+    let stop = other
+        .sign(&LinkMessage::StopCommand { t: rig.t() })
+        .unwrap();
     assert_eq!(rig.datagram(stop.as_bytes()), None);
     assert_eq!(rig.slave.gate_state(), &before);
     let c = rig.slave.link_counts();

@@ -386,7 +386,10 @@ impl Verifier {
             check_sender(s)?;
         }
         if masters.is_empty() || masters.len() > MAX_SENDERS {
-            return Err(LinkError::BadSender(format!("{} master ids", masters.len())));
+            return Err(LinkError::BadSender(format!(
+                "{} master ids",
+                masters.len()
+            )));
         }
         if let Some(m) = masters.iter().find(|m| slaves.contains(m)) {
             return Err(LinkError::Reflected(m.clone()));
