@@ -7,7 +7,9 @@ use crate::scenario::{Command, Scenario};
 use dbc::Frame;
 use dbc::bench_sync::{BENCH_ADDRESS, Sync};
 use dbc::geo::LocalTangentPlane;
-use gateway::link::{LinkMessage, Signer};
+use gateway::link::{LinkMessage, Signer, Verifier};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 
 /// How often the master asks for the slave's situation, s.
@@ -30,6 +32,32 @@ pub struct MasterRow {
     pub speed: f64,
 }
 
+/// A lossy, jittery WLAN between master and slave (fault tests): each datagram is lost with
+/// probability `loss`, independently, or delivered after a delay drawn uniformly from
+/// `[delay_min_s, delay_max_s]` (so datagrams may overtake each other).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkModel {
+    /// Seed of the loss and delay draws.
+    pub seed: u64,
+    /// Loss probability per datagram, [0, 1].
+    pub loss: f64,
+    /// Shortest delay, s.
+    pub delay_min_s: f64,
+    /// Longest delay, s.
+    pub delay_max_s: f64,
+}
+
+/// One datagram the master sent through a [`LinkModel`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkEvent {
+    /// Send time, s.
+    pub sent_t: f64,
+    /// Delivery time, s (`None`: lost).
+    pub delivered_t: Option<f64>,
+    /// The message header.
+    pub header: &'static str,
+}
+
 /// The master's motion and messages.
 #[derive(Debug)]
 pub struct MasterSim {
@@ -42,6 +70,13 @@ pub struct MasterSim {
     command_sent: bool,
     in_flight: VecDeque<(f64, LinkMessage)>,
     epoch_s: f64,
+    stopped: bool,
+    reissued: u64,
+    last_reissue_t: Option<f64>,
+    link: Option<(LinkModel, ChaCha8Rng)>,
+    events: Vec<LinkEvent>,
+    reply_verifier: Option<Verifier>,
+    plain_replies: bool,
 }
 
 impl MasterSim {
@@ -57,7 +92,118 @@ impl MasterSim {
             command_sent: false,
             in_flight: VecDeque::new(),
             epoch_s: 0.0,
+            stopped: false,
+            reissued: 0,
+            last_reissue_t: None,
+            link: None,
+            events: Vec::new(),
+            reply_verifier: None,
+            plain_replies: false,
         }
+    }
+
+    /// Send everything through a lossy, jittery link (fault tests); every datagram is logged.
+    pub fn set_link_model(&mut self, model: LinkModel) {
+        self.link = Some((model, ChaCha8Rng::seed_from_u64(model.seed)));
+    }
+
+    /// The datagrams sent through the link model, in send order.
+    pub fn link_events(&self) -> &[LinkEvent] {
+        &self.events
+    }
+
+    /// Check the slave's replies with `v` (authenticated link; bind it to the slave's id).
+    pub fn set_reply_verifier(&mut self, v: Verifier) {
+        self.reply_verifier = Some(v);
+        self.plain_replies = false;
+    }
+
+    /// Take the slave's replies as plain messages (insecure link).
+    pub fn accept_plain_replies(&mut self) {
+        self.reply_verifier = None;
+        self.plain_replies = true;
+    }
+
+    /// Commands re-issued after the slave reported a link-timeout stop.
+    pub fn reissued(&self) -> u64 {
+        self.reissued
+    }
+
+    /// The scenario's command, stamped `t`.
+    fn command(&self, t: f64) -> LinkMessage {
+        match self.sc.command {
+            Command::Follow {
+                distance_m,
+                angle_deg,
+            } => LinkMessage::FollowCommand {
+                t: self.epoch_s + t,
+                distance_m,
+                offset_angle_deg: angle_deg,
+            },
+            Command::Goto { x, y, heading_deg } => {
+                let (lat, lon) = self.ltp.to_wgs84(x, y);
+                LinkMessage::GotoCommand {
+                    t: self.epoch_s + t,
+                    lat_deg: lat,
+                    lon_deg: lon,
+                    heading_deg: heading_deg.rem_euclid(360.0) % 360.0,
+                }
+            }
+        }
+    }
+
+    /// Put `msg`, sent at `sent_t`, on the link: after the scenario's delay, or through the
+    /// link model (lost, or delayed and possibly reordered).
+    fn send(&mut self, sent_t: f64, msg: LinkMessage) {
+        let at = match &mut self.link {
+            None => sent_t + self.sc.link_delay_s,
+            Some((m, rng)) => {
+                let lost = rng.random::<f64>() < m.loss;
+                let delay = m.delay_min_s + rng.random::<f64>() * (m.delay_max_s - m.delay_min_s);
+                self.events.push(LinkEvent {
+                    sent_t,
+                    delivered_t: (!lost).then_some(sent_t + delay),
+                    header: msg.header(),
+                });
+                if lost {
+                    return;
+                }
+                sent_t + delay
+            }
+        };
+        // Keep the queue in arrival order (stable for equal times).
+        let i = self
+            .in_flight
+            .iter()
+            .position(|(a, _)| *a > at)
+            .unwrap_or(self.in_flight.len());
+        self.in_flight.insert(i, (at, msg));
+    }
+
+    /// A reply datagram from the slave at `t`. An SS the master did not ask for (it sent no
+    /// CS) means the slave stopped on a link timeout: the master re-issues its command, at
+    /// most once per status period. After the master's own CS nothing is re-issued.
+    /// Returns true when the reply was authentic and well formed.
+    pub fn on_reply(&mut self, bytes: &[u8], t: f64) -> bool {
+        let msg = match (&mut self.reply_verifier, self.plain_replies) {
+            (Some(v), _) => v.verify(bytes).ok().map(|v| v.message),
+            (None, true) => LinkMessage::parse(bytes).ok(),
+            (None, false) => None,
+        };
+        let Some(msg) = msg else { return false };
+        if let LinkMessage::StopStatus { .. } = msg
+            && self.command_sent
+            && !self.stopped
+            && self
+                .last_reissue_t
+                .is_none_or(|l| t - l >= self.sc.status_period_s - 1e-9)
+        {
+            self.last_reissue_t = Some(t);
+            self.reissued += 1;
+            let cmd = self.command(t);
+            self.send(t, cmd);
+        }
+        true
     }
 
     /// Stamp messages with `epoch_s + t` instead of `t` (realtime: both tractors share GNSS /
@@ -103,7 +249,6 @@ impl MasterSim {
 
     /// Messages whose delivery time has come at `t` (after `advance(t)`).
     pub fn due(&mut self, t: f64) -> Vec<LinkMessage> {
-        let delay = self.sc.link_delay_s;
         while self.next_status <= t + 1e-9 {
             // The state at the status time, delivered `delay` later.
             let r = self.row(0);
@@ -115,39 +260,19 @@ impl MasterSim {
                 heading_deg: r.heading.to_degrees().rem_euclid(360.0) % 360.0,
                 speed_mps: r.speed,
             };
-            self.in_flight.push_back((self.next_status + delay, msg));
+            self.send(self.next_status, msg);
             self.next_status += self.sc.status_period_s;
         }
         if !self.command_sent && t + 1e-9 >= self.sc.command_at_s {
             self.command_sent = true;
-            let msg = match self.sc.command {
-                Command::Follow {
-                    distance_m,
-                    angle_deg,
-                } => LinkMessage::FollowCommand {
-                    t: self.epoch_s + t,
-                    distance_m,
-                    offset_angle_deg: angle_deg,
-                },
-                Command::Goto { x, y, heading_deg } => {
-                    let (lat, lon) = self.ltp.to_wgs84(x, y);
-                    LinkMessage::GotoCommand {
-                        t: self.epoch_s + t,
-                        lat_deg: lat,
-                        lon_deg: lon,
-                        heading_deg: heading_deg.rem_euclid(360.0) % 360.0,
-                    }
-                }
-            };
-            self.in_flight.push_back((t + delay, msg));
+            let msg = self.command(t);
+            self.send(t, msg);
         }
         if t + 1e-9 >= self.next_situation {
-            self.in_flight.push_back((
-                t + delay,
-                LinkMessage::SituationRequest {
-                    t: self.epoch_s + t,
-                },
-            ));
+            let msg = LinkMessage::SituationRequest {
+                t: self.epoch_s + t,
+            };
+            self.send(t, msg);
             self.next_situation += SITUATION_PERIOD_S;
         }
         let mut out = Vec::new();
@@ -163,8 +288,9 @@ impl MasterSim {
         out
     }
 
-    /// A stop command to deliver now (fault tests).
-    pub fn stop(&self, t: f64) -> LinkMessage {
+    /// A stop command to deliver now (fault tests). From now on nothing is re-issued.
+    pub fn stop(&mut self, t: f64) -> LinkMessage {
+        self.stopped = true;
         LinkMessage::StopCommand {
             t: self.epoch_s + t,
         }
@@ -200,6 +326,8 @@ pub struct MasterNode {
     sent: u16,
     awaiting: Option<u32>,
     truth: Vec<MasterRow>,
+    keep_truth: bool,
+    t: f64,
     replies: u64,
 }
 
@@ -213,6 +341,8 @@ impl MasterNode {
             sent: 0,
             awaiting: None,
             truth: Vec::new(),
+            keep_truth: true,
+            t: 0.0,
             replies: 0,
         }
     }
@@ -232,8 +362,12 @@ impl MasterNode {
         silent: bool,
     ) -> (Vec<String>, Option<Frame>) {
         let t = f64::from(k) * self.dt;
+        self.t = t;
         self.sim.advance(t);
         self.truth.push(self.sim.row(k));
+        if !self.keep_truth && self.truth.len() > 1 {
+            self.truth.remove(0);
+        }
         let mut msgs = self.sim.due(t);
         msgs.extend_from_slice(extra);
         if silent {
@@ -262,9 +396,17 @@ impl MasterNode {
         }
     }
 
-    /// A reply datagram from the slave.
-    pub fn on_reply(&mut self, _bytes: &[u8]) {
+    /// A reply datagram from the slave (checked by the master, see [`MasterSim::on_reply`]).
+    pub fn on_reply(&mut self, bytes: &[u8]) {
         self.replies += 1;
+        let t = self.t;
+        self.sim.on_reply(bytes, t);
+    }
+
+    /// Keep only the current step's truth row (a long run's memory stays constant; the
+    /// caller streams [`Self::truth`] to disk each step).
+    pub fn set_keep_truth(&mut self, keep: bool) {
+        self.keep_truth = keep;
     }
 
     /// Replies received.

@@ -2,7 +2,7 @@
 //! gateway as three nodes exchanging real frames and real datagrams, exactly as the three
 //! processes do on vcan0.
 
-use crate::master::{MasterLink, MasterNode, MasterRow, MasterSim};
+use crate::master::{LinkEvent, LinkModel, MasterLink, MasterNode, MasterRow, MasterSim};
 use crate::scenario::{Avoid, Command, Scenario};
 use dbc::Frame;
 use dbc::bus::Bus;
@@ -48,6 +48,8 @@ pub struct RunOptions {
     pub config: GatewayConfig,
     /// Stop the master link (silence) from this time on (fault tests).
     pub master_silent_from_s: Option<f64>,
+    /// A lossy, jittery WLAN instead of the scenario's fixed delay (fault tests).
+    pub link_model: Option<LinkModel>,
 }
 
 impl Default for RunOptions {
@@ -59,6 +61,7 @@ impl Default for RunOptions {
             capture: false,
             config: GatewayConfig::default(),
             master_silent_from_s: None,
+            link_model: None,
         }
     }
 }
@@ -78,6 +81,12 @@ pub struct RunOutput {
     pub transitions: Vec<(f64, String)>,
     /// Replies the master received.
     pub replies: u64,
+    /// Every datagram through the link model (empty without one).
+    pub link_events: Vec<LinkEvent>,
+    /// Commands the master re-issued after the slave's link-timeout SS.
+    pub reissued: u64,
+    /// The gateway's link and safe-state counters.
+    pub report: gateway::counters::LinkReport,
 }
 
 /// The gateway configuration a scenario implies.
@@ -172,7 +181,18 @@ pub fn run_embedded(sc: &Scenario, opts: &RunOptions) -> Result<RunOutput, RunEr
     let mut m_ep = bus.endpoint();
     let mut p_ep = bus.endpoint();
     let mut g_ep = bus.endpoint();
-    let mut master = MasterNode::new(MasterSim::new(sc, ltp), master_link, sc.dt_s);
+    let mut sim = MasterSim::new(sc, ltp);
+    match &opts.key {
+        Some(k) => sim.set_reply_verifier(
+            Verifier::with_allowed_senders(k.clone(), &["slave1"])
+                .map_err(|e| RunError::Setup(e.to_string()))?,
+        ),
+        None => sim.accept_plain_replies(),
+    }
+    if let Some(m) = opts.link_model {
+        sim.set_link_model(m);
+    }
+    let mut master = MasterNode::new(sim, master_link, sc.dt_s);
     let mut plant = PlantNode::new(plant, sc.dt_s, PLANT_SYNC_SA, true);
     let mut gw = GatewayNode::new(slave, sc.dt_s, GATEWAY_SYNC_SA, true);
     let steps = sc.steps();
@@ -233,5 +253,8 @@ pub fn run_embedded(sc: &Scenario, opts: &RunOptions) -> Result<RunOutput, RunEr
         frames: bus.take_capture(),
         transitions: gw.slave().gate().transitions().to_vec(),
         replies: master.replies(),
+        link_events: master.sim.link_events().to_vec(),
+        reissued: master.sim.reissued(),
+        report: gw.slave().link_report(),
     })
 }

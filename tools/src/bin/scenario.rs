@@ -179,6 +179,9 @@ fn run_processes(
         frames: Vec::new(),
         transitions: Vec::new(),
         replies: 0,
+        link_events: Vec::new(),
+        reissued: 0,
+        report: Default::default(),
     };
     let same = if args.compare {
         Some(compare(sc, law, &files.key, &csvs, stem, iface)?)
