@@ -14,8 +14,8 @@ use vcan_tests::{
 
 /// TSC1 period, s.
 const PERIOD_S: f64 = 0.01;
-/// The gateway's master timeout (GatewayConfig default), s.
-const MASTER_TIMEOUT_S: f64 = 1.0;
+/// The gateway's master timeout (GatewayConfig default: 3 missed 2 Hz statuses), s.
+const MASTER_TIMEOUT_S: f64 = 1.5;
 /// EEC1 period, s.
 const EEC1_PERIOD_S: f64 = 0.02;
 /// Allowance for process start-up offsets and scheduling in a TCG guest, s.
@@ -80,6 +80,10 @@ fn release_after(modes: &[(f64, u8)], t0: f64, what: &str) -> f64 {
 #[test]
 fn fault_master_killed_releases_within_timeout() {
     let _bus = bus_lock();
+    assert_eq!(
+        GatewayConfig::default().link.master_timeout_s(),
+        MASTER_TIMEOUT_S
+    );
     let (cap, mut lp) = start("fault_master_killed", 10.0);
     sleep_until(lp.epoch + 5.0);
     let t_kill = lp.master().kill();

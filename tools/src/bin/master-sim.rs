@@ -11,12 +11,13 @@ use dbc::bus::{Bus, BusError};
 use dbc::geo::LocalTangentPlane;
 use dbc::socketcan_bus::SocketCanBus;
 use gateway::config::GatewayConfig;
-use gateway::link::{Key, LinkMessage, Signer};
+use gateway::link::{Key, LinkMessage, Signer, Verifier};
+use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-use tools::master::{MasterLink, MasterNode, MasterRow, MasterSim, master_csv};
+use tools::master::{MasterLink, MasterNode, MasterRow, MasterSim};
 use tools::scenario::Scenario;
 
 /// Realtime period of the master's loop, s.
@@ -55,10 +56,17 @@ struct Args {
     /// Sender id the datagrams are signed as.
     #[arg(long, default_value = "master1")]
     sender_id: String,
-    /// First sequence number. Default: 1 in lockstep (as the scenario runner), the wall clock
-    /// in microseconds in realtime (so a restarted master is not taken for a replay).
+    /// First sequence number. Default: the wall clock in microseconds, so a restarted master
+    /// never repeats a sequence number and is not taken for a replay.
     #[arg(long, value_name = "N")]
     first_seq: Option<u64>,
+    /// The gateway's sender id: only its signed replies are believed (its SS after a link
+    /// timeout makes the master re-issue its command).
+    #[arg(long, default_value = "slave1")]
+    slave_id: String,
+    /// Load a key file that group or others may read (tests only; refused otherwise).
+    #[arg(long)]
+    allow_insecure_key_permissions: bool,
     /// realtime (wall clock) or lockstep (bench clock on --iface).
     #[arg(long, value_enum, default_value = "realtime")]
     clock: Clock,
@@ -107,9 +115,28 @@ enum MasterSimError {
     },
 }
 
+/// Every time option finite and within [0, 1e7] s; the epoch within [0, 1e10] s.
+fn check_args(args: &Args) -> Result<(), MasterSimError> {
+    use gateway::config::within;
+    let e = |e: gateway::error::GatewayError| MasterSimError::Setup(e.to_string());
+    for (name, v) in [
+        ("--duration", args.duration),
+        ("--stop-at", args.stop_at),
+        ("--silent-from", args.silent_from),
+    ] {
+        if let Some(v) = v {
+            within(name, v, 0.0, 1e7).map_err(e)?;
+        }
+    }
+    if let Some(v) = args.epoch {
+        within("--epoch", v, 0.0, 1e10).map_err(e)?;
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let args = Args::parse();
-    match run(&args) {
+    match check_args(&args).and_then(|()| run(&args)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("master-sim: {e}");
@@ -131,11 +158,6 @@ fn unix_now() -> f64 {
 fn run(args: &Args) -> Result<(), MasterSimError> {
     let mut sc = Scenario::load(&args.scenario).map_err(setup)?;
     if let Some(d) = args.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(MasterSimError::Setup(format!(
-                "--duration must be positive, not {d}"
-            )));
-        }
         sc.duration_s = d;
     }
     let cfg = match &args.config {
@@ -143,17 +165,20 @@ fn run(args: &Args) -> Result<(), MasterSimError> {
         None => GatewayConfig::default(),
     };
     let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0).map_err(setup)?;
-    let first_seq = args.first_seq.unwrap_or(match args.clock {
-        Clock::Lockstep => 1,
-        Clock::Realtime => (unix_now() * 1e6) as u64,
-    });
+    let first_seq = args.first_seq.unwrap_or_else(gateway::link::first_seq_now);
+    let mut sim = MasterSim::new(&sc, ltp);
     let link = match (&args.key, args.insecure) {
         (Some(path), _) => {
-            let key = Key::load(path)
-                .map_err(|e| MasterSimError::Setup(format!("key file {}: {e}", path.display())))?;
+            let key = Key::load_with(path, args.allow_insecure_key_permissions).map_err(setup)?;
+            let replies = Verifier::with_allowed_senders(key.clone(), &[args.slave_id.as_str()])
+                .map_err(setup)?;
+            sim.set_reply_verifier(replies);
             MasterLink::Signed(Signer::new(&args.sender_id, key, first_seq).map_err(setup)?)
         }
-        (None, true) => MasterLink::Plain,
+        (None, true) => {
+            sim.accept_plain_replies();
+            MasterLink::Plain
+        }
         (None, false) => {
             return Err(MasterSimError::Setup(
                 "no link key: give --key FILE (the gateway's), or --insecure for a gateway started with --insecure".into(),
@@ -162,30 +187,72 @@ fn run(args: &Args) -> Result<(), MasterSimError> {
     };
     let udp = UdpSocket::bind(args.bind).map_err(MasterSimError::Udp)?;
     udp.set_nonblocking(true).map_err(MasterSimError::Udp)?;
-    let sim = MasterSim::new(&sc, ltp);
-    let (rows, replies) = match args.clock {
-        Clock::Realtime => run_realtime(args, &sc, sim, link, &udp)?,
+    // The truth is streamed to disk row by row: memory stays constant over any run length.
+    let mut truth = match &args.truth {
+        Some(p) => Some(TruthWriter::create(p)?),
+        None => None,
+    };
+    let (steps, replies) = match args.clock {
+        Clock::Realtime => run_realtime(args, &sc, sim, link, &udp, &mut truth)?,
         Clock::Lockstep => {
             let iface = args.iface.as_deref().ok_or_else(|| {
                 MasterSimError::Setup(
                     "--clock lockstep needs --iface (the bus of the bench clock)".into(),
                 )
             })?;
-            run_lockstep(args, &sc, sim, link, &udp, iface)?
+            run_lockstep(args, &sc, sim, link, &udp, iface, &mut truth)?
         }
     };
-    if let Some(p) = &args.truth {
-        std::fs::write(p, master_csv(&rows)).map_err(|source| MasterSimError::Write {
-            path: p.display().to_string(),
+    if let Some(t) = truth.as_mut() {
+        t.finish()?;
+    }
+    eprintln!("master-sim: {steps} steps, {replies} replies from the gateway");
+    Ok(())
+}
+
+/// The truth CSV (step,t,x,y,heading,speed), written as the run goes.
+struct TruthWriter {
+    path: String,
+    out: std::io::BufWriter<std::fs::File>,
+}
+
+impl TruthWriter {
+    fn create(p: &std::path::Path) -> Result<Self, MasterSimError> {
+        let path = p.display().to_string();
+        let f = std::fs::File::create(p).map_err(|source| MasterSimError::Write {
+            path: path.clone(),
             source,
         })?;
+        let mut w = Self {
+            path,
+            out: std::io::BufWriter::new(f),
+        };
+        w.write_str("step,t,x,y,heading,speed\n")?;
+        Ok(w)
     }
-    eprintln!(
-        "master-sim: {} steps, {} replies from the gateway",
-        rows.len(),
-        replies
-    );
-    Ok(())
+
+    fn write_str(&mut self, s: &str) -> Result<(), MasterSimError> {
+        self.out
+            .write_all(s.as_bytes())
+            .map_err(|source| MasterSimError::Write {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
+    fn row(&mut self, r: &MasterRow) -> Result<(), MasterSimError> {
+        self.write_str(&format!(
+            "{},{:?},{:?},{:?},{:?},{:?}\n",
+            r.step, r.t, r.x, r.y, r.heading, r.speed
+        ))
+    }
+
+    fn finish(&mut self) -> Result<(), MasterSimError> {
+        self.out.flush().map_err(|source| MasterSimError::Write {
+            path: self.path.clone(),
+            source,
+        })
+    }
 }
 
 /// Take every reply waiting on the socket; returns how many.
@@ -221,13 +288,13 @@ fn run_realtime(
     mut sim: MasterSim,
     mut link: MasterLink,
     udp: &UdpSocket,
-) -> Result<(Vec<MasterRow>, u64), MasterSimError> {
+    truth: &mut Option<TruthWriter>,
+) -> Result<(u32, u64), MasterSimError> {
     let epoch = args.epoch.unwrap_or_else(unix_now);
     // The gateway runs on UNIX (GNSS) time: stamp the messages on it.
     sim.set_epoch(epoch);
     let end = sc.command_at_s + sc.duration_s;
     let period = Duration::from_secs_f64(REALTIME_PERIOD_S);
-    let mut rows = Vec::new();
     let mut replies = 0u64;
     let mut stop_sent = false;
     let mut step = 0u32;
@@ -238,7 +305,9 @@ fn run_realtime(
             break;
         }
         sim.advance(t);
-        rows.push(sim.row(step));
+        if let Some(w) = truth.as_mut() {
+            w.row(&sim.row(step))?;
+        }
         let mut msgs: Vec<LinkMessage> = sim.due(t);
         if let Some(s) = args.stop_at
             && !stop_sent
@@ -257,6 +326,7 @@ fn run_realtime(
         }
         replies += drain_replies(udp, |r| {
             tracing::debug!(reply = %String::from_utf8_lossy(r), "reply");
+            sim.on_reply(r, t);
         })?;
         step = step.wrapping_add(1);
         next += period;
@@ -267,7 +337,7 @@ fn run_realtime(
             next = now; // far behind (a stalled host): skip ahead rather than burst
         }
     }
-    Ok((rows, replies))
+    Ok((step, replies))
 }
 
 /// Transmit, retrying a full queue a bounded number of times (a lockstep frame must not be lost).
@@ -297,13 +367,15 @@ fn run_lockstep(
     link: MasterLink,
     udp: &UdpSocket,
     iface: &str,
-) -> Result<(Vec<MasterRow>, u64), MasterSimError> {
+    truth: &mut Option<TruthWriter>,
+) -> Result<(u32, u64), MasterSimError> {
     let can = |source| MasterSimError::Can {
         iface: iface.to_string(),
         source,
     };
     let mut bus = SocketCanBus::open(iface).map_err(can)?;
     let mut master = MasterNode::new(sim, link, sc.dt_s);
+    master.set_keep_truth(false);
     let steps = sc.steps();
     let started = Instant::now();
     let mut stop_sent = false;
@@ -320,6 +392,9 @@ fn run_lockstep(
         let silent = args.silent_from.is_some_and(|s| t >= s);
         // Datagrams first, then the tick: the gateway runs step k only once it has both.
         let (dgs, tick) = master.begin_step_with(k, &extra, silent);
+        if let (Some(w), Some(r)) = (truth.as_mut(), master.truth().last()) {
+            w.row(r)?;
+        }
         for d in &dgs {
             send(udp, args.target, d)?;
         }
@@ -363,5 +438,5 @@ fn run_lockstep(
         wall,
         f64::from(steps) * sc.dt_s / wall.max(1e-9)
     );
-    Ok((master.truth().to_vec(), master.replies()))
+    Ok((steps + 1, master.replies()))
 }
