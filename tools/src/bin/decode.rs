@@ -5,6 +5,10 @@ use clap::Parser;
 use dbc::candump::parse_record;
 use dbc::decoder::decode;
 use std::io::{BufRead, BufReader, Write};
+use tools::log_lines::{Line, Lines, MAX_LINE};
+
+/// Malformed lines reported one by one; the rest are counted.
+const MAX_LINE_MESSAGES: u64 = 20;
 use std::path::PathBuf;
 
 /// Decode a candump -L log through tractor.dbc.
@@ -12,7 +16,9 @@ use std::path::PathBuf;
 /// Reads FILE (or standard input with `-`), one `(time) iface id#data` line per frame, and
 /// prints one line per frame with the message name, source and destination addresses and every
 /// signal in physical units; J1939 "not available" and "error" values print as n/a and error.
-/// Frames that are not in tractor.dbc print as `?` and are counted.
+/// Frames that are not in tractor.dbc print as `?` and are counted. Lines that are not UTF-8,
+/// longer than 1024 bytes or not a candump -L record are skipped with their line number (the
+/// first 20, then a count); the rest still decodes and the summary still prints.
 #[derive(Debug, Parser)]
 #[command(name = "decode", version, about, long_about)]
 struct Args {
@@ -24,7 +30,7 @@ struct Args {
     /// Print a per-message summary (count, rate) at the end.
     #[arg(long)]
     summary: bool,
-    /// Exit non-zero if any frame is not a message of tractor.dbc.
+    /// Exit non-zero (2) if any frame is not a message of tractor.dbc or any line is malformed.
     #[arg(long)]
     strict: bool,
     /// Bit rate for the bus-load figure of --summary, bit/s (ISOBUS / J1939: 250 kbit/s).
@@ -42,11 +48,54 @@ fn frame_bits(extended: bool, len: usize) -> (f64, f64) {
     (f64::from(nominal), f64::from(nominal + stuff))
 }
 
+/// What did not decode.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+struct Skipped {
+    /// Frames whose identifier is not in tractor.dbc.
+    unknown: u64,
+    /// Lines that are not UTF-8.
+    not_utf8: u64,
+    /// Lines longer than MAX_LINE bytes.
+    too_long: u64,
+    /// Lines that are not a candump -L record.
+    bad_record: u64,
+}
+
+impl Skipped {
+    fn malformed(&self) -> u64 {
+        self.not_utf8 + self.too_long + self.bad_record
+    }
+
+    /// The --strict failure, naming each kind found.
+    fn strict_failure(&self) -> Option<String> {
+        let mut kinds = Vec::new();
+        if self.not_utf8 > 0 {
+            kinds.push(format!("{} line(s) not UTF-8", self.not_utf8));
+        }
+        if self.too_long > 0 {
+            kinds.push(format!(
+                "{} line(s) longer than {MAX_LINE} bytes",
+                self.too_long
+            ));
+        }
+        if self.bad_record > 0 {
+            kinds.push(format!(
+                "{} line(s) not a candump -L record",
+                self.bad_record
+            ));
+        }
+        if self.unknown > 0 {
+            kinds.push(format!("{} frame(s) not in tractor.dbc", self.unknown));
+        }
+        (!kinds.is_empty()).then(|| format!("--strict: {}", kinds.join(", ")))
+    }
+}
+
 fn main() {
     let args = Args::parse();
     match run(&args) {
-        Ok(unknown) if args.strict && unknown > 0 => {
-            eprintln!("decode: {unknown} frame(s) not in tractor.dbc");
+        Ok(skipped) if args.strict && skipped.strict_failure().is_some() => {
+            eprintln!("decode: {}", skipped.strict_failure().unwrap_or_default());
             std::process::exit(2);
         }
         Ok(_) => {}
@@ -57,7 +106,7 @@ fn main() {
     }
 }
 
-fn run(args: &Args) -> Result<u64, String> {
+fn run(args: &Args) -> Result<Skipped, String> {
     let reader: Box<dyn BufRead> = if args.file.as_os_str() == "-" {
         Box::new(BufReader::new(std::io::stdin()))
     } else {
@@ -67,21 +116,43 @@ fn run(args: &Args) -> Result<u64, String> {
     };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    let mut unknown = 0u64;
-    let mut bad_lines = 0u64;
+    let mut skipped = Skipped::default();
+    let mut told = 0u64;
+    let tell = |told: &mut u64, what: String| {
+        *told += 1;
+        if *told <= MAX_LINE_MESSAGES {
+            eprintln!("decode: {what}; skipped");
+        }
+    };
+    let mut lines = Lines::new(reader);
     let mut stats: Vec<(&'static str, u64, f64, f64)> = Vec::new();
     let (mut bits, mut bits_worst, mut t_first, mut t_last) =
         (0.0, 0.0, f64::INFINITY, f64::NEG_INFINITY);
-    for (i, line) in reader.lines().enumerate() {
-        let line = line.map_err(|e| e.to_string())?;
+    while let Some((no, line)) = lines.next_line().map_err(|e| e.to_string())? {
+        let line = match line {
+            Line::Text(l) => l,
+            Line::NotUtf8 => {
+                skipped.not_utf8 += 1;
+                tell(&mut told, format!("line {no}: not UTF-8"));
+                continue;
+            }
+            Line::TooLong(n) => {
+                skipped.too_long += 1;
+                tell(
+                    &mut told,
+                    format!("line {no}: {n} bytes, longer than {MAX_LINE}"),
+                );
+                continue;
+            }
+        };
         if line.trim().is_empty() {
             continue;
         }
-        let rec = match parse_record(i + 1, line.trim()) {
+        let rec = match parse_record(no, line.trim()) {
             Ok(r) => r,
             Err(e) => {
-                bad_lines += 1;
-                eprintln!("decode: {e}");
+                skipped.bad_record += 1;
+                tell(&mut told, e.to_string());
                 continue;
             }
         };
@@ -111,7 +182,7 @@ fn run(args: &Args) -> Result<u64, String> {
                 );
             }
             Err(e) => {
-                unknown += 1;
+                skipped.unknown += 1;
                 if args.only.is_empty() {
                     let _ = writeln!(
                         out,
@@ -123,6 +194,12 @@ fn run(args: &Args) -> Result<u64, String> {
                 }
             }
         }
+    }
+    if told > MAX_LINE_MESSAGES {
+        eprintln!(
+            "decode: {} more malformed line(s) not shown",
+            told - MAX_LINE_MESSAGES
+        );
     }
     if args.summary {
         let _ = writeln!(
@@ -138,8 +215,16 @@ fn run(args: &Args) -> Result<u64, String> {
             };
             let _ = writeln!(out, "{name:<16} {n:>8} {rate:>10.2}");
         }
-        let _ = writeln!(out, "{:<16} {:>8}", "not in dbc", unknown);
-        let _ = writeln!(out, "{:<16} {:>8}", "bad lines", bad_lines);
+        let _ = writeln!(out, "{:<16} {:>8}", "not in dbc", skipped.unknown);
+        let _ = writeln!(
+            out,
+            "{:<16} {:>8} (not UTF-8 {}, too long {}, not a record {})",
+            "bad lines",
+            skipped.malformed(),
+            skipped.not_utf8,
+            skipped.too_long,
+            skipped.bad_record
+        );
         if t_last > t_first {
             let span = t_last - t_first;
             let _ = writeln!(
@@ -151,7 +236,7 @@ fn run(args: &Args) -> Result<u64, String> {
             );
         }
     }
-    Ok(unknown)
+    Ok(skipped)
 }
 
 #[cfg(test)]

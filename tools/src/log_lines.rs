@@ -1,0 +1,130 @@
+//! Lines of a log file read with bounded memory, whatever the file holds: a line longer than
+//! [`MAX_LINE`] bytes is skipped (its length counted, not kept), bytes that are not UTF-8 make
+//! a line of its own kind, and every line keeps its number so `decode` can name it.
+
+use std::io::{self, BufRead};
+
+/// Longest line kept, bytes (a `candump -L` line of a CAN FD frame is under 200).
+pub const MAX_LINE: usize = 1024;
+
+/// One line of the input.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Line {
+    /// A UTF-8 line (without its newline).
+    Text(String),
+    /// A line that is not UTF-8.
+    NotUtf8,
+    /// A line longer than [`MAX_LINE`] bytes; its length.
+    TooLong(usize),
+}
+
+/// Reads [`Line`]s from any `BufRead`, never holding more than [`MAX_LINE`] bytes of one line.
+#[derive(Debug)]
+pub struct Lines<R> {
+    input: R,
+    line_no: usize,
+    buf: Vec<u8>,
+}
+
+impl<R: BufRead> Lines<R> {
+    /// Lines of `input`, numbered from 1.
+    pub fn new(input: R) -> Self {
+        Self {
+            input,
+            line_no: 0,
+            buf: Vec::with_capacity(MAX_LINE),
+        }
+    }
+
+    /// The next line and its number; `Ok(None)` at the end.
+    pub fn next_line(&mut self) -> io::Result<Option<(usize, Line)>> {
+        self.buf.clear();
+        let mut len = 0usize;
+        let mut any = false;
+        loop {
+            let chunk = match self.input.fill_buf() {
+                Ok(c) => c,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            };
+            if chunk.is_empty() {
+                if !any {
+                    return Ok(None);
+                }
+                break;
+            }
+            any = true;
+            let (part, done) = match chunk.iter().position(|&b| b == b'\n') {
+                Some(i) => (&chunk[..i], Some(i + 1)),
+                None => (chunk, None),
+            };
+            len += part.len();
+            if self.buf.len() < MAX_LINE + 1 {
+                let room = MAX_LINE + 1 - self.buf.len();
+                self.buf.extend_from_slice(&part[..part.len().min(room)]);
+            }
+            let used = done.unwrap_or(chunk.len());
+            self.input.consume(used);
+            if done.is_some() {
+                break;
+            }
+        }
+        self.line_no += 1;
+        if self.buf.last() == Some(&b'\r') && len <= MAX_LINE + 1 {
+            self.buf.pop();
+            len -= 1;
+        }
+        let line = if len > MAX_LINE {
+            Line::TooLong(len)
+        } else {
+            match String::from_utf8(std::mem::take(&mut self.buf)) {
+                Ok(s) => Line::Text(s),
+                Err(_) => Line::NotUtf8,
+            }
+        };
+        Ok(Some((self.line_no, line)))
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn all(bytes: &[u8]) -> Vec<(usize, Line)> {
+        // A tiny buffer exercises lines split across reads.
+        let mut l = Lines::new(io::BufReader::with_capacity(7, bytes));
+        let mut v = Vec::new();
+        while let Some(x) = l.next_line().unwrap() {
+            v.push(x);
+        }
+        v
+    }
+
+    #[test]
+    fn hostile_bytes_become_numbered_kinds() {
+        let mut input = b"ok one\r\n\xff\xfe bad\n".to_vec();
+        input.extend(vec![b'x'; 5000]);
+        input.extend(b"\nlast");
+        let v = all(&input);
+        assert_eq!(
+            v,
+            vec![
+                (1, Line::Text("ok one".into())),
+                (2, Line::NotUtf8),
+                (3, Line::TooLong(5000)),
+                (4, Line::Text("last".into())),
+            ]
+        );
+        assert_eq!(all(b""), vec![]);
+        assert_eq!(
+            all(b"\n\n"),
+            vec![
+                (1, Line::Text(String::new())),
+                (2, Line::Text(String::new()))
+            ]
+        );
+        let exact = vec![b'y'; MAX_LINE];
+        assert_eq!(all(&exact)[0].1, Line::Text("y".repeat(MAX_LINE)));
+    }
+}
