@@ -332,14 +332,20 @@ impl Slave {
     }
 
     fn rate_limited_warn(&mut self, t: f64, kind: LogKind, text: &str) {
+        self.rate_limited_warn_with(t, kind, || text.to_owned());
+    }
+
+    /// As `rate_limited_warn`, the text made only when the line is written (a flood of
+    /// rejected datagrams costs no formatting).
+    fn rate_limited_warn_with(&mut self, t: f64, kind: LogKind, text: impl FnOnce() -> String) {
         match self.log.admit(kind, t) {
             Some(0) => {
                 self.counts.logs_written += 1;
-                tracing::warn!(t, "{text}");
+                tracing::warn!(t, "{}", text());
             }
             Some(n) => {
                 self.counts.logs_written += 1;
-                tracing::warn!(t, "{text} ({n} similar warnings suppressed)");
+                tracing::warn!(t, "{} ({n} similar warnings suppressed)", text());
             }
             None => self.counts.logs_suppressed += 1,
         }
@@ -440,11 +446,9 @@ impl Slave {
             Ok(v) => v,
             Err(e) => {
                 self.counts.datagrams_rejected += 1;
-                self.rate_limited_warn(
-                    t,
-                    LogKind::DatagramRejected,
-                    &format!("dropped datagram: {e}"),
-                );
+                self.rate_limited_warn_with(t, LogKind::DatagramRejected, || {
+                    format!("dropped datagram: {e}")
+                });
                 return None;
             }
         };
