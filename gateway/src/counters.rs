@@ -234,7 +234,8 @@ impl PeriodicReport {
             self.last = Some(now.clone());
             return None;
         };
-        if !(t - last_t >= REPORT_PERIOD_S) {
+        let period_passed = t - last_t >= REPORT_PERIOD_S; // false for NaN
+        if !period_passed {
             return None;
         }
         self.last_t = Some(t);

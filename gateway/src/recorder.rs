@@ -93,9 +93,9 @@ impl<W: Write> Recorder<W> {
         let result = self.write_line(&line, time_s);
         if let Err(e) = &result {
             self.errors += 1;
-            let due = self
-                .last_error_log_t
-                .is_none_or(|l| !(time_s - l < ERROR_LOG_INTERVAL_S));
+            let due = self.last_error_log_t.is_none_or(|l| {
+                (time_s - l).partial_cmp(&ERROR_LOG_INTERVAL_S) != Some(std::cmp::Ordering::Less)
+            });
             if due {
                 self.last_error_log_t = Some(time_s);
                 tracing::error!(
@@ -117,10 +117,9 @@ impl<W: Write> Recorder<W> {
         writeln!(self.out, "{line}")?;
         self.lines += 1;
         self.bytes += line.len() as u64 + 1;
-        if self
-            .last_flush_t
-            .is_none_or(|l| !(time_s - l < FLUSH_INTERVAL_S))
-        {
+        if self.last_flush_t.is_none_or(|l| {
+            (time_s - l).partial_cmp(&FLUSH_INTERVAL_S) != Some(std::cmp::Ordering::Less)
+        }) {
             self.last_flush_t = Some(time_s);
             self.out.flush()?;
         }

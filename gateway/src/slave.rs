@@ -320,10 +320,10 @@ impl Slave {
         );
         // Engaging also needs a fresh master status (a command alone gives no master state).
         let status_age = self.last_status_rx.map_or(f64::INFINITY, |rx| t - rx);
-        let fault = self.fault(t).or_else(|| {
-            (!(status_age <= self.cfg.link.master_timeout_s()))
-                .then_some(Reason::MasterTimeout { age_s: status_age })
-        });
+        let status_fresh = status_age <= self.cfg.link.master_timeout_s(); // false for NaN
+        let fault = self
+            .fault(t)
+            .or_else(|| (!status_fresh).then_some(Reason::MasterTimeout { age_s: status_age }));
         let ok = self.gate.request_engage(t, fault).is_ok();
         if ok && after_timeout {
             self.report.reengaged += 1;
@@ -418,7 +418,8 @@ impl Slave {
             (Some(rx), Some(_)) => t - rx,
             _ => f64::INFINITY,
         };
-        if !(age <= self.cfg.link.master_timeout_s()) {
+        let alive = age <= self.cfg.link.master_timeout_s(); // false for NaN
+        if !alive {
             return Some(Reason::MasterTimeout { age_s: age });
         }
         if let Some(k) = self
