@@ -10,7 +10,10 @@ const GOOD: &str = "(1700000000.000000) vcan0 0CF00400#FFFF7D2012FFFFFF\n";
 fn decode(bytes: &[u8], extra: &[&str]) -> (Option<i32>, String, String) {
     let dir = std::env::temp_dir().join(format!("decode-hostile-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(format!("log-{}.log", extra.join("_").replace('-', "")));
+    // One file per call: the tests run in parallel.
+    static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let p = dir.join(format!("log-{n}.log"));
     std::fs::write(&p, bytes).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_decode"))
         .arg(&p)
