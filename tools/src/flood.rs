@@ -131,7 +131,8 @@ fn junk(to: SocketAddr, rate: f64, seconds: f64, stop: &AtomicBool) -> u64 {
         if el >= seconds || stop.load(Ordering::Relaxed) {
             break;
         }
-        let due = (rate * el) as u64;
+        // At most 1000 per slice, so a sender that cannot keep up still stops on time.
+        let due = ((rate * el) as u64).min(sent + 1000);
         while sent < due {
             n += 1;
             let d = base.replacen("{}", &n.to_string(), 1);

@@ -23,7 +23,12 @@ fn follow_holds_through_a_short_junk_flood() {
         seconds: 3.0,
         rate: 5000.0,
         senders: 1,
-        port: 47_000 + (std::process::id() % 1000) as u16,
+        // A port free right now (the gateway binds it a moment later).
+        port: std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port(),
     };
     let r = run(&cfg).unwrap();
     println!("{r:?}");
