@@ -198,14 +198,93 @@ impl Scenario {
                 }
             }
         };
-        toml::from_str(&text).map_err(|e| ScenarioError::Parse {
+        let sc: Self = toml::from_str(&text).map_err(|e| ScenarioError::Parse {
             name: name_or_path.into(),
             detail: e.to_string(),
-        })
+        })?;
+        sc.validate().map_err(|e| ScenarioError::Parse {
+            name: name_or_path.into(),
+            detail: e.to_string(),
+        })?;
+        Ok(sc)
+    }
+
+    /// Every number within its range (a scenario file is input too: no value may panic a run).
+    pub fn validate(&self) -> Result<(), gateway::error::GatewayError> {
+        use gateway::config::within;
+        within("dt_s", self.dt_s, 0.001, 0.1)?;
+        within("duration_s", self.duration_s, 0.0, 1e6)?;
+        within("status_period_s", self.status_period_s, 0.05, 2.0)?;
+        within("link_delay_s", self.link_delay_s, 0.0, 2.0)?;
+        within("command_at_s", self.command_at_s, 0.0, 1e4)?;
+        within("contact_m", self.contact_m, 0.0, 100.0)?;
+        for (name, v) in [
+            ("master.x", self.master.x),
+            ("master.y", self.master.y),
+            ("slave.x", self.slave.x),
+            ("slave.y", self.slave.y),
+        ] {
+            within(name, v, -1e5, 1e5)?;
+        }
+        within("master.heading_deg", self.master.heading_deg, -360.0, 360.0)?;
+        within("slave.heading_deg", self.slave.heading_deg, -360.0, 360.0)?;
+        within("slave.speed_mps", self.slave.speed_mps, 0.0, 10.0)?;
+        match self.master.speed {
+            SpeedSchedule::Constant { mps } => within("master.speed.mps", mps, -10.0, 10.0)?,
+            SpeedSchedule::Sinusoid {
+                min_mps,
+                max_mps,
+                period_s,
+            } => {
+                within("master.speed.min_mps", min_mps, -10.0, 10.0)?;
+                within("master.speed.max_mps", max_mps, -10.0, 10.0)?;
+                within("master.speed.period_s", period_s, 0.1, 1e4)?;
+            }
+        }
+        match self.command {
+            Command::Follow {
+                distance_m,
+                angle_deg,
+            } => {
+                within("command.distance_m", distance_m, 0.1, 100.0)?;
+                within("command.angle_deg", angle_deg, -180.0, 180.0)?;
+            }
+            Command::Goto { x, y, heading_deg } => {
+                within("command.x", x, -1e5, 1e5)?;
+                within("command.y", y, -1e5, 1e5)?;
+                within("command.heading_deg", heading_deg, -360.0, 360.0)?;
+            }
+        }
+        Ok(())
     }
 
     /// Number of lockstep steps in the whole run.
     pub fn steps(&self) -> u32 {
         ((self.command_at_s + self.duration_s) / self.dt_s).round() as u32
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtins_validate_and_bad_numbers_are_refused() {
+        for (name, _) in BUILTIN {
+            Scenario::load(name).unwrap().validate().unwrap();
+        }
+        let mut sc = Scenario::load("follow").unwrap();
+        for (field, v) in [("dt_s", 0.0), ("dt_s", f64::NAN), ("duration_s", 1e30)] {
+            let mut bad = sc.clone();
+            match field {
+                "dt_s" => bad.dt_s = v,
+                _ => bad.duration_s = v,
+            }
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.starts_with(field), "{e}");
+        }
+        sc.status_period_s = 0.0;
+        assert!(sc.validate().is_err());
     }
 }

@@ -159,6 +159,7 @@ fn run(args: &Args) -> Result<(), MasterSimError> {
     let mut sc = Scenario::load(&args.scenario).map_err(setup)?;
     if let Some(d) = args.duration {
         sc.duration_s = d;
+        sc.validate().map_err(setup)?;
     }
     let cfg = match &args.config {
         Some(p) => GatewayConfig::load(p).map_err(setup)?,
