@@ -390,3 +390,72 @@ pub fn within(field: &'static str, v: f64, min: f64, max: f64) -> Result<(), Gat
         })
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Every float field of the file, by its TOML section and key.
+    const FLOAT_FIELDS: [(&str, &str); 20] = [
+        ("", "control_period_s"),
+        ("", "link_latency_s"),
+        ("safety", "feedback_periods"),
+        ("safety", "curvature_rate_per_m_s"),
+        ("safety", "rpm_rate_per_s"),
+        ("safety", "frozen_gnss_speed_mps"),
+        ("safety", "frozen_gnss_window_s"),
+        ("safety", "frozen_gnss_min_move_m"),
+        ("safety", "gnss_jump_m"),
+        ("origin", "lat_deg"),
+        ("origin", "lon_deg"),
+        ("predictor", "max_extrapolation_s"),
+        ("predictor", "max_yaw_rate_gap_s"),
+        ("predictor", "max_yaw_rate_radps"),
+        ("link", "status_period_s"),
+        ("link", "max_stamp_ahead_s"),
+        ("link", "max_stamp_age_s"),
+        ("goto", "cruise_speed_mps"),
+        ("goto", "max_steer_rad"),
+        ("goto", "arrival_tolerance_m"),
+    ];
+
+    fn toml_float(v: f64) -> String {
+        if v.is_nan() {
+            "nan".into()
+        } else if v.is_infinite() {
+            if v > 0.0 { "inf".into() } else { "-inf".into() }
+        } else {
+            format!("{v:?}")
+        }
+    }
+
+    #[test]
+    fn the_default_validates_and_its_timeout_is_1_5_s() {
+        GatewayConfig::default().validate().unwrap();
+        assert_eq!(LinkConfig::default().master_timeout_s(), 1.5);
+    }
+
+    proptest! {
+        /// Any value of any field: a typed error or a configuration within its ranges, never
+        /// a panic, and the slave builds from whatever validates.
+        #[test]
+        fn no_field_value_panics(i in 0..FLOAT_FIELDS.len(), v in any::<f64>(), n in any::<i64>()) {
+            let (section, key) = FLOAT_FIELDS[i];
+            let text = if section.is_empty() {
+                format!("{key} = {}\n", toml_float(v))
+            } else {
+                format!("[{section}]\n{key} = {}\n", toml_float(v))
+            };
+            if let Ok(c) = GatewayConfig::from_toml_str(&text) {
+                prop_assert!(c.validate().is_ok());
+                prop_assert!(c.link.master_timeout_s() <= MAX_MASTER_TIMEOUT_S);
+            }
+            let ints = format!("[link]\nmissed_updates = {n}\nreceive_buffer_bytes = {n}\n");
+            let _ = GatewayConfig::from_toml_str(&ints);
+            let ids = format!("[identity]\npreferred_address = {n}\nidentity_number = {n}\n");
+            let _ = GatewayConfig::from_toml_str(&ids);
+        }
+    }
+}
