@@ -2,11 +2,13 @@
 pub mod actuator_plausibility;
 pub mod config;
 pub mod control;
+pub mod counters;
 pub mod error;
 pub mod feedback;
 pub mod link;
 pub mod lockstep;
 pub mod operator_override;
+pub mod options;
 pub mod recorder;
 pub mod safety_gate;
 pub mod slave;

@@ -100,9 +100,31 @@ struct Args {
     /// Stop after this many seconds of the chosen clock.
     #[arg(long)]
     duration: Option<f64>,
-    /// Log filter, e.g. info or gateway=debug (RUST_LOG overrides).
+    /// Log filter, e.g. info or gateway=debug (RUST_LOG overrides); an unknown level is an error.
     #[arg(long, default_value = "info")]
     log: String,
+    /// Rotate the --record file when it reaches this size, MB, in [1, 1e6]
+    /// (gw.log -> gw.log.1 ... gw.log.9).
+    #[arg(long, value_name = "MB")]
+    record_max_mb: Option<f64>,
+    /// Load a key file that group or others may read (tests only; refused otherwise).
+    #[arg(long)]
+    allow_insecure_key_permissions: bool,
+}
+
+/// Every option within its documented range, before anything starts.
+fn check_args(args: &Args) -> Result<String, gateway::error::GatewayError> {
+    use gateway::options as o;
+    if let Some(p) = args.period {
+        o::check_period(p)?;
+    }
+    if let Some(d) = args.duration {
+        o::check_duration(d)?;
+    }
+    if let Some(mb) = args.record_max_mb {
+        o::check_record_max_mb(mb)?;
+    }
+    o::log_filter(&args.log, std::env::var("RUST_LOG").ok().as_deref())
 }
 
 fn main() -> ExitCode {
@@ -111,7 +133,13 @@ fn main() -> ExitCode {
         print!("{DEFAULT_CONFIG_TOML}");
         return ExitCode::SUCCESS;
     }
-    let filter = std::env::var("RUST_LOG").unwrap_or_else(|_| args.log.clone());
+    let filter = match check_args(&args) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("gateway: {e}");
+            return ExitCode::from(2);
+        }
+    };
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
         .with_writer(std::io::stderr)
@@ -160,8 +188,12 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
     };
     let (verifier, signer) = match (&args.key, args.insecure) {
         (Some(path), _) => {
-            let key = Key::load(path).map_err(|e| format!("key file {}: {e}", path.display()))?;
-            let signer = Signer::new(&args.sender_id, key.clone(), 1).map_err(|e| e.to_string())?;
+            let key = Key::load_with(path, args.allow_insecure_key_permissions)
+                .map_err(|e| e.to_string())?;
+            // Replies never reuse a sequence number across restarts: start from the µs clock.
+            let first_seq = gateway::link::first_seq_now();
+            let signer =
+                Signer::new(&args.sender_id, key.clone(), first_seq).map_err(|e| e.to_string())?;
             (Verifier::new(key), Some(signer))
         }
         (None, true) => {
@@ -175,9 +207,12 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
 
 fn open_recorder(args: &Args, iface: &str) -> Result<Option<Recorder<File>>, String> {
     match &args.record {
-        Some(p) => File::create(p)
-            .map(|f| Some(Recorder::new(f, iface)))
-            .map_err(|e| format!("record file {}: {e}", p.display())),
+        Some(p) => {
+            let max = args.record_max_mb.map(|mb| (mb * 1e6) as u64);
+            Recorder::create(p, iface, max)
+                .map(Some)
+                .map_err(|e| format!("record file {}: {e}", p.display()))
+        }
         None => Ok(None),
     }
 }
@@ -191,11 +226,6 @@ fn run(args: Args) -> Result<(), String> {
             Err("--clock lockstep needs --iface (the bench clock is master-sim on that bus)".into())
         }
         (Clock::Realtime, iface) => {
-            if let Some(d) = args.duration
-                && !(d.is_finite() && d > 0.0 && d <= 1e7)
-            {
-                return Err(format!("--duration {d} s must be in (0, 1e7]"));
-            }
             let rec = open_recorder(&args, iface.as_deref().unwrap_or("embedded"))?;
             let opts = service::ServiceOptions {
                 iface,
@@ -304,6 +334,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
         StopCause::BenchEnded
     );
     eprintln!("{}", echo_summary(node.slave()));
+    eprintln!("gateway: {}", node.slave().link_report().summary());
     Ok(())
 }
 

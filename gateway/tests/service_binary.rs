@@ -9,6 +9,15 @@ use std::time::{Duration, Instant};
 
 const EXAMPLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/tractor-gateway.toml");
 
+/// Poll `cond` every 20 ms for at most `limit`.
+fn wait_until(what: &str, limit: Duration, mut cond: impl FnMut() -> bool) {
+    let end = Instant::now() + limit;
+    while !cond() {
+        assert!(Instant::now() < end, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Run the gateway to its end (at most 20 s); (exit code, stdout, stderr).
 fn run(args: &[&str]) -> (Option<i32>, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_gateway"))
@@ -52,11 +61,12 @@ fn control_periods_outside_1_ms_to_1_s_are_refused_with_one_line() {
     for p in ["1e30", "0.0001", "NaN", "-0.01", "inf"] {
         let arg = format!("--period={p}");
         let (code, _, err) = run(&["--insecure", "--listen", "127.0.0.1:0", &arg]);
-        assert_eq!(code, Some(1), "--period {p}: {err}");
+        assert_eq!(code, Some(2), "--period {p}: {err}");
         assert!(
-            err.contains("outside [0.001, 1] s (--period)"),
+            err.contains("--period = ") && err.contains("is outside [0.001, 1]"),
             "--period {p}: {err}"
         );
+        assert_eq!(err.lines().count(), 1, "one line: {err}");
         assert!(!err.contains("panicked"), "--period {p}: {err}");
     }
     // From the configuration too, named as such.
@@ -72,10 +82,8 @@ fn control_periods_outside_1_ms_to_1_s_are_refused_with_one_line() {
         cfg.to_str().unwrap(),
     ]);
     assert_eq!(code, Some(1), "{err}");
-    assert!(
-        err.contains("control_period_s in the configuration"),
-        "{err}"
-    );
+    assert!(err.contains("control_period_s"), "{err}");
+    assert_eq!(err.lines().count(), 1, "one line: {err}");
 }
 
 #[test]
@@ -151,6 +159,18 @@ fn sigterm_stops_a_silent_gateway_cleanly_with_its_summary() {
             break;
         }
     }
+    // And until its address claim is on the (demo) bus: the recorder has its echo (it writes
+    // each line out within 0.2 s).
+    wait_until(
+        "the claim's echo in the recorder",
+        Duration::from_secs(20),
+        || {
+            std::fs::read_to_string(&rec)
+                .unwrap_or_default()
+                .lines()
+                .any(|l| l.contains("18EEFF80#") && l.ends_with(" T"))
+        },
+    );
     let st = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()

@@ -361,7 +361,6 @@ pub fn start_plant_and_gateway_with(
             sc.command_at_s + sc.duration_s + 3.0
         ));
     }
-    pargs.extend_from_slice(extra_plant);
     let plant_started = unix_now();
     let plant = Proc::spawn("plant-vcan", dir, &bin("plant-vcan"), &pargs);
     wait_can_receivers(base, 1, "plant-vcan");

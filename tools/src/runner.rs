@@ -2,7 +2,7 @@
 //! gateway as three nodes exchanging real frames and real datagrams, exactly as the three
 //! processes do on vcan0.
 
-use crate::master::{MasterLink, MasterNode, MasterRow, MasterSim};
+use crate::master::{LinkEvent, LinkModel, MasterLink, MasterNode, MasterRow, MasterSim};
 use crate::scenario::{Avoid, Command, Scenario};
 use dbc::Frame;
 use dbc::bus::Bus;
@@ -51,6 +51,8 @@ pub struct RunOptions {
     /// From this time on the gateway's frames are accepted by its endpoint but never delivered
     /// (nor echoed); the bench-sync frames still go (fault tests), s.
     pub gateway_tx_vanish_from_s: Option<f64>,
+    /// A lossy, jittery WLAN instead of the scenario's fixed delay (fault tests).
+    pub link_model: Option<LinkModel>,
 }
 
 impl Default for RunOptions {
@@ -63,6 +65,7 @@ impl Default for RunOptions {
             config: GatewayConfig::default(),
             master_silent_from_s: None,
             gateway_tx_vanish_from_s: None,
+            link_model: None,
         }
     }
 }
@@ -82,6 +85,12 @@ pub struct RunOutput {
     pub transitions: Vec<(f64, String)>,
     /// Replies the master received.
     pub replies: u64,
+    /// Every datagram through the link model (empty without one).
+    pub link_events: Vec<LinkEvent>,
+    /// Commands the master re-issued after the slave's link-timeout SS.
+    pub reissued: u64,
+    /// The gateway's link and safe-state counters.
+    pub report: gateway::counters::LinkReport,
 }
 
 /// The gateway configuration a scenario implies.
@@ -178,7 +187,18 @@ pub fn run_embedded(sc: &Scenario, opts: &RunOptions) -> Result<RunOutput, RunEr
     let mut g_ep = bus.endpoint();
     // The gateway reads its own frames back (CAN_RAW_RECV_OWN_MSGS on vcan0).
     g_ep.set_receive_own(true);
-    let mut master = MasterNode::new(MasterSim::new(sc, ltp), master_link, sc.dt_s);
+    let mut sim = MasterSim::new(sc, ltp);
+    match &opts.key {
+        Some(k) => sim.set_reply_verifier(
+            Verifier::with_allowed_senders(k.clone(), &["slave1"])
+                .map_err(|e| RunError::Setup(e.to_string()))?,
+        ),
+        None => sim.accept_plain_replies(),
+    }
+    if let Some(m) = opts.link_model {
+        sim.set_link_model(m);
+    }
+    let mut master = MasterNode::new(sim, master_link, sc.dt_s);
     let mut plant = PlantNode::new(plant, sc.dt_s, PLANT_SYNC_SA, true);
     let mut gw = GatewayNode::new(slave, sc.dt_s, GATEWAY_SYNC_SA, true);
     let steps = sc.steps();
@@ -247,5 +267,8 @@ pub fn run_embedded(sc: &Scenario, opts: &RunOptions) -> Result<RunOutput, RunEr
         frames: bus.take_capture(),
         transitions: gw.slave().gate().transitions().to_vec(),
         replies: master.replies(),
+        link_events: master.sim.link_events().to_vec(),
+        reissued: master.sim.reissued(),
+        report: gw.slave().link_report(),
     })
 }

@@ -36,7 +36,9 @@ use stop_signals::StopSignals;
 const MAX_DATAGRAM: usize = 2048;
 /// Queue depths between the reader threads and the control thread.
 const CAN_QUEUE: usize = 4096;
-const UDP_QUEUE: usize = 1024;
+const UDP_QUEUE: usize = 16384;
+/// Datagrams handled per wake-up at most (then the loop looks at its deadline again).
+const MAX_DRAIN: usize = gateway::link::udp::MAX_DRAIN;
 /// How often the release round is retried while the transmit queue is full, 1 ms apart.
 const RELEASE_RETRIES: u32 = 50;
 /// How long the service waits for the release frames' echoes before it exits.
@@ -118,16 +120,11 @@ impl Service {
     }
 
     fn record(&mut self, t: f64, f: &Frame, dir: Direction) {
+        // A write error is counted and logged (rate-limited) by the recorder; control goes on.
         if let Some(r) = self.rec.as_mut()
             && r.record(t, f, dir).is_err()
         {
             self.counts.record_errors += 1;
-            if self.counts.record_errors.is_power_of_two() {
-                tracing::error!(
-                    errors = self.counts.record_errors,
-                    "recorder write failed: frames are not being recorded"
-                );
-            }
         }
     }
 
@@ -335,7 +332,17 @@ pub fn run(
         RealtimeOutcome::Fifo { .. } => tracing::info!("{rt}"),
         RealtimeOutcome::NotRequested => {}
     }
-    let udp = UdpSocket::bind(opts.listen).map_err(|e| format!("UDP {}: {e}", opts.listen))?;
+    // A large receive buffer (SO_RCVBUF), so a burst of junk does not push a master datagram
+    // out of the kernel's queue; the reader thread drains it as fast as it fills.
+    let rcvbuf = slave.config().link.receive_buffer_bytes as usize;
+    let (udp, granted) = gateway::link::udp::bind(opts.listen, rcvbuf)
+        .map_err(|e| format!("UDP {}: {e}", opts.listen))?;
+    tracing::info!(
+        requested = rcvbuf,
+        granted,
+        "master link UDP receive buffer"
+    );
+    udp.set_nonblocking(false).map_err(|e| e.to_string())?;
     udp.set_read_timeout(Some(Duration::from_millis(50)))
         .map_err(|e| e.to_string())?;
     let udp_rx_sock = udp.try_clone().map_err(|e| e.to_string())?;
@@ -449,6 +456,7 @@ pub fn run(
     let mut schedule = DeadlineSchedule::new(Instant::now(), period);
     let mut periods = PeriodStats::new(opts.period_s);
     let mut last_insecure_warn = Instant::now();
+    let mut report = gateway::counters::PeriodicReport::default();
     let exit = loop {
         if let Some(cause) = stop.requested() {
             break ServiceExit { cause, error: None };
@@ -479,6 +487,10 @@ pub fn run(
             recv(udp_rx) -> d => match d {
                 Ok((bytes, from)) => {
                     svc.on_datagram(&bytes, from);
+                    // Drain what else waits (bounded), so a flood cannot queue up behind us.
+                    for (bytes, from) in udp_rx.try_iter().take(MAX_DRAIN) {
+                        svc.on_datagram(&bytes, from);
+                    }
                     if svc.slave.gate().is_engaged() {
                         // Engaged by this datagram: back to the control period now.
                         schedule.set_period(period, Instant::now());
@@ -518,6 +530,10 @@ pub fn run(
                 );
             }
             svc.tick(opts.period_s);
+            let t = svc.now_s();
+            if let Some(line) = report.due(t, &svc.slave.link_report()) {
+                tracing::info!("{line}");
+            }
             schedule.set_period(if idle { idle_period } else { period }, now);
         }
     };
@@ -562,5 +578,14 @@ pub fn run(
         schedule.missed()
     );
     eprintln!("{}", crate::echo_summary(&svc.slave));
+    eprintln!("gateway: {}", svc.slave.link_report().summary());
+    if let Some(r) = svc.rec.as_ref() {
+        eprintln!(
+            "gateway: recorded {} lines in {} rotations, {} lost to write errors",
+            r.lines(),
+            r.rotations(),
+            r.errors()
+        );
+    }
     Ok(exit)
 }
