@@ -97,6 +97,8 @@ pub struct RigOptions {
     pub master: Option<(f64, f64, f64, f64)>,
     pub master_period_s: f64,
     pub key: Option<Key>,
+    /// The tractor profile of slave and plant (`None`: `dbc/profiles/tractor.toml`).
+    pub profile: Option<TractorProfile>,
 }
 
 impl Default for RigOptions {
@@ -110,6 +112,7 @@ impl Default for RigOptions {
             master: Some((0.0, 0.0, 0.0, 1.0)),
             master_period_s: 0.1,
             key: Some(test_key()),
+            profile: None,
         }
     }
 }
@@ -136,7 +139,10 @@ pub struct Rig {
 
 impl Rig {
     pub fn new(opts: RigOptions) -> Self {
-        let profile = TractorProfile::default_profile().unwrap();
+        let profile = opts
+            .profile
+            .clone()
+            .unwrap_or_else(|| TractorProfile::default_profile().unwrap());
         let (verifier, signer) = match &opts.key {
             Some(k) => (
                 Verifier::new(k.clone()),
