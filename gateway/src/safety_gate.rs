@@ -312,6 +312,9 @@ impl SafetyGate {
                     if gear != lg {
                         self.since_gear_step = 0.0;
                     }
+                } else if gear != current_gear {
+                    // The first step after engaging starts the interval too.
+                    self.since_gear_step = 0.0;
                 }
                 if l.shift_only_stopped && gear != current_gear && speed_mps.abs() > 0.05 {
                     gear = current_gear.clamp(0, l.max_gear);

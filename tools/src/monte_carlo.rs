@@ -33,6 +33,10 @@ pub const CROSSING_AHEAD_M: f64 = 40.0;
 /// Centre distance under which the two footprints may touch, m (see the module text).
 pub const CONTACT_M: f64 = 4.1;
 
+/// Simulated length of every run, s: long enough for the slowed-down slave to reach the
+/// target 100 m ahead (the scenario file's 120 s ends at about 88 m).
+pub const RUN_DURATION_S: f64 = 200.0;
+
 /// Slave start offset, +- m east and north.
 pub const SLAVE_OFFSET_M: f64 = 2.0;
 /// Slave start heading, +- deg.
@@ -57,6 +61,43 @@ pub struct McRun {
     pub lead_s: f64,
     /// Its figures.
     pub metrics: GotoMetrics,
+    /// The gateway engaged on the GOTO command.
+    pub engaged: bool,
+    /// The slave got past the crossing point (5 m beyond it along its start-to-target line).
+    pub passed_crossing: bool,
+    /// The gateway released with "GOTO target reached", within 1 m of the target.
+    pub reached_target: bool,
+}
+
+/// How far past the crossing point the slave must get to have passed it, m.
+pub const PASSED_BEYOND_M: f64 = 5.0;
+/// How close to the target the slave must be when it releases on arrival, m.
+pub const ARRIVED_WITHIN_M: f64 = 1.0;
+
+/// Whether the run engaged, passed the crossing and reached its target (from the plant's truth
+/// and the gate's transitions, not from the controller's own view).
+fn outcome(sc: &Scenario, o: &crate::runner::RunOutput) -> (bool, bool, bool) {
+    let engaged = o.gateway.iter().any(|g| g.engaged);
+    let crate::scenario::Command::Goto { x: tx, y: ty, .. } = sc.command else {
+        return (engaged, false, false);
+    };
+    let (sx, sy) = (sc.slave.x, sc.slave.y);
+    let len = ((tx - sx).powi(2) + (ty - sy).powi(2)).sqrt().max(1e-9);
+    let (ux, uy) = ((tx - sx) / len, (ty - sy) / len);
+    let furthest = o
+        .plant
+        .iter()
+        .map(|p| (p.state.x - sx) * ux + (p.state.y - sy) * uy)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let passed = furthest >= CROSSING_AHEAD_M + PASSED_BEYOND_M;
+    let arrived_logged = o
+        .transitions
+        .iter()
+        .any(|(_, t)| t == "disengaged: GOTO target reached");
+    let at_target = o.plant.last().is_some_and(|p| {
+        ((p.state.x - tx).powi(2) + (p.state.y - ty).powi(2)).sqrt() < ARRIVED_WITHIN_M
+    });
+    (engaged, passed, arrived_logged && at_target)
 }
 
 /// The sampled values of run `seed`: (scenario, crossing angle deg, master speed, lead s).
@@ -64,6 +105,7 @@ fn draw(base: &Scenario, seed: u64) -> (Scenario, f64, f64, f64) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut sc = base.clone();
     sc.contact_m = CONTACT_M;
+    sc.duration_s = sc.duration_s.max(RUN_DURATION_S);
     sc.slave.x += rng.random_range(-SLAVE_OFFSET_M..=SLAVE_OFFSET_M);
     sc.slave.y += rng.random_range(-SLAVE_OFFSET_M..=SLAVE_OFFSET_M);
     sc.slave.heading_deg += rng.random_range(-SLAVE_HEADING_DEG..=SLAVE_HEADING_DEG);
@@ -112,12 +154,16 @@ pub fn run_many(
         }
         let o = run_embedded(&sc, &opts)?;
         let m = goto_metrics(&sc, &samples(&sc, &o));
+        let (engaged, passed_crossing, reached_target) = outcome(&sc, &o);
         out.push(McRun {
             seed,
             crossing_deg,
             master_mps,
             lead_s,
             metrics: m,
+            engaged,
+            passed_crossing,
+            reached_target,
         });
         progress(i + 1);
     }
@@ -131,12 +177,49 @@ pub struct McSummary {
     pub runs: usize,
     /// Runs with contact.
     pub contacts: usize,
+    /// Runs that engaged.
+    pub engaged: usize,
+    /// Runs that passed the crossing.
+    pub passed_crossing: usize,
+    /// Runs that reached their target (released on arrival).
+    pub reached_target: usize,
     /// Smallest closest approach, m.
     pub min_closest_m: f64,
     /// Median closest approach, m.
     pub median_closest_m: f64,
     /// (seed, closest) of the five closest runs.
     pub closest5: Vec<(u64, f64)>,
+}
+
+impl McSummary {
+    /// `Ok` when no run touched the master and every run engaged, passed the crossing and
+    /// reached its target (0 contacts alone also holds for a slave that never moves).
+    pub fn check(&self) -> Result<(), String> {
+        let mut bad = Vec::new();
+        if self.contacts > 0 {
+            bad.push(format!(
+                "{} of {} runs touched the master",
+                self.contacts, self.runs
+            ));
+        }
+        for (what, n) in [
+            ("engaged", self.engaged),
+            ("passed the crossing", self.passed_crossing),
+            ("reached the target", self.reached_target),
+        ] {
+            if n != self.runs {
+                bad.push(format!("only {n} of {} runs {what}", self.runs));
+            }
+        }
+        if self.runs == 0 {
+            bad.push("no runs".into());
+        }
+        if bad.is_empty() {
+            Ok(())
+        } else {
+            Err(bad.join("; "))
+        }
+    }
 }
 
 /// Summarise runs.
@@ -146,6 +229,9 @@ pub fn summarise(runs: &[McRun]) -> McSummary {
     McSummary {
         runs: runs.len(),
         contacts: runs.iter().filter(|r| r.metrics.contact).count(),
+        engaged: runs.iter().filter(|r| r.engaged).count(),
+        passed_crossing: runs.iter().filter(|r| r.passed_crossing).count(),
+        reached_target: runs.iter().filter(|r| r.reached_target).count(),
         min_closest_m: v.first().map_or(f64::NAN, |x| x.1),
         median_closest_m: v.get(v.len() / 2).map_or(f64::NAN, |x| x.1),
         closest5: v.into_iter().take(5).collect(),
@@ -177,6 +263,17 @@ impl std::fmt::Display for McSummary {
         writeln!(f, "|{:-<30}|{:->14}|", "", "")?;
         writeln!(f, "| {:<28} | {:>12} |", "runs", self.runs)?;
         writeln!(f, "| {:<28} | {:>12} |", "contacts", self.contacts)?;
+        writeln!(f, "| {:<28} | {:>12} |", "engaged", self.engaged)?;
+        writeln!(
+            f,
+            "| {:<28} | {:>12} |",
+            "passed the crossing", self.passed_crossing
+        )?;
+        writeln!(
+            f,
+            "| {:<28} | {:>12} |",
+            "reached the target", self.reached_target
+        )?;
         writeln!(
             f,
             "| {:<28} | {:>12.3} |",

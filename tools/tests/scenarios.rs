@@ -6,8 +6,104 @@
 use gateway::config::FollowLaw;
 use tools::metrics::{FollowMetrics, GotoMetrics, follow_metrics, goto_metrics, samples};
 use tools::report::{borrow, follow_rows, goto_rows, paper, table};
-use tools::runner::{RunOptions, bench_key, run_embedded};
+use tools::runner::{RunOptions, RunOutput, bench_key, run_embedded};
 use tools::scenario::Scenario;
+
+/// The paper's figures (section 3.2), written here rather than read from the tool.
+const PAPER_SLOWDOWN_CLOSEST_M: f64 = 12.5;
+const PAPER_SLOWDOWN_RISK: f64 = 0.46;
+const PAPER_PATHCHANGE_CLOSEST_M: f64 = 12.6;
+const PAPER_PATHCHANGE_RISK: f64 = 0.49;
+/// Closest approach within +-0.5 m of the paper's, risk there within +-0.05 (issue #17).
+const CLOSEST_TOL_M: f64 = 0.5;
+const RISK_TOL: f64 = 0.05;
+
+/// Test-side figures from the ground truth, written from the paper's equations (not the
+/// gateway's `risk_index` / `follow_errors`, so an error there cannot cancel out).
+mod reference {
+    use super::RunOutput;
+
+    /// Eqs. 2-4 with sigma_x = 10 m, sigma_y = 20 m: the slave in the master's frame (X right,
+    /// Y ahead; heading phi from north, clockwise), risk = exp(-(X^2/sx^2 + Y^2/sy^2)/2).
+    pub fn risk(mx: f64, my: f64, phi: f64, sx: f64, sy: f64) -> f64 {
+        let (dx, dy) = (sx - mx, sy - my);
+        let x = dx * phi.cos() - dy * phi.sin();
+        let y = dx * phi.sin() + dy * phi.cos();
+        (-0.5 * ((x / 10.0).powi(2) + (y / 20.0).powi(2))).exp()
+    }
+
+    /// GOTO: (closest centre distance, risk there, largest and final distance from the
+    /// straight start line) after the command.
+    pub fn goto(out: &RunOutput, command_at_s: f64, x0: f64, y0: f64, h0: f64) -> [f64; 4] {
+        let (mut closest, mut r_closest, mut dev_max, mut dev_end) =
+            (f64::INFINITY, 0.0, 0.0_f64, 0.0);
+        for (m, p) in out.master.iter().zip(&out.plant) {
+            if m.t + 1e-9 < command_at_s {
+                continue;
+            }
+            let s = &p.state;
+            let d = ((s.x - m.x).powi(2) + (s.y - m.y).powi(2)).sqrt();
+            if d < closest {
+                closest = d;
+                r_closest = risk(m.x, m.y, m.heading, s.x, s.y);
+            }
+            // Perpendicular distance from the line through the start along the start heading.
+            dev_end = ((s.x - x0) * h0.cos() - (s.y - y0) * h0.sin()).abs();
+            dev_max = dev_max.max(dev_end);
+        }
+        [closest, r_closest, dev_max, dev_end]
+    }
+
+    /// FOLLOW (section 2.3): the target point d behind-right of the master at angle gamma,
+    /// T = M + d sin(gamma) r - d cos(gamma) f (f forward, r right of the master); lateral
+    /// error = r . (S - T), spacing error = -f . (S - T). RMS over the run after the command.
+    pub fn follow_rms(out: &RunOutput, command_at_s: f64, d: f64, gamma: f64) -> (f64, f64) {
+        let (mut lat, mut spc, mut n) = (0.0, 0.0, 0usize);
+        for (m, p) in out.master.iter().zip(&out.plant) {
+            if m.t + 1e-9 < command_at_s {
+                continue;
+            }
+            let (f, r) = (
+                (m.heading.sin(), m.heading.cos()),
+                (m.heading.cos(), -m.heading.sin()),
+            );
+            let tx = m.x + d * gamma.sin() * r.0 - d * gamma.cos() * f.0;
+            let ty = m.y + d * gamma.sin() * r.1 - d * gamma.cos() * f.1;
+            let (ex, ey) = (p.state.x - tx, p.state.y - ty);
+            lat += (r.0 * ex + r.1 * ey).powi(2);
+            spc += (f.0 * ex + f.1 * ey).powi(2);
+            n += 1;
+        }
+        ((lat / n as f64).sqrt(), (spc / n as f64).sqrt())
+    }
+}
+
+fn run(name: &str, law: FollowLaw) -> (Scenario, RunOutput) {
+    let sc = Scenario::load(name).unwrap();
+    let opts = RunOptions {
+        law,
+        key: Some(bench_key().unwrap()),
+        ..RunOptions::default()
+    };
+    let out = run_embedded(&sc, &opts).unwrap();
+    (sc, out)
+}
+
+fn goto_reference(name: &str) -> ([f64; 4], GotoMetrics) {
+    let (sc, out) = run(name, FollowLaw::Smc);
+    let r = reference::goto(
+        &out,
+        sc.command_at_s,
+        sc.slave.x,
+        sc.slave.y,
+        sc.slave.heading_deg.to_radians(),
+    );
+    let tool = goto_metrics(&sc, &samples(&sc, &out));
+    // The tool's figures agree with the reference (so the README's table is right too).
+    assert!((tool.closest_m - r[0]).abs() < 1e-9, "{tool:?} {r:?}");
+    assert!((tool.risk_at_closest - r[1]).abs() < 1e-9, "{tool:?} {r:?}");
+    (r, tool)
+}
 
 fn follow(law: FollowLaw) -> FollowMetrics {
     let sc = Scenario::load("follow").unwrap();
@@ -36,6 +132,18 @@ const SMC_LATERAL_RATIO_MAX: f64 = 2.1;
 const PD_LATERAL_RATIO_MAX: f64 = 1.8;
 
 #[test]
+fn fig13_follow_reference_errors_match_the_tool() {
+    for law in [FollowLaw::Smc, FollowLaw::Pd] {
+        let (sc, out) = run("follow", law);
+        let (lat, spc) = reference::follow_rms(&out, sc.command_at_s, 2.0, 45f64.to_radians());
+        let tool = follow_metrics(&samples(&sc, &out));
+        eprintln!("{law:?}: reference lateral {lat:.4} spacing {spc:.4}; tool {tool:?}");
+        assert!((tool.rms_lateral_m - lat).abs() < 1e-6, "{lat} vs {tool:?}");
+        assert!((tool.rms_spacing_m - spc).abs() < 1e-6, "{spc} vs {tool:?}");
+    }
+}
+
+#[test]
 fn fig13_follow_bounds() {
     let smc = follow(FollowLaw::Smc);
     let pd = follow(FollowLaw::Pd);
@@ -62,29 +170,44 @@ fn fig8_risk_reaches_one_at_contact() {
 }
 
 #[test]
-fn fig10_slowdown_closest_approach() {
-    let g = goto("goto-slowdown");
+fn fig10_slowdown_closest_approach_and_risk_there() {
+    let ([closest, risk, _, _], g) = goto_reference("goto-slowdown");
+    eprintln!("Fig. 10: closest {closest:.3} m, risk there {risk:.4}");
     assert!(!g.contact, "{g:?}");
     assert!(
-        (g.closest_m - paper::SLOWDOWN_CLOSEST_M).abs() <= 1.5,
-        "{g:?}"
+        (closest - PAPER_SLOWDOWN_CLOSEST_M).abs() <= CLOSEST_TOL_M,
+        "closest {closest}"
+    );
+    assert!(
+        (risk - PAPER_SLOWDOWN_RISK).abs() <= RISK_TOL,
+        "risk {risk}"
     );
     assert!(g.min_speed_mps < 0.5, "{g:?}");
 }
 
+/// The pathway change swerves this far off its line and no further (README: "detour").
+const PATHCHANGE_DETOUR_M: (f64, f64) = (32.0, 40.0);
+
 #[test]
-fn fig12_pathchange_closest_approach_and_return() {
-    let g = goto("goto-pathchange");
+fn fig12_pathchange_closest_approach_risk_detour_and_return() {
+    let ([closest, risk, detour, end], g) = goto_reference("goto-pathchange");
+    eprintln!(
+        "Fig. 12: closest {closest:.3} m, risk there {risk:.4}, detour {detour:.2} m, end {end:.4} m"
+    );
     assert!(!g.contact, "{g:?}");
     assert!(
-        (g.closest_m - paper::PATHCHANGE_CLOSEST_M).abs() <= 1.5,
-        "{g:?}"
+        (closest - PAPER_PATHCHANGE_CLOSEST_M).abs() <= CLOSEST_TOL_M,
+        "closest {closest}"
     );
     assert!(
-        g.max_path_deviation_m > 2.0,
-        "it did change its pathway: {g:?}"
+        (risk - PAPER_PATHCHANGE_RISK).abs() <= RISK_TOL,
+        "risk {risk}"
     );
-    assert!(g.final_path_deviation_m < 0.1, "returns to its path: {g:?}");
+    assert!(
+        (PATHCHANGE_DETOUR_M.0..=PATHCHANGE_DETOUR_M.1).contains(&detour),
+        "detour {detour} m outside {PATHCHANGE_DETOUR_M:?}"
+    );
+    assert!(end < 0.1, "returns to its path: {end}");
 }
 
 #[test]
@@ -110,13 +233,19 @@ fn results_table_snapshot() {
 }
 
 #[test]
-fn monte_carlo_short_horizon_no_contact() {
-    // 20 randomised crossings in debug; the full 1000 run in release from tools/test-all.
+fn monte_carlo_20_runs_engage_pass_the_crossing_and_arrive_without_contact() {
+    // 20 randomised crossings in debug (full duration); the full 1000 run in release from tools/test-all.
     let base = Scenario::load("goto-slowdown").unwrap();
-    let runs = tools::monte_carlo::run_many(&base, 1, 20, Some(90.0), |_| {}).unwrap();
+    let runs = tools::monte_carlo::run_many(&base, 1, 20, None, |_| {}).unwrap();
     let s = tools::monte_carlo::summarise(&runs);
     assert_eq!(s.contacts, 0, "{s}");
+    // 0 contacts also holds for a slave that never moves: each run engaged, passed the
+    // crossing and reached its target.
+    assert_eq!(s.engaged, 20, "{s}");
+    assert_eq!(s.passed_crossing, 20, "{s}");
+    assert_eq!(s.reached_target, 20, "{s}");
+    s.check().unwrap();
     // The same seed repeats the same run.
-    let again = tools::monte_carlo::run_many(&base, 5, 1, Some(90.0), |_| {}).unwrap();
+    let again = tools::monte_carlo::run_many(&base, 5, 1, None, |_| {}).unwrap();
     assert_eq!(again[0], runs[4]);
 }

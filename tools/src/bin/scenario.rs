@@ -66,7 +66,8 @@ struct Args {
     /// Monte Carlo: first seed (repeat one run with `--seed N --runs 1`).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Monte Carlo: exit non-zero if any run touches the master.
+    /// Monte Carlo: exit non-zero if any run touches the master, or fails to engage, pass the
+    /// crossing or reach its target.
     #[arg(long)]
     assert_no_contact: bool,
     /// Do not write plots.
@@ -105,12 +106,12 @@ fn monte_carlo(args: &Args) -> Result<(), String> {
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let csv = args.out.join("monte-carlo.csv");
     let mut text = String::from(
-        "seed,crossing_deg,master_mps,lead_s,closest_m,closest_at_s,risk_at_closest,min_speed_mps,contact\n",
+        "seed,crossing_deg,master_mps,lead_s,closest_m,closest_at_s,risk_at_closest,min_speed_mps,contact,engaged,passed_crossing,reached_target\n",
     );
     for r in &all {
         let m = &r.metrics;
         text.push_str(&format!(
-            "{},{:.2},{:.3},{:.2},{:.4},{:.2},{:.4},{:.3},{}\n",
+            "{},{:.2},{:.3},{:.2},{:.4},{:.2},{:.4},{:.3},{},{},{},{}\n",
             r.seed,
             r.crossing_deg,
             r.master_mps,
@@ -119,7 +120,10 @@ fn monte_carlo(args: &Args) -> Result<(), String> {
             m.closest_at_s,
             m.risk_at_closest,
             m.min_speed_mps,
-            u8::from(m.contact)
+            u8::from(m.contact),
+            u8::from(r.engaged),
+            u8::from(r.passed_crossing),
+            u8::from(r.reached_target)
         ));
     }
     std::fs::write(&csv, text).map_err(|e| format!("{}: {e}", csv.display()))?;
@@ -142,11 +146,9 @@ fn monte_carlo(args: &Args) -> Result<(), String> {
         csv.display()
     );
     println!("{summary}");
-    if args.assert_no_contact && summary.contacts > 0 {
-        return Err(format!(
-            "{} of {} runs touched the master",
-            summary.contacts, summary.runs
-        ));
+    if args.assert_no_contact {
+        // No contact, and every run engaged, passed the crossing and reached its target.
+        summary.check()?;
     }
     Ok(())
 }
