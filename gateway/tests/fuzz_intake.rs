@@ -180,3 +180,100 @@ fn hundred_thousand_frames_memory_bounded() {
         rig.slave.gate().counts()
     );
 }
+
+/// Right-source feedback with fuzzed payloads (mostly the right length, some not), fuzzed
+/// non-feedback traffic and spoofed commands from other addresses, a rare wrong-source frame,
+/// a fresh master and a FOLLOW command every 0.25 s: the gateway stays engaged most of the
+/// time, so the limits are checked on commanding frames, not only on release frames.
+/// Returns (commanding TSC1, all TSC1, commanding AGSC) over `periods` control periods.
+fn engaged_fuzz(seed: u64, periods: u64) -> (u64, u64, u64) {
+    let opts = RigOptions::default();
+    let rate = opts.cfg.safety.curvature_rate_per_m_s;
+    let ecus = opts.cfg.ecus;
+    let mut rig = Rig::engaged_follow(opts);
+    let mut rng = XorShift(seed);
+    let (mut tsc1_ctl, mut tsc1_all, mut agsc_ctl) = (0u64, 0u64, 0u64);
+    let mut count = |rig: &Rig| {
+        for s in rig.slave_frames() {
+            match dbc::j1939::pgn_of(s.frame.id()) {
+                Tsc1::PGN => {
+                    tsc1_all += 1;
+                    tsc1_ctl += u64::from(common::tsc1_controls(&s.frame));
+                }
+                Agsc::PGN => agsc_ctl += u64::from(!common::is_safe(&s.frame)),
+                _ => {}
+            }
+        }
+    };
+    for step in 0..periods {
+        for _ in 0..rng.below(4) {
+            let pick = rng.below(1000);
+            let frame = if pick < 700 {
+                // Right source, right PGN, random payload of the right length.
+                let k = FeedbackKind::ALL[rng.below(8) as usize];
+                let data: Vec<u8> = (0..k.def().len).map(|_| rng.below(256) as u8).collect();
+                Frame::extended(pdu_id(k.def().pgn, k.expected_source(&ecus), 6), &data).unwrap()
+            } else if pick < 800 {
+                // Right source, wrong length.
+                let k = FeedbackKind::ALL[rng.below(8) as usize];
+                let len = (k.def().len + 1 + rng.below(7) as usize) % 9;
+                let data: Vec<u8> = (0..len).map(|_| rng.below(256) as u8).collect();
+                Frame::extended(pdu_id(k.def().pgn, k.expected_source(&ecus), 6), &data).unwrap()
+            } else if pick < 900 {
+                // Spoofed commands from another address.
+                let pgn = [Tsc1::PGN, Tc1::PGN, Agsc::PGN][rng.below(3) as usize];
+                let data: Vec<u8> = (0..8).map(|_| rng.below(256) as u8).collect();
+                Frame::extended(pdu_id(pgn, 0x20 + rng.below(0x40) as u8, 3), &data).unwrap()
+            } else if pick < 998 {
+                // Anything else that is not feedback, not a claim.
+                let id = loop {
+                    let id = (rng.next_u64() as u32) & 0x1FFF_FFFF;
+                    let pgn = dbc::j1939::pgn_of(id);
+                    if FeedbackKind::of_pgn(pgn).is_none() && pgn != PGN_ADDRESS_CLAIMED {
+                        break id;
+                    }
+                };
+                let data: Vec<u8> = (0..rng.below(9)).map(|_| rng.below(256) as u8).collect();
+                Frame::extended(id, &data).unwrap()
+            } else {
+                // Rarely: feedback from a wrong source (disengages until the next command).
+                let k = FeedbackKind::ALL[rng.below(8) as usize];
+                let data: Vec<u8> = (0..k.def().len).map(|_| rng.below(256) as u8).collect();
+                Frame::extended(pdu_id(k.def().pgn, 0x40, 6), &data).unwrap()
+            };
+            rig.inject(frame);
+        }
+        if step.is_multiple_of(25) {
+            rig.follow();
+        }
+        rig.run_step();
+        if step.is_multiple_of(500) {
+            check_limits(&rig, rate).unwrap();
+            count(&rig);
+            rig.clear_capture();
+        }
+    }
+    check_limits(&rig, rate).unwrap();
+    count(&rig);
+    (tsc1_ctl, tsc1_all, agsc_ctl)
+}
+
+/// Minimum share of the TSC1 frames that command (speed control) in the engaged fuzz run.
+const MIN_COMMANDING_SHARE: f64 = 0.5;
+
+#[test]
+fn engaged_fuzzing_checks_thousands_of_commanding_frames() {
+    let periods = u64::from(fuzz_cases(20_000).max(20_000));
+    let (ctl, all, agsc) = engaged_fuzz(0x5DEE_CE66_D1CE_4E5B, periods);
+    eprintln!(
+        "engaged fuzz: {periods} control periods, {ctl} of {all} TSC1 commanding ({:.1} %), \
+         {agsc} AGSC intended to steer, all within the limits",
+        100.0 * ctl as f64 / all as f64
+    );
+    assert!(all >= periods - 1, "{all} TSC1 in {periods} periods");
+    assert!(
+        ctl as f64 >= MIN_COMMANDING_SHARE * all as f64,
+        "only {ctl} of {all} TSC1 frames commanded: the gate was released most of the time"
+    );
+    assert!(agsc as f64 >= MIN_COMMANDING_SHARE * periods as f64 / 10.0);
+}

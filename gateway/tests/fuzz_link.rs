@@ -265,3 +265,86 @@ proptest! {
         prop_assert_eq!(v.last_seq("master1"), Some(2));
     }
 }
+
+/// One grammar-aware mutation of a valid message text: a digit changed, a character deleted
+/// or inserted, a field emptied, made non-finite or out of range, the header swapped.
+fn text_mutation(text: &str, rng: &mut common::XorShift) -> String {
+    let mut chars: Vec<char> = text.chars().collect();
+    let n = chars.len().max(1) as u64;
+    let i = rng.below(n) as usize;
+    match rng.below(6) {
+        0 => {
+            if let Some(pos) = (0..chars.len())
+                .map(|k| (i + k) % chars.len())
+                .find(|&k| chars[k].is_ascii_digit())
+            {
+                chars[pos] = char::from(b'0' + rng.below(10) as u8);
+            }
+        }
+        1 => {
+            if !chars.is_empty() {
+                chars.remove(i.min(chars.len() - 1));
+            }
+        }
+        2 => {
+            let c = [',', '.', '-', '0', '9', 'a', ' '][rng.below(7) as usize];
+            chars.insert(i.min(chars.len()), c);
+        }
+        3 => {
+            let fields: Vec<&str> = text.split(',').collect();
+            let k = rng.below(fields.len() as u64) as usize;
+            let repl = ["", "nan", "inf", "1e5", "999999", "-0", "+1"][rng.below(7) as usize];
+            let mut f: Vec<String> = fields.iter().map(|s| s.to_string()).collect();
+            f[k] = repl.to_string();
+            return f.join(",");
+        }
+        4 => {
+            let h = ["CG", "SG", "CF", "SF", "CS", "SS", "R", "S", "M"][rng.below(9) as usize];
+            let rest = text.split_once(',').map_or("", |(_, r)| r);
+            return format!("{h},{rest}");
+        }
+        _ => {}
+    }
+    chars.into_iter().collect()
+}
+
+/// Inputs built from the grammar (valid messages) and then mutated 0-2 times: a fair share
+/// still parses, so the round-trip branch of `check_parse_total` really runs, and a fair
+/// share does not, so the rejections do too.
+#[test]
+fn grammar_then_mutated_inputs_parse_in_a_fair_share() {
+    use proptest::strategy::ValueTree;
+    use proptest::test_runner::TestRunner;
+    let cases = u64::from(fuzz_cases(2000).max(2000));
+    let mut runner = TestRunner::deterministic();
+    let mut rng = common::XorShift(0xA076_1D64_78BD_642F);
+    let strategy = message();
+    let (mut parsed, mut rejected) = (0u64, 0u64);
+    for _ in 0..cases {
+        let m = strategy.new_tree(&mut runner).unwrap().current();
+        let Ok(mut text) = m.format() else { continue };
+        for _ in 0..rng.below(3) {
+            text = text_mutation(&text, &mut rng);
+        }
+        check_parse_total(text.as_bytes(), true);
+        if LinkMessage::parse_str(&text).is_ok() {
+            parsed += 1;
+        } else {
+            rejected += 1;
+        }
+    }
+    eprintln!(
+        "grammar-then-mutated: {parsed} of {} parse",
+        parsed + rejected
+    );
+    let total = (parsed + rejected) as f64;
+    assert!(total >= 0.95 * cases as f64);
+    assert!(
+        parsed as f64 >= 0.3 * total,
+        "only {parsed} of {total} parse"
+    );
+    assert!(
+        rejected as f64 >= 0.2 * total,
+        "only {rejected} of {total} rejected"
+    );
+}
