@@ -281,10 +281,8 @@ fn text_mutation(text: &str, rng: &mut common::XorShift) -> String {
                 chars[pos] = char::from(b'0' + rng.below(10) as u8);
             }
         }
-        1 => {
-            if !chars.is_empty() {
-                chars.remove(i.min(chars.len() - 1));
-            }
+        1 if !chars.is_empty() => {
+            chars.remove(i.min(chars.len() - 1));
         }
         2 => {
             let c = [',', '.', '-', '0', '9', 'a', ' '][rng.below(7) as usize];
