@@ -8,6 +8,15 @@ use tools::metrics::{FollowMetrics, follow_metrics, samples};
 use tools::runner::{RunOptions, RunOutput, bench_key, run_embedded};
 use tools::scenario::Scenario;
 
+/// Control period, s.
+const DT: f64 = 0.01;
+/// README: "GNSS position frozen while the wheels turn (> 0.3 m/s, < 5 cm in 1 s)".
+const FROZEN_WINDOW_S: f64 = 1.0;
+/// GNSS position fixes every 100 ms (PGN 129025).
+const FIX_PERIOD_S: f64 = 0.1;
+const FREEZE_AT_S: f64 = 30.0;
+const JUMP_AT_S: f64 = 40.0;
+
 fn run(faults: FaultConfig, config: GatewayConfig) -> (Scenario, RunOutput) {
     let sc = Scenario::load("follow").unwrap();
     let opts = RunOptions {
@@ -101,7 +110,7 @@ fn default_staleness_rule_disengages_on_a_lossy_bus_and_says_why() {
 #[test]
 fn frozen_gnss_is_detected_and_disengages_the_slave() {
     let faults = FaultConfig {
-        freeze_gnss_at_s: Some(30.0),
+        freeze_gnss_at_s: Some(FREEZE_AT_S),
         ..FaultConfig::default()
     };
     let (sc, out) = run(faults, GatewayConfig::default());
@@ -112,7 +121,16 @@ fn frozen_gnss_is_detected_and_disengages_the_slave() {
         .cloned()
         .expect("no disengagement");
     assert!(why.contains("GNSS frozen"), "{why}");
-    assert!((30.0..=31.5).contains(&t), "detected at {t}");
+    // README: "< 5 cm in 1 s" with fixes every 100 ms: the last fix that moved is at most one
+    // fix period before the freeze, so detection is 1 s after it, within one fix period and
+    // one control period: [30.9, 31.01] s.
+    eprintln!("frozen GNSS at 30 s detected at {t:.2} s");
+    assert!(
+        (FREEZE_AT_S + FROZEN_WINDOW_S - FIX_PERIOD_S - 1e-9
+            ..=FREEZE_AT_S + FROZEN_WINDOW_S + DT + 1e-9)
+            .contains(&t),
+        "detected at {t}"
+    );
     // The tractor comes to a stop afterwards.
     let last = out.plant.last().unwrap();
     assert!(
@@ -127,14 +145,17 @@ fn frozen_gnss_is_detected_and_disengages_the_slave() {
 fn gnss_jump_of_8_m_is_rejected_not_steered_at() {
     let (sc, clean) = run(FaultConfig::default(), GatewayConfig::default());
     let faults = FaultConfig {
-        gnss_jump_at_s: Some(40.0),
+        gnss_jump_at_s: Some(JUMP_AT_S),
         gnss_jump_m: 8.0,
         ..FaultConfig::default()
     };
     let (_, jumped) = run(faults, GatewayConfig::default());
     // Up to the release that the stale (rejected) position causes, the wish never swings
     // toward the phantom 8 m offset: the steering stays within 0.15 rad of the clean run.
-    let start = ((sc.command_at_s + 40.0) / sc.dt_s) as usize;
+    // Fault times are the plant's (absolute) time: the comparison starts at the jump itself.
+    let start = (JUMP_AT_S / sc.dt_s).round() as usize;
+    assert!((jumped.gateway[start].step as f64 * sc.dt_s - JUMP_AT_S).abs() < 1e-9);
+    let mut compared = 0;
     for (a, b) in clean.gateway[start..]
         .iter()
         .zip(jumped.gateway[start..].iter())
@@ -147,7 +168,15 @@ fn gnss_jump_of_8_m_is_rejected_not_steered_at() {
             "steering jumped at step {}",
             b.step
         );
+        compared += 1;
     }
+    // The rejected fixes leave the position 3 periods (0.3 s) from stale: at least 20 control
+    // periods after the jump were compared while engaged.
+    eprintln!("gnss jump: {compared} engaged steps compared after the jump");
+    assert!(
+        compared >= 20,
+        "only {compared} steps compared after the jump"
+    );
     // And the slave never drove toward the phantom position.
     let max_dev = jumped
         .plant
@@ -173,5 +202,11 @@ fn a_stopped_engine_ecu_disengages_the_slave() {
         .cloned()
         .expect("no disengagement");
     assert!(why.contains("EEC1"), "{why}");
-    assert!((20.0..=20.2).contains(&t), "at {t}");
+    // EEC1 every 20 ms, stale after 3 periods: the last frame at 19.98-20.00 s, released at
+    // the first control period more than 60 ms after it.
+    eprintln!("engine ECU stopped at 20 s, released at {t:.2} s");
+    assert!(
+        (20.0 + 3.0 * 0.020 - 0.020 - 1e-9..=20.0 + 3.0 * 0.020 + DT + 1e-9).contains(&t),
+        "at {t}"
+    );
 }
