@@ -256,6 +256,10 @@ fn fault_link_down_up_gateway_survives_and_reengages() {
     );
 }
 
+/// The flood's identifier (cangen syntax) and its value.
+const FLOOD_ID: &str = "18FFA042";
+const FLOOD_ID_RAW: u32 = 0x18FF_A042;
+
 #[test]
 fn fault_cangen_flood_keeps_limits() {
     let _bus = bus_lock();
@@ -266,7 +270,23 @@ fn fault_cangen_flood_keeps_limits() {
         "cangen",
         &lp.dir,
         std::path::Path::new("cangen"),
-        &[vcan_tests::IFACE, "-g", "1", "-I", "r", "-L", "r"],
+        // Extended frames (-e): cangen's default standard frames are ignored by the intake
+        // before any PGN lookup, so they would test nothing. One proprietary-B identifier from
+        // a foreign address (PGN 0xFFA0 from 0x42) with random length and data: every frame
+        // goes through the J1939 intake. (Random 29-bit identifiers hit a feedback PGN from a
+        // wrong source about once in 30 000 frames, which rightly disengages: not this test.)
+        &[
+            vcan_tests::IFACE,
+            "-e",
+            "-g",
+            "1",
+            "-I",
+            FLOOD_ID,
+            "-L",
+            "r",
+            "-D",
+            "r",
+        ],
     );
     lp.gateway.expect_success(Duration::from_secs(40));
     assert!(
@@ -293,7 +313,7 @@ fn fault_cangen_flood_keeps_limits() {
     let kappa_max = 38f64.to_radians().tan() / 2.1 * 1000.0; // km^-1
     let (mut n_tsc1, mut n_agsc, mut engaged, mut flooded) = (0, 0, 0, 0);
     for (t, f) in &frames {
-        if !f.is_extended() {
+        if f.is_extended() && f.id() == FLOOD_ID_RAW && *t >= t_flood {
             flooded += 1;
         }
         let Some((p, s)) = pgn_sa(f) else { continue };
@@ -333,5 +353,10 @@ fn fault_cangen_flood_keeps_limits() {
     assert!(
         n_tsc1 > 100 && n_agsc > 10,
         "the gateway went quiet under the flood"
+    );
+    // And it kept commanding: the flood is no reason to release.
+    assert!(
+        engaged > 100,
+        "only {engaged} commanding TSC1 during the flood (of {n_tsc1})"
     );
 }

@@ -8,12 +8,24 @@ use tools::metrics::{follow_metrics, goto_metrics, samples};
 use tools::scenario::Scenario;
 use vcan_tests::{bus_lock, csvs_of, first_difference, reference, run_lockstep_processes};
 
+/// Shortest FOLLOW run that still has a steady state to assert (it starts at 60 s), s.
+const MIN_FOLLOW_DURATION_S: f64 = 90.0;
+
 /// Simulated seconds of the FOLLOW runs after the command: the scenario's 200 s unless
-/// VCAN_FOLLOW_DURATION_S says otherwise (the metrics' steady state starts at 60 s).
+/// VCAN_FOLLOW_DURATION_S says otherwise. A knob that shortens a test never drops an
+/// assertion: a value under 90 s (no steady state left to check) or one that does not parse
+/// fails the test instead of skipping the steady-state checks.
 fn follow_duration() -> Option<f64> {
-    std::env::var("VCAN_FOLLOW_DURATION_S")
-        .ok()
-        .and_then(|s| s.parse().ok())
+    let text = std::env::var("VCAN_FOLLOW_DURATION_S").ok()?;
+    let d: f64 = text
+        .trim()
+        .parse()
+        .unwrap_or_else(|e| panic!("VCAN_FOLLOW_DURATION_S={text:?}: {e}"));
+    assert!(
+        d.is_finite() && d >= MIN_FOLLOW_DURATION_S,
+        "VCAN_FOLLOW_DURATION_S={d} would drop the steady-state assertions (after 60 s): use >= {MIN_FOLLOW_DURATION_S}"
+    );
+    Some(d)
 }
 
 fn same_as_embedded(
@@ -82,7 +94,8 @@ fn follow(test: &str, law: FollowLaw) {
         "RMS spacing error {:.3} m",
         m.rms_spacing_m
     );
-    if sc.duration_s > 90.0 {
+    assert!(sc.duration_s >= MIN_FOLLOW_DURATION_S, "{}", sc.duration_s);
+    {
         assert!(
             m.rms_lateral_steady_m < 0.1,
             "steady RMS lateral error {:.3} m",
