@@ -212,3 +212,55 @@ fn heading_over_pi_is_wrapped_and_position_not_available_clears() {
     fb.intake(&na, 0.1, &cfg.ecus, &ltp, 5.0);
     assert_eq!(fb.position, None);
 }
+
+#[test]
+fn steering_curvature_in_1_per_m_and_readiness() {
+    let (cfg, ltp) = setup();
+    let mut fb = Feedback::default();
+    // -5 km^-1 ready (golden bytes of dbc/tests/golden.rs).
+    let agmi = dbc::messages::Agmi::decode(&[0x6C, 0x7D, 0xF4, 0x1F, 0xFF, 0xFF, 0xFF, 0xFF])
+        .unwrap()
+        .to_frame(cfg.ecus.steering, 0xFF)
+        .unwrap();
+    fb.intake(&agmi, 0.0, &cfg.ecus, &ltp, 5.0);
+    assert_eq!(fb.curvature_per_m, Some(-0.005));
+    assert!(fb.steering_ready);
+    // Not ready (readiness 00).
+    let agmi = dbc::messages::Agmi::decode(&[0x6C, 0x7D, 0xF0, 0x1F, 0xFF, 0xFF, 0xFF, 0xFF])
+        .unwrap()
+        .to_frame(cfg.ecus.steering, 0xFF)
+        .unwrap();
+    fb.intake(&agmi, 0.1, &cfg.ecus, &ltp, 5.0);
+    assert!(!fb.steering_ready);
+}
+
+#[test]
+fn dead_reckoning_uses_heading_from_north_clockwise() {
+    let (cfg, ltp) = setup();
+    let (g, tx) = (cfg.ecus.gnss, cfg.ecus.transmission);
+    // 2 m/s for 0.5 s: 1 m along the heading. North: (0, 1); 30 deg: (0.5, 0.866).
+    let s30 = (0.5, 3f64.sqrt() / 2.0);
+    for (h, (ex, ey)) in [(0.0, (0.0, 1.0)), (30f64.to_radians(), s30)] {
+        for (dx, dy, accepted) in [
+            (0.0, 4.9, true),
+            (0.0, -4.9, true),
+            (4.9, 0.0, true),
+            (-4.9, 0.0, true),
+            (0.0, 5.1, false),
+            (0.0, -5.1, false),
+            (5.1, 0.0, false),
+            (-5.1, 0.0, false),
+        ] {
+            let mut fb = Feedback::default();
+            fb.intake(&heading(g, h), 0.0, &cfg.ecus, &ltp, 5.0);
+            fb.intake(&wheels(tx, 2.0), 0.0, &cfg.ecus, &ltp, 5.0);
+            fb.intake(&fix(&ltp, g, 0.0, 0.0), 0.0, &cfg.ecus, &ltp, 5.0);
+            let r = fb.intake(&fix(&ltp, g, ex + dx, ey + dy), 0.5, &cfg.ecus, &ltp, 5.0);
+            assert_eq!(
+                matches!(r, Intake::Applied(_)),
+                accepted,
+                "heading {h}, offset ({dx}, {dy}): {r:?}"
+            );
+        }
+    }
+}
