@@ -41,10 +41,10 @@ fn golden_position_rapid_129025() {
 #[test]
 fn golden_cog_sog_rapid_129026() {
     // SID 7; COG reference 0 (true) in bits 0-1 of byte 2, bits 2-7 reserved = 1 -> 0xFC;
-    // COG 3.1416 rad / 1e-4 = 31416 = 0x7AB8; SOG 1.23 m/s / 0.01 = 123 = 0x007B; reserved FF FF.
-    let bytes = [0x07, 0xFC, 0xB8, 0x7A, 0x7B, 0x00, 0xFF, 0xFF];
+    // COG 3.0 rad / 1e-4 = 30000 = 0x7530; SOG 1.23 m/s / 0.01 = 123 = 0x007B; reserved FF FF.
+    let bytes = [0x07, 0xFC, 0x30, 0x75, 0x7B, 0x00, 0xFF, 0xFF];
     let m = CogSogRapid::decode(&bytes).unwrap();
-    close(m.cog, 3.1416, 1e-4);
+    close(m.cog, 3.0, 1e-4);
     close(m.sog, 1.23, 0.01);
     assert_eq!(m.encode().unwrap(), bytes);
     assert_eq!(m.to_frame(0x1C, 0xFF).unwrap().id(), 0x09F8_021C);
@@ -52,11 +52,11 @@ fn golden_cog_sog_rapid_129026() {
 
 #[test]
 fn golden_vessel_heading_127250() {
-    // SID 7; heading 1.5708 rad -> 15708 = 0x3D5C; deviation -0.1 rad -> -1000 = 0xFC18;
+    // SID 7; heading 1.2345 rad -> 12345 = 0x3039; deviation -0.1 rad -> -1000 = 0xFC18;
     // variation 0.05 rad -> 500 = 0x01F4; reference 0 (true), reserved bits 1 -> 0xFC.
-    let bytes = [0x07, 0x5C, 0x3D, 0x18, 0xFC, 0xF4, 0x01, 0xFC];
+    let bytes = [0x07, 0x39, 0x30, 0x18, 0xFC, 0xF4, 0x01, 0xFC];
     let m = VesselHeading::decode(&bytes).unwrap();
-    close(m.heading, 1.5708, 1e-4);
+    close(m.heading, 1.2345, 1e-4);
     close(m.deviation, -0.1, 1e-4);
     close(m.variation, 0.05, 1e-4);
     assert_eq!(m.encode().unwrap(), bytes);
