@@ -155,3 +155,52 @@ fn golden_bench_sync_65520() {
     assert_eq!(m.encode().unwrap(), bytes);
     assert_eq!(m.to_frame(0xF9, 0xFF).unwrap().id(), 0x18FF_F0F9);
 }
+
+/// Every signal of every message at its limits, exactly (the property tests rarely sample
+/// there): min and max encode and decode back, up to half a step beyond is rounded in, more
+/// than half a step beyond is rejected.
+#[test]
+fn every_signal_at_its_limits() {
+    use dbc::DbcError;
+    use dbc::codec::{decode_signal, encode_message};
+    let mut checked = 0;
+    for msg in MESSAGES {
+        for (i, def) in msg.signals.iter().enumerate() {
+            let step = def.factor.abs();
+            let encode = |x: f64| {
+                let mut sigs = vec![Sig::NotAvailable; msg.signals.len()];
+                sigs[i] = Sig::Value(x);
+                encode_message(msg, &sigs)
+            };
+            for x in [
+                def.min,
+                def.max,
+                def.min - 0.49 * step,
+                def.max + 0.49 * step,
+            ] {
+                let data =
+                    encode(x).unwrap_or_else(|e| panic!("{}.{} {x}: {e}", msg.name, def.name));
+                if let Sig::Value(back) = decode_signal(msg, def, &data[..msg.len]) {
+                    let want = x.clamp(def.min, def.max);
+                    assert!(
+                        (back - want).abs() <= step / 2.0 + 1e-9 * want.abs().max(1.0),
+                        "{}.{}: {x} -> {back}",
+                        msg.name,
+                        def.name
+                    );
+                }
+                checked += 1;
+            }
+            for x in [def.min - 0.51 * step, def.max + 0.51 * step] {
+                assert!(
+                    matches!(encode(x), Err(DbcError::OutOfRange { .. })),
+                    "{}.{}: {x} not rejected",
+                    msg.name,
+                    def.name
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 300, "{checked}");
+}
