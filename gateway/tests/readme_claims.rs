@@ -612,3 +612,26 @@ fn silent_until_a_fresh_command() {
     assert!((first.t - 5.0).abs() < 1e-9, "first command at {}", first.t);
     assert!(!is_safe(&first.frame) || pgn_of(first.frame.id()) != Tsc1::PGN);
 }
+
+/// The slave's frame counter counts every frame it put on the bus, claim answers included
+/// (a contender makes the slave answer from `on_frame`).
+#[test]
+fn frames_out_counts_every_frame_the_slave_sent() {
+    use dbc::address_claim::{AddressClaimer, Name};
+    let opts = RigOptions::default();
+    let mut probe = Rig::new(opts.clone());
+    probe.run_step();
+    let claim = probe
+        .slave_frames()
+        .find(|s| pgn_of(s.frame.id()) == dbc::j1939::PGN_ADDRESS_CLAIMED)
+        .unwrap();
+    let ours = Name::from_claim_frame(&claim.frame).unwrap().0;
+    let mut rig = Rig::engaged_follow(opts);
+    rig.run_until(2.0);
+    rig.start_aux(AddressClaimer::new(Name::from_u64(ours.to_u64() + 1), 0x80).unwrap());
+    rig.run_until(3.0);
+    let sent = rig.slave_frames().count() as u64;
+    assert!(sent > 200, "{sent}");
+    assert_eq!(rig.slave.counts().frames_out, sent);
+    assert_eq!(rig.slave.address(), Some(0x80));
+}
