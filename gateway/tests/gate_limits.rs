@@ -174,3 +174,27 @@ fn rates_are_exact_per_period() {
         assert_eq!(g.command(wish(2600.0, 1, 0.37), dt, 1, 0.0), before);
     }
 }
+
+#[test]
+fn curvature_never_exceeds_the_steering_limit() {
+    let mut g = engaged(LIMITS);
+    let mut last = 0.0;
+    for _ in 0..200 {
+        if let Command::Control {
+            curvature_per_m, ..
+        } = g.command(wish(900.0, 1, 3.0), 0.01, 1, 0.0)
+        {
+            last = curvature_per_m;
+        }
+    }
+    assert_eq!(last, LIMITS.max_curvature);
+    for _ in 0..400 {
+        if let Command::Control {
+            curvature_per_m, ..
+        } = g.command(wish(900.0, 1, -3.0), 0.01, 1, 0.0)
+        {
+            last = curvature_per_m;
+        }
+    }
+    assert_eq!(last, -LIMITS.max_curvature);
+}
