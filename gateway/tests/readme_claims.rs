@@ -635,3 +635,54 @@ fn frames_out_counts_every_frame_the_slave_sent() {
     assert_eq!(rig.slave.counts().frames_out, sent);
     assert_eq!(rig.slave.address(), Some(0x80));
 }
+
+/// Bus errors are counted; only bus-off and a lost interface release (safe_state.rs).
+#[test]
+fn bus_errors_are_counted_and_a_full_queue_does_not_release() {
+    let mut rig = Rig::engaged_follow(RigOptions::default());
+    rig.run_until(2.0);
+    rig.slave
+        .on_bus_error(&dbc::bus::BusError::QueueFull, rig.t());
+    rig.slave
+        .on_bus_error(&dbc::bus::BusError::QueueFull, rig.t());
+    rig.run_until(2.5);
+    assert_eq!(rig.slave.counts().bus_errors, 2);
+    assert!(rig.slave.gate().is_engaged());
+}
+
+/// A GNSS frozen from 2 s, the wheels reported at `wheel_mps` on every control period from
+/// the transmission's address (the plant's own WBSD every 100 ms in between).
+fn frozen_with_wheels(wheel_mps: f64) -> Rig {
+    let opts = RigOptions {
+        faults: FaultConfig {
+            freeze_gnss_at_s: Some(2.0),
+            ..FaultConfig::default()
+        },
+        ..RigOptions::default()
+    };
+    let tx = opts.cfg.ecus.transmission;
+    let mut rig = Rig::engaged_follow(opts);
+    let mut m = Wbsd::decode(&[0, 0, 0, 0, 0, 0, 0xFF, 0xFD]).unwrap();
+    m.wheel_based_speed = dbc::Sig::Value(wheel_mps);
+    let f = m.to_frame(tx, 0xFF).unwrap();
+    while rig.t() < 5.0 {
+        rig.inject(f);
+        rig.run_step();
+    }
+    rig
+}
+
+/// README: "GNSS position frozen while the wheels turn (> 0.3 m/s, < 5 cm in 1 s)": wheels
+/// under 0.3 m/s are no evidence against a frozen fix.
+#[test]
+fn gnss_frozen_needs_the_wheels_over_0_3_m_per_s() {
+    let slow = frozen_with_wheels(0.29);
+    assert!(
+        !matches!(
+            slow.slave.gate_state(),
+            GateState::Disengaged(Reason::GnssFrozen { .. })
+        ),
+        "{:?}",
+        slow.slave.gate_state()
+    );
+}
