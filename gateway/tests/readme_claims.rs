@@ -686,3 +686,19 @@ fn gnss_frozen_needs_the_wheels_over_0_3_m_per_s() {
         slow.slave.gate_state()
     );
 }
+
+/// The control trace (logs, scenario CSVs) carries the period's own numbers.
+#[test]
+fn the_control_trace_is_filled_each_period() {
+    let mut rig = Rig::engaged_follow(RigOptions::default());
+    rig.run_until(3.0);
+    let tr = rig.slave.trace();
+    assert!((tr.t - (rig.t() - DT)).abs() < 1e-9, "{}", tr.t);
+    let any = |f: &dyn Fn(&gateway::slave::ControlTrace) -> bool| rig.traces.iter().any(f);
+    assert!(any(&|t| t.steer_rad != 0.0));
+    assert!(any(&|t| t.speed_mps > 0.0));
+    assert!(any(&|t| t.lateral_error != 0.0));
+    assert!(any(&|t| t.spacing_error != 0.0));
+    let (goto, _) = goto_run();
+    assert!(goto.traces.iter().any(|t| t.risk > 0.0));
+}
