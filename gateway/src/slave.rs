@@ -757,7 +757,9 @@ impl Slave {
     fn due(next: &mut f64, t: f64, period: f64) -> bool {
         if t + 1e-9 >= *next {
             *next += period;
-            if *next <= t {
+            // Late by a period or more: restart the period from now (same tolerance as above,
+            // or a period exactly one late sends twice, 10 ms apart).
+            if *next <= t + 1e-9 {
                 *next = t + period;
             }
             true

@@ -702,3 +702,40 @@ fn the_control_trace_is_filled_each_period() {
     let (goto, _) = goto_run();
     assert!(goto.traces.iter().any(|t| t.risk > 0.0));
 }
+
+/// A late control period (the host stalled 60 ms) sends what is due once and then keeps each
+/// message on its period from there: no burst of TC1 / AGSC catching up.
+#[test]
+fn a_late_control_period_does_not_bunch_frames() {
+    let mut rig = Rig::engaged_follow(RigOptions::default());
+    rig.run_until(2.0);
+    let t_gap = rig.t();
+    rig.step += 5; // 2.00 -> 2.06: no control period (and no plant step) in between
+    rig.run_until(3.0);
+    assert!(
+        rig.slave.gate().is_engaged(),
+        "{:?}",
+        rig.slave.gate_state()
+    );
+    for (pgn, period) in [(Tc1::PGN, 0.050), (Agsc::PGN, 0.100)] {
+        let ts: Vec<f64> = rig
+            .commands_after(pgn, t_gap + 0.05)
+            .iter()
+            .map(|s| s.t)
+            .collect();
+        assert!(ts.len() >= 5, "{pgn:X}: {ts:?}");
+        // Late by less than a period: back on the grid at once (one shorter interval);
+        // never twice within two control periods.
+        for w in ts.windows(2) {
+            assert!(
+                w[1] - w[0] > 2.0 * DT + 1e-6,
+                "PGN {pgn:X} at {} and {}",
+                w[0],
+                w[1]
+            );
+        }
+        for w in ts[1..].windows(2) {
+            assert!((w[1] - w[0] - period).abs() < 1e-6, "PGN {pgn:X}: {ts:?}");
+        }
+    }
+}
