@@ -737,5 +737,8 @@ fn a_late_control_period_does_not_bunch_frames() {
         for w in ts[1..].windows(2) {
             assert!((w[1] - w[0] - period).abs() < 1e-6, "PGN {pgn:X}: {ts:?}");
         }
+        // Back on the grid: TC1 (one period late) restarts from the late period, AGSC (half a
+        // period late) keeps its 100 ms grid, 2.10 s.
+        assert!((ts[1] - (t_gap + 0.10)).abs() < 1e-6, "PGN {pgn:X}: {ts:?}");
     }
 }
