@@ -404,11 +404,7 @@ impl GatewayConfig {
             ("plausibility.rpm_tolerance", p.rpm_tolerance, 5000.0),
             ("plausibility.gear_margin_s", p.gear_margin_s, 60.0),
             // Up to "never" (1e7 s): a test disables the SPN 1483 check this way.
-            (
-                "plausibility.controller_grace_s",
-                p.controller_grace_s,
-                1e7,
-            ),
+            ("plausibility.controller_grace_s", p.controller_grace_s, 1e7),
         ] {
             if v.is_nan() || v <= 0.0 {
                 return Err(GatewayError::Range {

@@ -195,7 +195,7 @@ impl Drop for CpuHog {
     }
 }
 
-/// Seconds of FOLLOW under the hog and the SCHED_FIFO priority of gateway, plant-vcan and
+/// Seconds of FOLLOW (the hog runs from the engagement on) and the SCHED_FIFO priority of gateway, plant-vcan and
 /// master-sim: CI runs 30 s at priority 50; `tools/vcan-realtime-bench` runs 120 s at 50 and at
 /// 0 (normal scheduling) through VCAN_run_s and VCAN_HOG_PRIORITY and prints both. The
 /// assertions are the same for every setting.
@@ -220,8 +220,7 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
     println!("realtime_hog: {run_s} s of FOLLOW, CPU hog on every CPU, {priority}");
     let dir = work_dir("realtime_hog");
     let key = make_key(&dir);
-    let hog = CpuHog::start();
-    let cap = Capture::start(&dir);
+    let mut cap = Capture::start(&dir);
     let gw_s = 1.0 + run_s + 1.0;
     let mut lp = start_plant_and_gateway_with(
         &dir,
@@ -238,6 +237,12 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         "realtime",
         &[format!("--duration={run_s}"), priority.clone()],
     );
+    // The hog starts once the gateway is engaged (FOLLOW is running): the engagement itself is
+    // other tests' business; this one is about keeping the deadlines while it runs.
+    cap.wait_for("the engaged gateway", Duration::from_secs(60), |fr| {
+        fr.iter().any(|(_, f)| is_engaged_tsc1(f))
+    });
+    let hog = CpuHog::start();
     lp.master()
         .expect_success(Duration::from_secs_f64(run_s + 60.0));
     lp.gateway.expect_success(Duration::from_secs(60));

@@ -101,6 +101,8 @@ pub struct RigOptions {
     pub key: Option<Key>,
     /// First sequence number of the slave's replies (the binary uses the wall clock in µs).
     pub slave_first_seq: u64,
+    /// The tractor profile of slave and plant (`None`: `dbc/profiles/tractor.toml`).
+    pub profile: Option<TractorProfile>,
 }
 
 impl Default for RigOptions {
@@ -115,6 +117,7 @@ impl Default for RigOptions {
             master_period_s: 0.1,
             key: Some(test_key()),
             slave_first_seq: 1,
+            profile: None,
         }
     }
 }
@@ -141,7 +144,10 @@ pub struct Rig {
 
 impl Rig {
     pub fn new(opts: RigOptions) -> Self {
-        let profile = TractorProfile::default_profile().unwrap();
+        let profile = opts
+            .profile
+            .clone()
+            .unwrap_or_else(|| TractorProfile::default_profile().unwrap());
         let (verifier, signer) = match &opts.key {
             Some(k) => (
                 Verifier::new(k.clone()),
