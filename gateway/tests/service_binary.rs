@@ -202,3 +202,56 @@ fn sigterm_stops_a_silent_gateway_cleanly_with_its_summary() {
         "{log}"
     );
 }
+
+#[test]
+fn a_refused_realtime_priority_warns_once_and_runs_normally() {
+    // Unprivileged (as root: drop to nobody with setpriv, which has no CAP_SYS_NICE and an
+    // RLIMIT_RTPRIO of 0), SCHED_FIFO is refused: one warning line, normal scheduling, exit 0.
+    let gw = env!("CARGO_BIN_EXE_gateway");
+    let args = [
+        "--insecure",
+        "--listen",
+        "127.0.0.1:0",
+        "--duration",
+        "0.2",
+        "--realtime-priority",
+        "50",
+    ];
+    let root = nix::unistd::Uid::effective().is_root();
+    let out = if root {
+        Command::new("setpriv")
+            .args([
+                "--reuid=65534",
+                "--regid=65534",
+                "--clear-groups",
+                "--inh-caps=-all",
+                "--",
+                gw,
+            ])
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .expect("setpriv (util-linux)")
+    } else {
+        Command::new(gw)
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap()
+    };
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let warnings: Vec<&str> = err
+        .lines()
+        .filter(|l| l.contains("WARN") && l.contains("realtime priority 50 not permitted"))
+        .collect();
+    assert_eq!(warnings.len(), 1, "{err}");
+    assert!(
+        warnings[0].contains("running with normal scheduling"),
+        "{err}"
+    );
+    assert!(
+        err.contains("missed periods (realtime priority 50 not permitted"),
+        "{err}"
+    );
+}
