@@ -211,7 +211,6 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("{e}");
             eprintln!("plant-vcan: {e}");
             ExitCode::FAILURE
         }
