@@ -25,6 +25,7 @@ pub mod decoder;
 pub mod drivetrain;
 pub mod embedded_bus;
 pub mod geo;
+pub mod log_filter;
 pub mod profile;
 pub mod realtime;
 pub mod socketcan_bus;

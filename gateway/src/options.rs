@@ -12,7 +12,7 @@ pub const DURATION_RANGE_S: (f64, f64) = (0.0, 1e7);
 /// Recorder size cap range, MB.
 pub const RECORD_MAX_MB_RANGE: (f64, f64) = (1.0, 1e6);
 /// The log levels a filter may name.
-pub const LOG_LEVELS: [&str; 6] = ["trace", "debug", "info", "warn", "error", "off"];
+pub use dbc::log_filter::LOG_LEVELS;
 
 /// `--period`: finite, within [1 ms, 1 s].
 pub fn check_period(period_s: f64) -> Result<(), GatewayError> {
@@ -39,58 +39,23 @@ pub fn check_record_max_mb(mb: f64) -> Result<(), GatewayError> {
     )
 }
 
-/// A log filter (`--log` or `RUST_LOG`): comma-separated `level` or `target=level`
-/// directives, level one of [`LOG_LEVELS`]. A typo such as `warning` is an error, not a
-/// filter that silences every line. `source` names where it came from in the error.
+/// A log filter (`--log` or `RUST_LOG`): see [`dbc::log_filter::check`] (shared by every
+/// binary). `source` names where it came from in the error.
 pub fn check_log_filter(source: &'static str, filter: &str) -> Result<(), GatewayError> {
-    let bad = |why: &'static str| GatewayError::Config {
-        field: source,
-        value: format!("{:?}", filter.chars().take(64).collect::<String>()),
-        why,
-    };
-    if filter.trim().is_empty() {
-        return Err(bad(
-            "empty log filter; give a level: trace, debug, info, warn, error or off",
-        ));
-    }
-    for directive in filter.split(',') {
-        let directive = directive.trim();
-        let level = match directive.split_once('=') {
-            Some((target, level)) => {
-                let ok_target = !target.is_empty()
-                    && target
-                        .bytes()
-                        .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b':' || b == b'-');
-                if !ok_target {
-                    return Err(bad(
-                        "a directive is `level` or `target=level` (target: a crate or module path)",
-                    ));
-                }
-                level
-            }
-            None => directive,
-        };
-        if !LOG_LEVELS.iter().any(|l| l.eq_ignore_ascii_case(level)) {
-            return Err(bad(
-                "unknown log level; use trace, debug, info, warn, error or off",
-            ));
-        }
-    }
-    Ok(())
+    dbc::log_filter::check(source, filter).map_err(log_error)
 }
 
-/// The log filter to use: `RUST_LOG` when set and not empty (an empty one is ignored, as if
-/// unset), else `--log`; either must pass [`check_log_filter`].
+/// The log filter to use: `RUST_LOG` when set and not empty, else `--log`
+/// ([`dbc::log_filter::choose`]).
 pub fn log_filter(cli: &str, env: Option<&str>) -> Result<String, GatewayError> {
-    match env {
-        Some(e) if !e.trim().is_empty() => {
-            check_log_filter("RUST_LOG", e)?;
-            Ok(e.to_owned())
-        }
-        _ => {
-            check_log_filter("--log", cli)?;
-            Ok(cli.to_owned())
-        }
+    dbc::log_filter::choose(cli, env).map_err(log_error)
+}
+
+fn log_error(e: dbc::log_filter::LogFilterError) -> GatewayError {
+    GatewayError::Config {
+        field: e.source_name,
+        value: e.value,
+        why: e.why,
     }
 }
 

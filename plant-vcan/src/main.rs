@@ -184,10 +184,19 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let filter = match tracing_subscriber::EnvFilter::try_new(&cli.log) {
+    // A typo such as `warning` is an error, not a filter that drops every line.
+    let chosen = match dbc::log_filter::choose(&cli.log, std::env::var("RUST_LOG").ok().as_deref())
+    {
         Ok(f) => f,
         Err(e) => {
-            eprintln!("plant-vcan: --log {:?}: {e}", cli.log);
+            eprintln!("plant-vcan: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let filter = match tracing_subscriber::EnvFilter::try_new(&chosen) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("plant-vcan: --log {chosen:?}: {e}");
             return ExitCode::from(2);
         }
     };
