@@ -586,6 +586,44 @@ pub fn pgn_sa(f: &Frame) -> Option<(u32, u8)> {
         .then(|| (dbc::j1939::pgn_of(f.id()), dbc::j1939::source_of(f.id())))
 }
 
+/// The standard rate of every message on the bus, per s (J1939-71, ISO 11783-7, NMEA 2000).
+pub const STANDARD_RATES: [(&str, f64); 11] = [
+    ("TSC1", 100.0),
+    ("TC1", 20.0),
+    ("AGSC", 10.0),
+    ("EEC1", 50.0),
+    ("ETC2", 10.0),
+    ("AGMI", 10.0),
+    ("WBSD", 10.0),
+    ("GBSD", 10.0),
+    ("PositionRapid", 10.0),
+    ("VesselHeading", 10.0),
+    ("CogSogRapid", 4.0),
+];
+
+/// The rate of each standard message among `frames` in [w0, w1), printed as
+/// `label: NAME x/s`; returns the ones more than 20 % off their standard rate.
+pub fn rates_off_standard(label: &str, frames: &[(f64, Frame)], w0: f64, w1: f64) -> Vec<String> {
+    let mut counts: std::collections::BTreeMap<&str, usize> = std::collections::BTreeMap::new();
+    for (t, f) in frames {
+        if *t >= w0
+            && *t < w1
+            && let Ok(d) = dbc::decoder::decode(f)
+        {
+            *counts.entry(d.message.name).or_default() += 1;
+        }
+    }
+    let mut wrong = Vec::new();
+    for (name, rate) in STANDARD_RATES {
+        let got = counts.get(name).copied().unwrap_or(0) as f64 / (w1 - w0);
+        println!("{label}: {name:<14} {got:7.2}/s (standard {rate}/s)");
+        if (got - rate).abs() > 0.2 * rate {
+            wrong.push(format!("{name}: {got:.2}/s, standard {rate}/s"));
+        }
+    }
+    wrong
+}
+
 #[cfg(test)]
 mod tests {
     use super::parse_capture;

@@ -5,9 +5,10 @@
 
 use dbc::decoder::{decode, message_by_name};
 use gateway::config::FollowLaw;
-use std::collections::BTreeMap;
 use std::time::Duration;
-use vcan_tests::{Capture, bus_lock, make_key, pgn_sa, start_plant_and_gateway, work_dir};
+use vcan_tests::{
+    Capture, bus_lock, make_key, pgn_sa, rates_off_standard, start_plant_and_gateway, work_dir,
+};
 
 /// Seconds of FOLLOW after the command.
 const RUN_S: f64 = 20.0;
@@ -67,36 +68,7 @@ fn realtime_follow_rates_decode_and_truth() {
 
     // 2. Rates over the engaged, steady part of the run (3 s after the command to 1 s before the end).
     let (w0, w1) = (lp.epoch + 4.0, lp.epoch + 1.0 + RUN_S - 1.0);
-    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
-    for (t, f) in &frames {
-        if *t >= w0
-            && *t < w1
-            && let Ok(d) = decode(f)
-        {
-            *counts.entry(d.message.name).or_default() += 1;
-        }
-    }
-    let expected = [
-        ("TSC1", 100.0),
-        ("TC1", 20.0),
-        ("AGSC", 10.0),
-        ("EEC1", 50.0),
-        ("ETC2", 10.0),
-        ("AGMI", 10.0),
-        ("WBSD", 10.0),
-        ("GBSD", 10.0),
-        ("PositionRapid", 10.0),
-        ("VesselHeading", 10.0),
-        ("CogSogRapid", 4.0),
-    ];
-    let mut wrong = Vec::new();
-    for (name, rate) in expected {
-        let got = counts.get(name).copied().unwrap_or(0) as f64 / (w1 - w0);
-        println!("realtime_follow: {name:<14} {got:7.2}/s (standard {rate}/s)");
-        if (got - rate).abs() > 0.2 * rate {
-            wrong.push(format!("{name}: {got:.2}/s, standard {rate}/s"));
-        }
-    }
+    let wrong = rates_off_standard("realtime_follow", &frames, w0, w1);
     assert!(wrong.is_empty(), "rates off by more than 20 %: {wrong:?}");
 
     // 3. Decoded feedback agrees with the plant's truth (wheel- and ground-based speed).

@@ -9,8 +9,8 @@ use gateway::config::FollowLaw;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 use vcan_tests::{
-    Capture, bus_lock, make_key, pgn_sa, start_plant_and_gateway, start_plant_and_gateway_with,
-    unix_now, work_dir,
+    Capture, bus_lock, make_key, pgn_sa, rates_off_standard, start_plant_and_gateway,
+    start_plant_and_gateway_with, unix_now, work_dir,
 };
 
 /// The gateway's default source address.
@@ -283,13 +283,11 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
     );
     let mut tsc1_times = Vec::new();
     let mut eec1_times = Vec::new();
-    let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     for (t, f) in &frames {
         if *t < w0 || *t >= w1 {
             continue;
         }
         if let Some(n) = name_of(f) {
-            *counts.entry(n).or_default() += 1;
             if n == "TSC1" {
                 tsc1_times.push(*t);
             }
@@ -315,27 +313,7 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         pct(&eec1_times, 0.99),
         w1 - w0
     );
-    let expected = [
-        ("TSC1", 100.0),
-        ("TC1", 20.0),
-        ("AGSC", 10.0),
-        ("EEC1", 50.0),
-        ("ETC2", 10.0),
-        ("AGMI", 10.0),
-        ("WBSD", 10.0),
-        ("GBSD", 10.0),
-        ("PositionRapid", 10.0),
-        ("VesselHeading", 10.0),
-        ("CogSogRapid", 4.0),
-    ];
-    let mut wrong = Vec::new();
-    for (name, rate) in expected {
-        let got = counts.get(name).copied().unwrap_or(0) as f64 / (w1 - w0);
-        println!("realtime_hog: {name:<14} {got:7.2}/s (standard {rate}/s)");
-        if (got - rate).abs() > 0.2 * rate {
-            wrong.push(format!("{name}: {got:.2}/s, standard {rate}/s"));
-        }
-    }
+    let wrong = rates_off_standard("realtime_hog", &frames, w0, w1);
     if prio > 0 {
         assert!(
             err.contains(&format!("SCHED_FIFO priority {prio}")),
