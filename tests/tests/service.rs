@@ -200,7 +200,7 @@ impl Drop for CpuHog {
 /// 0 (normal scheduling) through VCAN_run_s and VCAN_HOG_PRIORITY and prints both. The
 /// assertions are the same for every setting.
 fn hog_settings() -> (f64, u8) {
-    let run_s = std::env::var("VCAN_run_s")
+    let run_s = std::env::var("VCAN_HOG_RUN_S")
         .ok()
         .and_then(|v| v.parse::<f64>().ok())
         .filter(|v| v.is_finite() && *v >= 10.0)
