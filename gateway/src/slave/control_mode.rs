@@ -1,0 +1,214 @@
+//! What the control mode wants: GOTO or FOLLOW turned into a wish for the safety gate, once
+//! per control period, with a typed outcome (no wish, a wish, arrived, a controller fault).
+
+use super::{ControlTrace, Slave};
+use crate::config::FollowLaw;
+use crate::control::{
+    ControlError, FollowController, FollowInput, GotoController, PdFollow, Pose, SlidingModeFollow,
+    VehicleGeometry, VehicleMotion,
+};
+use crate::safety_gate::{Reason, Wish};
+
+/// What the slave is doing.
+#[derive(Debug)]
+pub enum Mode {
+    /// No operation.
+    Idle,
+    /// GOTO to a target pose.
+    Goto(Box<GotoController>),
+    /// FOLLOW the master at distance d and angle gamma.
+    Follow {
+        /// The control law.
+        controller: Box<dyn FollowController + Send>,
+        /// Distance, m.
+        d_m: f64,
+        /// Relative angle, rad.
+        gamma_rad: f64,
+    },
+}
+
+impl Mode {
+    /// Short name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Mode::Idle => "idle",
+            Mode::Goto(_) => "goto",
+            Mode::Follow { .. } => "follow",
+        }
+    }
+}
+
+/// What the control mode wants this period.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ModeOutcome {
+    /// Nothing to command (idle, no pose yet, no master estimate for FOLLOW).
+    NoWish,
+    /// A wish for the safety gate.
+    Wish(Wish),
+    /// GOTO reached its target: disengage with [`Reason::Arrived`].
+    Arrived,
+    /// The controller refused its input: disengage with [`Reason::ControlFault`].
+    Fault(ControlError),
+}
+
+impl ModeOutcome {
+    /// The reason to disengage for, if the outcome ends the operation.
+    pub fn stop_reason(&self) -> Option<Reason> {
+        match self {
+            ModeOutcome::NoWish | ModeOutcome::Wish(_) => None,
+            ModeOutcome::Arrived => Some(Reason::Arrived),
+            ModeOutcome::Fault(e) => Some(Reason::ControlFault(e.to_string())),
+        }
+    }
+}
+
+impl Slave {
+    pub(super) fn geometry(&self) -> VehicleGeometry {
+        VehicleGeometry {
+            wheelbase_m: self.profile.wheelbase_m(),
+            cog_to_rear_axle_m: self.profile.vehicle.cog_to_rear_axle_m,
+            max_steer_rad: self.profile.steering.max_angle_rad,
+        }
+    }
+
+    /// The pose dead-reckoned from the last GNSS fix to `t` with the wheel speed: a fix is up
+    /// to one period (100 ms) old when the control period runs.
+    pub fn pose_at(&self, t: f64) -> Option<Pose> {
+        let p = self.pose()?;
+        let age = self
+            .feedback
+            .position_t
+            .map_or(0.0, |pt| (t - pt).clamp(0.0, 0.5));
+        let v = self.feedback.wheel_speed_mps.unwrap_or(0.0);
+        Some(Pose {
+            x: p.x + v * age * p.heading.sin(),
+            y: p.y + v * age * p.heading.cos(),
+            heading: p.heading,
+        })
+    }
+
+    /// The FOLLOW controller of the configured law.
+    pub(super) fn follow_controller(
+        &self,
+    ) -> Result<Box<dyn FollowController + Send>, ControlError> {
+        match self.cfg.follow.law {
+            FollowLaw::Smc => SlidingModeFollow::new(self.cfg.follow.smc)
+                .map(|c| Box::new(c) as Box<dyn FollowController + Send>),
+            FollowLaw::Pd => PdFollow::new(self.cfg.follow.pd)
+                .map(|c| Box::new(c) as Box<dyn FollowController + Send>),
+        }
+    }
+
+    /// What the mode wants at `t` (`dt` since the last period).
+    pub(super) fn wish(&mut self, t: f64, dt: f64) -> ModeOutcome {
+        let Some(pose) = self.pose_at(t) else {
+            return ModeOutcome::NoWish;
+        };
+        let speed = self.feedback.wheel_speed_mps.unwrap_or(0.0);
+        let master = self.neighbours.master_at(t, self.cfg.link_latency_s);
+        let geometry = self.geometry();
+        let (steer, v_wish, risk, lat, spacing) = match &mut self.mode {
+            Mode::Idle => return ModeOutcome::NoWish,
+            Mode::Goto(g) => {
+                let out = match g.step(&pose, speed, master.as_ref(), t) {
+                    Ok(out) => out,
+                    Err(e) => return ModeOutcome::Fault(e),
+                };
+                if out.done {
+                    return ModeOutcome::Arrived;
+                }
+                (
+                    out.steer_rad,
+                    out.speed_mps,
+                    out.risk,
+                    out.lateral_error,
+                    0.0,
+                )
+            }
+            Mode::Follow {
+                controller,
+                d_m,
+                gamma_rad,
+            } => {
+                let Some(m) = master else {
+                    return ModeOutcome::NoWish;
+                };
+                let input = FollowInput {
+                    slave: VehicleMotion {
+                        pose,
+                        speed_mps: speed,
+                        yaw_rate_radps: speed * self.feedback.curvature_per_m.unwrap_or(0.0),
+                    },
+                    master: VehicleMotion {
+                        pose: m.pose,
+                        speed_mps: m.speed,
+                        yaw_rate_radps: m.yaw_rate,
+                    },
+                    d_m: *d_m,
+                    gamma_rad: *gamma_rad,
+                    geometry,
+                };
+                let out = controller.step(&input, dt);
+                (
+                    out.steer_rad,
+                    out.speed_mps,
+                    0.0,
+                    out.lateral_error,
+                    out.spacing_error,
+                )
+            }
+        };
+        let current_gear = self.feedback.current_gear.unwrap_or(0);
+        let setting = if v_wish <= 0.0 {
+            dbc::drivetrain::Setting {
+                rpm: self.profile.engine.idle_rpm,
+                gear: 0,
+                speed: 0.0,
+            }
+        } else {
+            self.profile
+                .drivetrain
+                .nearest_reachable(v_wish, current_gear.max(1))
+        };
+        let kappa = steer.tan() / geometry.wheelbase_m;
+        self.trace = ControlTrace {
+            t,
+            steer_rad: steer,
+            speed_mps: v_wish,
+            risk,
+            lateral_error: lat,
+            spacing_error: spacing,
+            ..self.trace
+        };
+        ModeOutcome::Wish(Wish {
+            rpm: setting.rpm,
+            gear: setting.gear,
+            curvature_per_m: kappa,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_arrival_and_faults_end_the_operation() {
+        let wish = Wish {
+            rpm: 1200.0,
+            gear: 1,
+            curvature_per_m: 0.0,
+        };
+        assert_eq!(ModeOutcome::NoWish.stop_reason(), None);
+        assert_eq!(ModeOutcome::Wish(wish).stop_reason(), None);
+        assert_eq!(ModeOutcome::Arrived.stop_reason(), Some(Reason::Arrived));
+        let e = ControlError::TimeWentBackwards {
+            t: 1.0,
+            last_t: 2.0,
+        };
+        assert_eq!(
+            ModeOutcome::Fault(e.clone()).stop_reason(),
+            Some(Reason::ControlFault(e.to_string()))
+        );
+    }
+}
