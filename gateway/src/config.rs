@@ -127,6 +127,17 @@ pub struct LinkConfig {
     pub max_stamp_age_s: f64,
     /// UDP receive buffer (SO_RCVBUF) asked for, bytes, in [65536, 67108864].
     pub receive_buffer_bytes: u32,
+    /// This slave's id in a fleet: the recipient of addressed commands and the id of its own
+    /// state broadcast `V` (`[A-Za-z0-9_-]{1,16}`, never a master id).
+    pub slave_id: String,
+    /// The fleet's slave ids whose state broadcasts `V` are accepted (at most 64; our own id
+    /// may be listed and is skipped). Empty: a pair, where unaddressed commands are ours.
+    pub fleet_slave_ids: Vec<String>,
+    /// Period of our own state broadcast `V`, s, in [0.05, 2] (2 Hz).
+    pub slave_state_period_s: f64,
+    /// A neighbour (the master or another slave) whose state is stale while it is within this
+    /// range of us counts as maximally risky (slow to a stop), m, in [0, 1000].
+    pub stale_neighbour_range_m: f64,
 }
 
 /// Longest master-link timeout allowed, s.
@@ -141,6 +152,10 @@ impl Default for LinkConfig {
             max_stamp_ahead_s: 0.5,
             max_stamp_age_s: 5.0,
             receive_buffer_bytes: 4 << 20,
+            slave_id: "slave1".to_owned(),
+            fleet_slave_ids: Vec::new(),
+            slave_state_period_s: 0.5,
+            stale_neighbour_range_m: 30.0,
         }
     }
 }
@@ -149,6 +164,40 @@ impl LinkConfig {
     /// The link timeout, s: `missed_updates` status periods.
     pub fn master_timeout_s(&self) -> f64 {
         self.status_period_s * f64::from(self.missed_updates)
+    }
+
+    /// A slave's state is stale after `missed_updates` of its periods, s.
+    pub fn slave_state_timeout_s(&self) -> f64 {
+        self.slave_state_period_s * f64::from(self.missed_updates)
+    }
+
+    /// The other slaves of the fleet: `fleet_slave_ids` without our own id.
+    pub fn fleet_peers(&self) -> Vec<String> {
+        self.fleet_slave_ids
+            .iter()
+            .filter(|id| **id != self.slave_id)
+            .cloned()
+            .collect()
+    }
+}
+
+/// Most slave ids a fleet names.
+pub const MAX_FLEET_SLAVES: usize = 64;
+
+fn check_id(field: &'static str, id: &str) -> Result<(), GatewayError> {
+    let ok = !id.is_empty()
+        && id.len() <= 16
+        && id
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(GatewayError::Config {
+            field,
+            value: format!("{:?}", id.chars().take(32).collect::<String>()),
+            why: "a sender id is 1 to 16 of [A-Za-z0-9_-]",
+        })
     }
 }
 
@@ -345,19 +394,49 @@ impl GatewayConfig {
             });
         }
         for id in &l.master_ids {
-            let ok = !id.is_empty()
-                && id.len() <= 16
-                && id
-                    .bytes()
-                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
-            if !ok {
+            check_id("link.master_ids", id)?;
+        }
+        check_id("link.slave_id", &l.slave_id)?;
+        if l.fleet_slave_ids.len() > MAX_FLEET_SLAVES {
+            return Err(GatewayError::Config {
+                field: "link.fleet_slave_ids",
+                value: l.fleet_slave_ids.len().to_string(),
+                why: "name at most 64 slave ids",
+            });
+        }
+        for (i, id) in l.fleet_slave_ids.iter().enumerate() {
+            check_id("link.fleet_slave_ids", id)?;
+            if l.fleet_slave_ids[..i].contains(id) {
                 return Err(GatewayError::Config {
-                    field: "link.master_ids",
-                    value: format!("{:?}", id.chars().take(32).collect::<String>()),
-                    why: "a sender id is 1 to 16 of [A-Za-z0-9_-]",
+                    field: "link.fleet_slave_ids",
+                    value: id.clone(),
+                    why: "a slave id is listed twice",
                 });
             }
         }
+        if let Some(id) = l
+            .master_ids
+            .iter()
+            .find(|m| **m == l.slave_id || l.fleet_slave_ids.contains(m))
+        {
+            return Err(GatewayError::Config {
+                field: "link.slave_id",
+                value: id.clone(),
+                why: "an id is either a master's or a slave's, never both",
+            });
+        }
+        within(
+            "link.slave_state_period_s",
+            l.slave_state_period_s,
+            0.05,
+            2.0,
+        )?;
+        within(
+            "link.stale_neighbour_range_m",
+            l.stale_neighbour_range_m,
+            0.0,
+            1000.0,
+        )?;
         if self.identity.preferred_address > 253 {
             return Err(GatewayError::Config {
                 field: "identity.preferred_address",
@@ -474,7 +553,7 @@ mod tests {
     use proptest::prelude::*;
 
     /// Every float field of the file, by its TOML section and key.
-    const FLOAT_FIELDS: [(&str, &str); 20] = [
+    const FLOAT_FIELDS: [(&str, &str); 22] = [
         ("", "control_period_s"),
         ("", "link_latency_s"),
         ("safety", "feedback_periods"),
@@ -492,6 +571,8 @@ mod tests {
         ("link", "status_period_s"),
         ("link", "max_stamp_ahead_s"),
         ("link", "max_stamp_age_s"),
+        ("link", "slave_state_period_s"),
+        ("link", "stale_neighbour_range_m"),
         ("goto", "cruise_speed_mps"),
         ("goto", "max_steer_rad"),
         ("goto", "arrival_tolerance_m"),

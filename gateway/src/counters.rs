@@ -159,6 +159,14 @@ pub struct LinkReport {
     pub reengaged: u64,
     /// Disengagements per reason, in [`REASON_NAMES`] order.
     pub disengaged: [u64; REASON_NAMES.len()],
+    /// Authentic datagrams refused for their sender's role or their address (a slave's
+    /// command, a `V` from an id outside the fleet or signed by another, an unaddressed
+    /// command in a fleet).
+    pub role_refused: u64,
+    /// A master's commands addressed to another slave of the fleet (ignored).
+    pub not_for_us: u64,
+    /// State broadcasts of the fleet's other slaves taken.
+    pub neighbour_states: u64,
 }
 
 impl LinkReport {
@@ -176,7 +184,7 @@ impl LinkReport {
 
     /// All rejections, verifier and stamp checks.
     pub fn rejected(&self) -> u64 {
-        self.verifier.rejected() + self.stamp_ahead + self.stamp_stale
+        self.verifier.rejected() + self.stamp_ahead + self.stamp_stale + self.role_refused
     }
 
     /// One line: `rejected: too_long=0 ...; accepted: master1=1203; reengaged=2; disengaged: ...`.
@@ -195,6 +203,7 @@ impl LinkReport {
             ("malformed", v.malformed),
             ("stamp_ahead", self.stamp_ahead),
             ("stamp_stale", self.stamp_stale),
+            ("role_refused", self.role_refused),
         ];
         let mut first = true;
         for (name, n) in reasons {
@@ -213,6 +222,13 @@ impl LinkReport {
                 let _ = write!(s, "{}{who}={n}", if i == 0 { "" } else { " " });
             }
             s.push(')');
+        }
+        if self.not_for_us > 0 || self.neighbour_states > 0 {
+            let _ = write!(
+                s,
+                "; not for us {}; neighbour states {}",
+                self.not_for_us, self.neighbour_states
+            );
         }
         let _ = write!(s, "; re-engaged {}", self.reengaged);
         let total: u64 = self.disengaged.iter().sum();

@@ -64,9 +64,14 @@ struct Args {
     /// Accept unauthenticated master datagrams. Bench use only; warns once a minute.
     #[arg(long)]
     insecure: bool,
-    /// Sender id this gateway signs its replies with.
-    #[arg(long, default_value = "slave1")]
-    sender_id: String,
+    /// Sender id this gateway signs its replies and state broadcasts with; sets the
+    /// configuration's `link.slave_id` (default there: slave1).
+    #[arg(long)]
+    sender_id: Option<String>,
+    /// UDP address the 2 Hz state broadcast `V` goes to (the fleet's broadcast or multicast
+    /// address, e.g. 192.168.1.255:47800). Without it no state is broadcast (a pair).
+    #[arg(long)]
+    fleet_addr: Option<SocketAddr>,
     /// Gateway configuration file (TOML). Every key, its default, range and meaning:
     /// `gateway --print-default-config` (the same text as gateway/examples/tractor-gateway.toml).
     #[arg(long)]
@@ -182,6 +187,9 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
         };
     }
     cfg.control_period_s = control_period(args, &cfg)?;
+    if let Some(id) = &args.sender_id {
+        cfg.link.slave_id.clone_from(id);
+    }
     let profile = match &args.profile {
         Some(p) => TractorProfile::load(p).map_err(|e| e.to_string())?,
         None => TractorProfile::default_profile().map_err(|e| e.to_string())?,
@@ -193,7 +201,7 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
             // Replies never reuse a sequence number across restarts: start from the µs clock.
             let first_seq = gateway::link::first_seq_now();
             let signer =
-                Signer::new(&args.sender_id, key.clone(), first_seq).map_err(|e| e.to_string())?;
+                Signer::new(&cfg.link.slave_id, key.clone(), first_seq).map_err(|e| e.to_string())?;
             (Verifier::new(key), Some(signer))
         }
         (None, true) => {
@@ -234,6 +242,7 @@ fn run(args: Args) -> Result<(), String> {
                 duration_s: args.duration,
                 insecure: args.insecure,
                 realtime_priority: args.realtime_priority,
+                fleet_addr: args.fleet_addr,
             };
             let exit = service::run(&opts, slave, rec)?;
             match exit.error {
@@ -314,6 +323,12 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
         if let Some(addr) = master_addr {
             for r in node.take_replies() {
                 let _ = udp.send_to(r.as_bytes(), addr);
+            }
+        }
+        if let Some(addr) = args.fleet_addr {
+            let t = node.time();
+            if let Some(d) = node.slave_mut().state_broadcast(t) {
+                let _ = udp.send_to(d.as_bytes(), addr);
             }
         }
         if last_activity.elapsed() > Duration::from_secs(30) {

@@ -8,7 +8,7 @@
 //! sender   = id-char , { id-char } ;            (* 1 to 16 characters *)
 //! id-char  = "A".."Z" | "a".."z" | "0".."9" | "_" | "-" ;
 //! seq      = "0" | nonzero , { digit } ;        (* canonical decimal u64, no leading zeros *)
-//! message  = (* see crate::link::message *) ;
+//! message  = (* see crate::link::message: `addressed`, a message with an optional recipient *) ;
 //! tag      = 64 * hex-lower ;                   (* HMAC-SHA256, lowercase hex *)
 //! hex-lower = digit | "a".."f" ;
 //! ```
@@ -42,7 +42,8 @@ use std::path::Path;
 use hmac::{Hmac, KeyInit, Mac};
 use sha2::Sha256;
 
-use crate::link::message::{check_chars, datagram_text};
+use crate::link::message::{Addressed, check_chars, datagram_text};
+use crate::link::node_id::NodeId;
 use crate::link::{LinkError, LinkMessage, MAX_DATAGRAM_LEN};
 
 /// First token of the envelope, naming its version.
@@ -53,6 +54,8 @@ pub const KEY_FILE_HEADER: &str = "tractor-link-key-v1";
 pub const KEY_LEN: usize = 32;
 /// Most senders a verifier tracks.
 pub const MAX_SENDERS: usize = 16;
+/// Most other slaves of a fleet a verifier accepts state broadcasts from.
+pub const MAX_FLEET_PEERS: usize = 63;
 /// Longest sender id.
 pub const MAX_SENDER_LEN: usize = 16;
 /// The sender reported for datagrams accepted by an insecure verifier.
@@ -242,8 +245,25 @@ impl Signer {
 
     /// The authenticated datagram for `message`; uses up one sequence number.
     pub fn sign(&mut self, message: &LinkMessage) -> Result<String, LinkError> {
+        self.sign_addressed(&Addressed::plain(*message))
+    }
+
+    /// The authenticated datagram for a command to one slave of a fleet (`to`), or for a
+    /// message to all (`None`); uses up one sequence number.
+    pub fn sign_to(
+        &mut self,
+        to: Option<NodeId>,
+        message: &LinkMessage,
+    ) -> Result<String, LinkError> {
+        self.sign_addressed(&Addressed {
+            to,
+            message: *message,
+        })
+    }
+
+    fn sign_addressed(&mut self, addressed: &Addressed) -> Result<String, LinkError> {
         let seq = self.next_seq.ok_or(LinkError::SeqExhausted)?;
-        let payload = message.format()?;
+        let payload = addressed.format()?;
         let signed = format!("{ENVELOPE_VERSION} {} {seq} {payload}", self.sender);
         let mut mac = self.key.mac()?;
         mac.update(signed.as_bytes());
@@ -266,6 +286,8 @@ pub struct Verified {
     pub seq: u64,
     /// The message.
     pub message: LinkMessage,
+    /// The recipient in front of a command (`None`: the pair's unaddressed datagram).
+    pub to: Option<NodeId>,
 }
 
 /// Datagrams accepted and rejected, by reason.
@@ -406,6 +428,41 @@ impl Verifier {
         Ok(())
     }
 
+    /// Also accept datagrams from the fleet's other slaves (their `V` state broadcasts), at
+    /// most [`MAX_FLEET_PEERS`] ids; call after [`Verifier::bind_roles`]. An id that is one of
+    /// ours is rejected as [`LinkError::Reflected`], one that is also a master as
+    /// [`LinkError::RoleConflict`]. What a peer may say is the slave's to decide (it takes
+    /// only `V` from a slave). No-op for an insecure verifier.
+    pub fn bind_fleet(&mut self, peers: &[String]) -> Result<(), LinkError> {
+        for p in peers {
+            check_sender(p)?;
+        }
+        if peers.len() > MAX_FLEET_PEERS {
+            return Err(LinkError::BadSender(format!(
+                "{} fleet slave ids",
+                peers.len()
+            )));
+        }
+        if let Mode::Authenticated {
+            allowed,
+            slaves: own,
+            ..
+        } = &mut self.mode
+        {
+            let list = allowed.get_or_insert_with(Vec::new);
+            for p in peers {
+                if own.contains(p) {
+                    return Err(LinkError::Reflected(p.clone()));
+                }
+                if list.contains(p) {
+                    return Err(LinkError::RoleConflict(p.clone()));
+                }
+            }
+            list.extend(peers.iter().cloned());
+        }
+        Ok(())
+    }
+
     /// Datagrams accepted per sender id, in order of first acceptance.
     pub fn accepted_by_sender(&self) -> &[(String, u64)] {
         &self.accepted_by
@@ -432,10 +489,11 @@ impl Verifier {
     /// Check one datagram; on success the sender's sequence number is recorded.
     pub fn verify(&mut self, datagram: &[u8]) -> Result<Verified, LinkError> {
         let result = match &self.mode {
-            Mode::Insecure => LinkMessage::parse(datagram).map(|message| Verified {
+            Mode::Insecure => Addressed::parse(datagram).map(|a| Verified {
                 sender: INSECURE_SENDER.to_owned(),
                 seq: self.counts.accepted,
-                message,
+                message: a.message,
+                to: a.to,
             }),
             Mode::Authenticated {
                 key,
@@ -557,11 +615,12 @@ fn check_authenticated(
             last,
         });
     }
-    let message = LinkMessage::parse_str(payload)?;
+    let addressed = Addressed::parse_str(payload)?;
     Ok(Verified {
         sender: sender.to_owned(),
         seq,
-        message,
+        message: addressed.message,
+        to: addressed.to,
     })
 }
 
@@ -623,7 +682,8 @@ mod tests {
             Verified {
                 sender: "master".into(),
                 seq: 41,
-                message: goto()
+                message: goto(),
+                to: None,
             }
         );
         assert_eq!(s.next_seq(), Some(42));

@@ -87,6 +87,20 @@ pub enum LinkError {
     /// A datagram signed with this gateway's own id (or another slave's): a reflected reply.
     #[error("sender {0:?} is a slave, not a master: reflected reply rejected")]
     Reflected(String),
+    /// A sender id named both as a master and as a slave of the fleet.
+    #[error("sender {0:?} is named both as a master and as a fleet slave")]
+    RoleConflict(String),
+    /// A word field (slave id, recipient, mode, gate) that is not one of its words.
+    #[error("{field}: {text:?} is not a valid word here")]
+    BadWord {
+        /// Field name.
+        field: &'static str,
+        /// The field's text (at most 32 characters).
+        text: String,
+    },
+    /// A recipient in front of a message that is not a command (`M`, `V`, statuses).
+    #[error("{0}: only commands (CG, CF, CS, R) take a recipient")]
+    NotAddressable(&'static str),
     /// A sequence number not above the last one accepted from the same sender.
     #[error("sender {sender:?}: seq {seq} replayed or reordered (last accepted {last})")]
     Replayed {

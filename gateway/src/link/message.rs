@@ -8,7 +8,7 @@
 //! (* The whole datagram (message or authenticated envelope) is at most 256 bytes.         *)
 //! message           = goto-command | goto-status | follow-command | follow-status
 //!                   | stop-command | stop-status | situation-request | situation
-//!                   | master-state ;
+//!                   | master-state | slave-state ;
 //! goto-command      = "CG" , "," , time , "," , latitude , "," , longitude , "," , heading ;
 //! goto-status       = "SG" , "," , time , "," , latitude , "," , longitude , "," , heading ;
 //! follow-command    = "CF" , "," , time , "," , distance , "," , offset-angle ;
@@ -19,6 +19,14 @@
 //! situation         = "S"  , "," , time , "," , latitude , "," , longitude , "," , heading ;
 //! master-state      = "M"  , "," , time , "," , latitude , "," , longitude , "," , heading ,
 //!                     "," , speed ;                     (* extension, not in Table 1 *)
+//! slave-state       = "V"  , "," , node-id , "," , time , "," , latitude , "," , longitude ,
+//!                     "," , heading , "," , speed , "," , mode , "," , gate ;
+//!                                                       (* extension: the fleet, issue 13 *)
+//! addressed         = [ "@" , node-id , "," ] , message ; (* what a datagram carries *)
+//! node-id           = id-char , { id-char } ;           (* 1 to 16 characters *)
+//! id-char           = "A".."Z" | "a".."z" | "0".."9" | "_" | "-" ;
+//! mode              = "idle" | "goto" | "follow" ;
+//! gate              = "silent" | "engaged" | "disengaged" ;
 //! time              = decimal ;  (* s, master clock,           0 <= t <= 1e10,  written .3f *)
 //! latitude          = decimal ;  (* deg WGS 84, north > 0,   -90 <= lat <= 90,  written .7f *)
 //! longitude         = decimal ;  (* deg WGS 84, east > 0,   -180 <= lon <= 180, written .7f *)
@@ -36,6 +44,22 @@
 //!
 //! Example: `CG,12.500,43.0712345,141.3456789,90.00`.
 //!
+//! # The fleet (one master, several slaves)
+//!
+//! A command (`CG`, `CF`, `CS`, `R`) may carry its recipient in front:
+//! `@slave2,CF,12.000,5.000,90.00` is for the slave whose `link.slave_id` is `slave2` only;
+//! every other slave ignores it (counted as not for us). Only commands take a recipient; an
+//! `@` before any other message is rejected. A command without a recipient is the pair's
+//! datagram, unchanged: a slave accepts it only while it knows of no other slave
+//! (`link.fleet_slave_ids` empty apart from its own id); in a fleet it is refused, so that a
+//! command can never steer more tractors than the master meant.
+//!
+//! The master's `M` is a broadcast to every slave. Every slave broadcasts its own state `V`
+//! at 2 Hz: `V,slave2,12.500,43.0712345,141.3456789,90.00,1.000,follow,engaged` — its id,
+//! its clock's stamp, pose (WGS 84), speed (m/s), operation and safety gate. A slave takes a
+//! `V` only from an id in its `link.fleet_slave_ids` (and, on the authenticated link, only if
+//! the envelope's sender is that same id); never from a master, never its own.
+//!
 //! Table 1 of the paper defines the eight headers CG, SG, CF, SF, CS, SS, R and S. `M` extends
 //! it: the master's own state broadcast at 2 Hz ("the master continuously broadcasts its state
 //! information, consisting of the current location, orientation, and operating condition",
@@ -44,6 +68,8 @@
 
 use crate::link::LinkError;
 use crate::link::MAX_DATAGRAM_LEN;
+use crate::link::node_id::NodeId;
+use crate::link::slave_state::{GateWord, VehicleMode};
 
 /// One master-link message (Table 1 of the paper, plus `M`). Angles in degrees and positions in
 /// WGS 84 degrees, as on the wire; the controllers convert to SI at their edge.
@@ -127,6 +153,25 @@ pub enum LinkMessage {
         heading_deg: f64,
         /// Master speed V_m, m/s, [-10, 10] (negative = reversing).
         speed_mps: f64,
+    },
+    /// `V` a slave's state broadcast, 2 Hz, to the master and every other slave (the fleet).
+    SlaveState {
+        /// The slave's id (its `link.slave_id`).
+        id: NodeId,
+        /// The slave's clock (shared time base), s.
+        t: f64,
+        /// Latitude, deg.
+        lat_deg: f64,
+        /// Longitude, deg.
+        lon_deg: f64,
+        /// Heading, deg clockwise from north, [0, 360).
+        heading_deg: f64,
+        /// Speed, m/s, [-10, 10].
+        speed_mps: f64,
+        /// Its operation.
+        mode: VehicleMode,
+        /// Its safety gate.
+        gate: GateWord,
     },
 }
 
@@ -304,7 +349,20 @@ impl LinkMessage {
             Self::SituationRequest { .. } => "R",
             Self::Situation { .. } => "S",
             Self::MasterState { .. } => "M",
+            Self::SlaveState { .. } => "V",
         }
+    }
+
+    /// Whether this is a command to a slave (`CG`, `CF`, `CS`, `R`): the messages that may
+    /// carry a recipient.
+    pub fn is_command(&self) -> bool {
+        matches!(
+            self,
+            Self::GotoCommand { .. }
+                | Self::FollowCommand { .. }
+                | Self::StopCommand { .. }
+                | Self::SituationRequest { .. }
+        )
     }
 
     /// The master-clock time stamp, s.
@@ -318,7 +376,8 @@ impl LinkMessage {
             | Self::StopStatus { t }
             | Self::SituationRequest { t }
             | Self::Situation { t, .. }
-            | Self::MasterState { t, .. } => t,
+            | Self::MasterState { t, .. }
+            | Self::SlaveState { t, .. } => t,
         }
     }
 
@@ -371,6 +430,14 @@ impl LinkMessage {
                 lon_deg,
                 heading_deg,
                 speed_mps,
+            }
+            | Self::SlaveState {
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+                speed_mps,
+                ..
             } => vec![
                 (TIME, t),
                 (LATITUDE, lat_deg),
@@ -442,6 +509,7 @@ impl LinkMessage {
             "SS" => ("SS", TIME_ONLY),
             "R" => ("R", TIME_ONLY),
             "M" => ("M", STATE),
+            "V" => ("V", STATE),
             _ => return None,
         })
     }
@@ -450,6 +518,22 @@ impl LinkMessage {
     /// 0.00): what `parse(format(m))` returns for a valid `m`.
     pub fn rounded(&self) -> Self {
         let values: Vec<f64> = self.fields().iter().map(|&(s, v)| quantize(s, v)).collect();
+        if let (
+            Self::SlaveState { id, mode, gate, .. },
+            &[t, lat_deg, lon_deg, heading_deg, speed_mps],
+        ) = (*self, values.as_slice())
+        {
+            return Self::SlaveState {
+                id,
+                t,
+                lat_deg,
+                lon_deg,
+                heading_deg,
+                speed_mps,
+                mode,
+                gate,
+            };
+        }
         Self::from_values(self.header(), &values).unwrap_or(*self)
     }
 
@@ -460,8 +544,18 @@ impl LinkMessage {
     /// output always parses back.
     pub fn format(&self) -> Result<String, LinkError> {
         let mut out = String::from(self.header());
+        if let Self::SlaveState { id, .. } = self {
+            out.push(',');
+            out.push_str(id.as_str());
+        }
         for (spec, v) in self.fields() {
             write_field(&mut out, spec, v)?;
+        }
+        if let Self::SlaveState { mode, gate, .. } = self {
+            out.push(',');
+            out.push_str(mode.token());
+            out.push(',');
+            out.push_str(gate.token());
         }
         Self::parse_str(&out)?;
         Ok(out)
@@ -487,6 +581,9 @@ impl LinkMessage {
         let (header, specs) = Self::specs_of(header_text)
             .ok_or_else(|| LinkError::UnknownHeader(header_text.to_owned()))?;
         let fields: Vec<&str> = parts.collect();
+        if header == "V" {
+            return Self::parse_slave_state(specs, &fields);
+        }
         if fields.len() != specs.len() {
             return Err(LinkError::WrongFieldCount {
                 header,
@@ -504,6 +601,115 @@ impl LinkMessage {
             expected: specs.len(),
             got: values.len(),
         })
+    }
+
+    /// `V`'s fields after the header: the id, the numbers of `specs`, the mode, the gate.
+    fn parse_slave_state(specs: &[FieldSpec], fields: &[&str]) -> Result<Self, LinkError> {
+        let expected = specs.len() + 3;
+        let (Some((id_text, rest)), true) = (fields.split_first(), fields.len() == expected) else {
+            return Err(LinkError::WrongFieldCount {
+                header: "V",
+                expected,
+                got: fields.len(),
+            });
+        };
+        let id = NodeId::new(id_text).map_err(|_| LinkError::BadWord {
+            field: "slave id",
+            text: id_text.chars().take(32).collect(),
+        })?;
+        let (numbers, words) = rest.split_at(specs.len());
+        let values = specs
+            .iter()
+            .zip(numbers)
+            .map(|(&spec, text)| parse_field(spec, text))
+            .collect::<Result<Vec<f64>, LinkError>>()?;
+        let (&[t, lat_deg, lon_deg, heading_deg, speed_mps], &[mode, gate]) =
+            (values.as_slice(), words)
+        else {
+            return Err(LinkError::WrongFieldCount {
+                header: "V",
+                expected,
+                got: fields.len(),
+            });
+        };
+        Ok(Self::SlaveState {
+            id,
+            t,
+            lat_deg,
+            lon_deg,
+            heading_deg,
+            speed_mps,
+            mode: VehicleMode::from_token(mode)?,
+            gate: GateWord::from_token(gate)?,
+        })
+    }
+}
+
+/// What a datagram carries: a message and, for a command in a fleet, its recipient
+/// (`[ "@" , node-id , "," ] , message`, see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Addressed {
+    /// The slave the command is for; `None`: the pair's unaddressed message.
+    pub to: Option<NodeId>,
+    /// The message.
+    pub message: LinkMessage,
+}
+
+impl Addressed {
+    /// An unaddressed message (the pair's datagram).
+    pub fn plain(message: LinkMessage) -> Self {
+        Self { to: None, message }
+    }
+
+    /// Parse one datagram holding a plain (possibly addressed) message.
+    pub fn parse(bytes: &[u8]) -> Result<Self, LinkError> {
+        Self::parse_str(datagram_text(bytes)?)
+    }
+
+    /// Parse `[ "@" , node-id , "," ] , message` (at most [`MAX_DATAGRAM_LEN`] bytes).
+    pub fn parse_str(text: &str) -> Result<Self, LinkError> {
+        if text.len() > MAX_DATAGRAM_LEN {
+            return Err(LinkError::TooLong(text.len()));
+        }
+        let Some(rest) = text.strip_prefix('@') else {
+            return LinkMessage::parse_str(text).map(Self::plain);
+        };
+        check_chars(rest, false)?;
+        let Some((id_text, message_text)) = rest.split_once(',') else {
+            return Err(LinkError::BadWord {
+                field: "recipient",
+                text: rest.chars().take(32).collect(),
+            });
+        };
+        let to = NodeId::new(id_text).map_err(|_| LinkError::BadWord {
+            field: "recipient",
+            text: id_text.chars().take(32).collect(),
+        })?;
+        let message = LinkMessage::parse_str(message_text)?;
+        if !message.is_command() {
+            return Err(LinkError::NotAddressable(message.header()));
+        }
+        Ok(Self {
+            to: Some(to),
+            message,
+        })
+    }
+
+    /// The datagram text: the recipient (if any) in front of the message.
+    pub fn format(&self) -> Result<String, LinkError> {
+        let text = match self.to {
+            None => self.message.format()?,
+            Some(to) => {
+                if !self.message.is_command() {
+                    return Err(LinkError::NotAddressable(self.message.header()));
+                }
+                format!("@{to},{}", self.message.format()?)
+            }
+        };
+        if text.len() > MAX_DATAGRAM_LEN {
+            return Err(LinkError::TooLong(text.len()));
+        }
+        Ok(text)
     }
 }
 
@@ -784,14 +990,153 @@ pub(crate) mod tests {
                     heading_deg: h,
                 }
             }),
-            (t, lat, lon, hdg, v).prop_map(|(t, a, o, h, v)| LinkMessage::MasterState {
+            (t.clone(), lat.clone(), lon.clone(), hdg.clone(), v.clone()).prop_map(
+                |(t, a, o, h, v)| LinkMessage::MasterState {
+                    t,
+                    lat_deg: a,
+                    lon_deg: o,
+                    heading_deg: h,
+                    speed_mps: v,
+                }
+            ),
+            (
+                "[A-Za-z0-9_-]{1,16}",
                 t,
-                lat_deg: a,
-                lon_deg: o,
-                heading_deg: h,
-                speed_mps: v,
-            }),
+                lat,
+                lon,
+                hdg,
+                v,
+                0..3usize,
+                0..3usize
+            )
+                .prop_map(|(id, t, a, o, h, v, m, g)| LinkMessage::SlaveState {
+                    id: NodeId::new(&id).unwrap_or_else(|e| panic!("{e}")),
+                    t,
+                    lat_deg: a,
+                    lon_deg: o,
+                    heading_deg: h,
+                    speed_mps: v,
+                    mode: VehicleMode::ALL[m],
+                    gate: GateWord::ALL[g],
+                }),
         ]
+    }
+
+    fn id(text: &str) -> NodeId {
+        NodeId::new(text).unwrap_or_else(|e| panic!("{text:?}: {e}"))
+    }
+
+    #[test]
+    fn parses_and_formats_the_slave_state() -> Result<(), LinkError> {
+        let text = "V,slave2,12.500,43.0712345,141.3456789,90.00,1.000,follow,engaged";
+        let m = ok(text);
+        assert_eq!(
+            m,
+            LinkMessage::SlaveState {
+                id: id("slave2"),
+                t: 12.5,
+                lat_deg: 43.0712345,
+                lon_deg: 141.3456789,
+                heading_deg: 90.0,
+                speed_mps: 1.0,
+                mode: VehicleMode::Follow,
+                gate: GateWord::Engaged,
+            }
+        );
+        assert_eq!(m.format()?, text);
+        assert_eq!(m.t(), 12.5);
+        assert!(!m.is_command());
+        Ok(())
+    }
+
+    #[test]
+    fn rejects_malformed_slave_states() {
+        let good = "V,slave2,12.500,43.0712345,141.3456789,90.00,1.000,follow,engaged";
+        assert!(LinkMessage::parse(good.as_bytes()).is_ok());
+        for (bad, want) in [
+            ("V,slave2,12.5,43,141,90,1,follow", "fields"),
+            ("V,slave2,12.5,43,141,90,1,follow,engaged,x", "fields"),
+            ("V,12.5,43,141,90,1,follow,engaged", "fields"),
+            ("V,,12.5,43,141,90,1,follow,engaged", "slave id"),
+            (
+                "V,seventeen_chars_1,12.5,43,141,90,1,follow,engaged",
+                "slave id",
+            ),
+            ("V,slave2,12.5,43,141,90,1,Follow,engaged", "mode"),
+            ("V,slave2,12.5,43,141,90,1,follow,on", "gate"),
+            ("V,slave2,12.5,43,141,90,1,engaged,follow", "mode"),
+            ("V,slave2,12.5,91,141,90,1,follow,engaged", "latitude"),
+            ("V,slave2,12.5,43,141,360,1,follow,engaged", "heading"),
+            ("V,slave2,12.5,43,141,90,10.5,follow,engaged", "speed"),
+            ("V,slave2,nan,43,141,90,1,follow,engaged", "time"),
+            ("V,slave2,12.5,43,141,90,1,follow,engaged,", "fields"),
+        ] {
+            let e = err(bad);
+            let text = e.to_string();
+            let matched = match want {
+                "fields" => matches!(e, LinkError::WrongFieldCount { header: "V", .. }),
+                w => text.contains(w),
+            };
+            assert!(matched, "{bad:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_recipient_goes_in_front_of_commands_only() -> Result<(), LinkError> {
+        let a = Addressed::parse(b"@slave2,CF,3.000,5.000,90.00")?;
+        assert_eq!(a.to, Some(id("slave2")));
+        assert_eq!(
+            a.message,
+            LinkMessage::FollowCommand {
+                t: 3.0,
+                distance_m: 5.0,
+                offset_angle_deg: 90.0
+            }
+        );
+        assert_eq!(a.format()?, "@slave2,CF,3.000,5.000,90.00");
+        for cmd in ["CG,1,43,141,0", "CS,1", "R,1"] {
+            let text = format!("@s-3,{cmd}");
+            assert_eq!(Addressed::parse(text.as_bytes())?.to, Some(id("s-3")));
+        }
+        // The pair's datagram: no recipient, the same message.
+        let plain = Addressed::parse(b"CS,1.000")?;
+        assert_eq!(plain, Addressed::plain(LinkMessage::StopCommand { t: 1.0 }));
+        assert_eq!(plain.format()?, "CS,1.000");
+        // Statuses and broadcasts take no recipient.
+        for bad in [
+            "@slave2,M,1,43,141,0,1",
+            "@slave2,SS,1",
+            "@slave2,V,slave1,1,43,141,0,1,idle,silent",
+        ] {
+            assert!(
+                matches!(
+                    Addressed::parse(bad.as_bytes()),
+                    Err(LinkError::NotAddressable(_))
+                ),
+                "{bad:?}"
+            );
+        }
+        let m = LinkMessage::StopStatus { t: 1.0 };
+        assert_eq!(
+            Addressed {
+                to: Some(id("slave2")),
+                message: m
+            }
+            .format(),
+            Err(LinkError::NotAddressable("SS"))
+        );
+        // Malformed recipients.
+        for bad in [
+            "@,CS,1",
+            "@CS,1",
+            "@slave 2,CS,1",
+            "@seventeen_chars_1,CS,1",
+            "@@s,CS,1",
+            "@slave2",
+        ] {
+            assert!(Addressed::parse(bad.as_bytes()).is_err(), "{bad:?}");
+        }
+        Ok(())
     }
 
     proptest! {
@@ -815,6 +1160,33 @@ pub(crate) mod tests {
         #[test]
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
             let _ = LinkMessage::parse(&bytes);
+            let _ = Addressed::parse(&bytes);
+        }
+
+        #[test]
+        fn addressed_round_trip(m in arb_message(), to in "[A-Za-z0-9_-]{1,16}") {
+            let a = Addressed { to: Some(id(&to)), message: m };
+            match a.format() {
+                Ok(text) => {
+                    prop_assert!(m.is_command());
+                    let back = Addressed::parse(text.as_bytes())
+                        .map_err(|e| TestCaseError::fail(e.to_string()))?;
+                    prop_assert_eq!(back, Addressed { to: Some(id(&to)), message: m.rounded() });
+                }
+                Err(e) => prop_assert!(
+                    !m.is_command() && e == LinkError::NotAddressable(m.header()),
+                    "{}", e
+                ),
+            }
+        }
+
+        #[test]
+        fn arbitrary_near_miss_fleet_text_never_panics(
+            s in "@?[a-z0-9]{0,3},?(V|CF|CS|M),[a-z0-9,.-]{0,60}"
+        ) {
+            if let Ok(a) = Addressed::parse(s.as_bytes()) {
+                prop_assert!(a.to.is_none() || a.message.is_command());
+            }
         }
 
         #[test]

@@ -7,14 +7,18 @@
 pub mod auth;
 pub mod error;
 pub mod message;
+pub mod node_id;
+pub mod slave_state;
 pub mod udp;
 
 pub use auth::{
-    Key, RejectCounts, Signer, Verified, Verifier, first_seq_at, first_seq_now,
+    Key, MAX_FLEET_PEERS, RejectCounts, Signer, Verified, Verifier, first_seq_at, first_seq_now,
     generate_key_file_contents, key_file_mode_warning,
 };
 pub use error::LinkError;
-pub use message::LinkMessage;
+pub use message::{Addressed, LinkMessage};
+pub use node_id::NodeId;
+pub use slave_state::{GateWord, VehicleMode};
 
 /// Longest datagram accepted or produced, bytes (message or envelope).
 pub const MAX_DATAGRAM_LEN: usize = 256;

@@ -59,6 +59,8 @@ pub struct ServiceOptions {
     pub insecure: bool,
     /// SCHED_FIFO priority (0 = normal scheduling).
     pub realtime_priority: u8,
+    /// Where our 2 Hz state broadcast `V` goes (the fleet's broadcast address); `None`: not sent.
+    pub fleet_addr: Option<SocketAddr>,
 }
 
 /// The outcome of a run.
@@ -112,6 +114,7 @@ struct Service {
     down_reported: bool,
     t0_wall: f64,
     start: Instant,
+    fleet_addr: Option<SocketAddr>,
 }
 
 impl Service {
@@ -234,6 +237,11 @@ impl Service {
         }
         let out = self.slave.tick(t);
         self.send_all(out);
+        if let Some(addr) = self.fleet_addr
+            && let Some(d) = self.slave.state_broadcast(t)
+        {
+            let _ = self.udp.send_to(d.as_bytes(), addr);
+        }
     }
 
     /// The last act: one round of release frames (retried briefly while the queue is full).
@@ -439,6 +447,7 @@ pub fn run(
         down_reported: false,
         t0_wall: wall_s(),
         start,
+        fleet_addr: opts.fleet_addr,
     };
     if let Io::Embedded(sim) = &mut svc.io {
         for f in sim.plant.start(svc.t0_wall) {

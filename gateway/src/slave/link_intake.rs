@@ -1,13 +1,95 @@
-//! What the link accepts: an authenticated datagram whose stamp is plausible on our clock
-//! keeps the master alive; its message then updates a neighbour or starts, stops or answers
-//! an operation (paper Table 1). Commands engage only through the gate.
+//! What the link accepts: an authenticated datagram whose stamp is plausible on our clock,
+//! from a sender in the role its message needs, addressed to us (or to all). A master's
+//! datagram keeps the master alive; its message then updates the master or starts, stops or
+//! answers an operation (paper Table 1). Another slave's state updates that neighbour.
+//! Commands engage only through the gate.
+
+use std::fmt;
 
 use super::{Mode, ReplySigner, Slave};
 use crate::control::{GotoController, MasterStatus, Pose};
 use crate::counters::LogKind;
-use crate::link::LinkMessage;
+use crate::link::{LinkMessage, NodeId, Verified};
 use crate::safety_gate::{GateState, Reason};
+
+/// What the link makes of one authentic, timely datagram.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Admission {
+    /// A master's message for us (or for all): applied; the master is alive.
+    ForUs,
+    /// A master's command to another slave of the fleet: ignored; the master is alive.
+    NotForUs(NodeId),
+    /// Another slave's state broadcast: that neighbour is updated.
+    Neighbour(NodeId),
+    /// Refused for its sender's role or its address; nothing changes.
+    Refused(Refusal),
+}
+
+/// Why an authentic datagram is refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Refusal {
+    /// A slave's datagram that is not its state (a slave never commands, never sends `M`).
+    SlaveNotMaster {
+        /// The message header.
+        header: &'static str,
+    },
+    /// A state broadcast from an id outside the fleet (or our own id).
+    NotInFleet(NodeId),
+    /// A state broadcast signed by another sender than the slave it names.
+    SignedByAnother(NodeId),
+    /// A command without a recipient while the fleet has other slaves.
+    Unaddressed {
+        /// The message header.
+        header: &'static str,
+    },
+}
+
+impl fmt::Display for Refusal {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::SlaveNotMaster { header } => {
+                write!(f, "{header} from a slave: only masters command")
+            }
+            Self::NotInFleet(id) => write!(f, "state of {id}, not one of the fleet's slaves"),
+            Self::SignedByAnother(id) => write!(f, "state of {id} signed by another sender"),
+            Self::Unaddressed { header } => write!(
+                f,
+                "{header} without a recipient while the fleet has other slaves"
+            ),
+        }
+    }
+}
+
 impl Slave {
+    /// Decide, by sender role and recipient, what an authentic datagram is (no state
+    /// touched). On the insecure link there is no sender: a `V` is a slave's, anything else a
+    /// master's.
+    fn admit(&self, v: &Verified) -> Admission {
+        let insecure = self.verifier.is_insecure();
+        let from_master = insecure || self.cfg.link.master_ids.contains(&v.sender);
+        if let LinkMessage::SlaveState { id, .. } = v.message {
+            return if !self.fleet_peers.contains(&id) {
+                Admission::Refused(Refusal::NotInFleet(id))
+            } else if !insecure && id != *v.sender.as_str() {
+                Admission::Refused(Refusal::SignedByAnother(id))
+            } else {
+                Admission::Neighbour(id)
+            };
+        }
+        let header = v.message.header();
+        if !from_master {
+            return Admission::Refused(Refusal::SlaveNotMaster { header });
+        }
+        match v.to {
+            Some(to) if to == self.own_id => Admission::ForUs,
+            Some(to) => Admission::NotForUs(to),
+            None if v.message.is_command() && !self.fleet_peers.is_empty() => {
+                Admission::Refused(Refusal::Unaddressed { header })
+            }
+            None => Admission::ForUs,
+        }
+    }
+
     /// A received datagram from the master link. Returns the signed reply to send back.
     pub fn on_datagram(&mut self, bytes: &[u8], t: f64) -> Option<String> {
         let verified = match self.verifier.verify(bytes) {
@@ -46,6 +128,29 @@ impl Slave {
             self.rate_limited_warn(t, LogKind::StampStale, &text);
             return None;
         }
+        match self.admit(&verified) {
+            Admission::Refused(why) => {
+                self.report.role_refused += 1;
+                self.counts.datagrams_rejected += 1;
+                let sender = verified.sender;
+                self.rate_limited_warn_with(t, LogKind::DatagramRejected, || {
+                    format!("refused datagram from {sender}: {why}")
+                });
+                return None;
+            }
+            Admission::Neighbour(id) => {
+                self.counts.datagrams_ok += 1;
+                self.on_slave_state(id, verified.message, t);
+                return None;
+            }
+            Admission::NotForUs(_) => {
+                self.counts.datagrams_ok += 1;
+                self.report.not_for_us += 1;
+                self.last_master_rx = Some(self.last_master_rx.map_or(t, |l| l.max(t)));
+                return None;
+            }
+            Admission::ForUs => {}
+        }
         self.counts.datagrams_ok += 1;
         self.last_master_rx = Some(self.last_master_rx.map_or(t, |l| l.max(t)));
         let reply = self.apply(verified.message, t);
@@ -53,6 +158,39 @@ impl Slave {
         match &mut self.signer {
             ReplySigner::Signed(s) => s.sign(&reply).ok(),
             ReplySigner::Plain => reply.format().ok(),
+        }
+    }
+
+    /// Another slave's state `V` (admitted): that neighbour dead-reckoned from it.
+    fn on_slave_state(&mut self, id: NodeId, msg: LinkMessage, t: f64) {
+        let LinkMessage::SlaveState {
+            t: stamp,
+            lat_deg,
+            lon_deg,
+            heading_deg,
+            speed_mps,
+            mode,
+            gate,
+            ..
+        } = msg
+        else {
+            return;
+        };
+        let (x, y) = self.ltp.from_wgs84(lat_deg, lon_deg);
+        let status = MasterStatus {
+            stamp_t: stamp,
+            pose: Pose {
+                x,
+                y,
+                heading: crate::control::wrap_angle(heading_deg.to_radians()),
+            },
+            speed: speed_mps,
+        };
+        match self.neighbours.on_slave_state(id, status, mode, gate, t) {
+            Ok(()) => self.report.neighbour_states += 1,
+            Err(e) => self.rate_limited_warn_with(t, LogKind::StatusRejected, || {
+                format!("state of {id} rejected: {e}")
+            }),
         }
     }
 
@@ -192,6 +330,8 @@ impl Slave {
             | LinkMessage::FollowStatus { .. }
             | LinkMessage::StopStatus { .. }
             | LinkMessage::Situation { .. } => None,
+            // Admitted only as a neighbour's state (see `admit`).
+            LinkMessage::SlaveState { .. } => None,
         }
     }
 }

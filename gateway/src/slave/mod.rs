@@ -7,17 +7,20 @@
 //! `on_frame` and `on_datagram`; nothing here reads a clock or touches a socket.
 //!
 //! One concept per file: [`neighbours`] (the vehicles around us), [`link_intake`] (what the
-//! link accepts), [`control_mode`] (what the control mode wants), [`safety_checks`] (the
-//! preconditions of an engagement) and [`bus_output`] (what goes on the bus).
+//! link accepts), [`state_broadcast`] (what we tell the fleet), [`control_mode`] (what the
+//! control mode wants), [`safety_checks`] (the preconditions of an engagement) and
+//! [`bus_output`] (what goes on the bus).
 
 mod bus_output;
 mod control_mode;
 mod link_intake;
 mod neighbours;
 mod safety_checks;
+mod state_broadcast;
 
 pub use control_mode::{Mode, ModeOutcome};
-pub use neighbours::Neighbours;
+pub use link_intake::{Admission, Refusal};
+pub use neighbours::{Neighbours, Obstacle, SlaveNeighbour};
 
 use crate::actuator_plausibility::ActuatorPlausibility;
 use crate::config::GatewayConfig;
@@ -25,7 +28,7 @@ use crate::control::{FollowController, Pose};
 use crate::counters::{LinkReport, LogKind, LogLimits};
 use crate::error::GatewayError;
 use crate::feedback::{Feedback, FeedbackKind, Intake};
-use crate::link::{Signer, Verifier};
+use crate::link::{NodeId, Signer, Verifier};
 use crate::safety_gate::{Command, GateState, Limits, Reason, SafetyGate};
 use crate::transmit_confirmation::TransmitConfirmation;
 use dbc::Frame;
@@ -93,6 +96,11 @@ pub struct Slave {
     feedback: Feedback,
     gate: SafetyGate,
     neighbours: Neighbours,
+    /// Our id in the fleet (`link.slave_id`).
+    own_id: NodeId,
+    /// The fleet's other slaves (`link.fleet_slave_ids` without our id).
+    fleet_peers: Vec<NodeId>,
+    next_state_broadcast: f64,
     mode: Mode,
     verifier: Verifier,
     signer: ReplySigner,
@@ -157,8 +165,22 @@ impl Slave {
         let confirmation = TransmitConfirmation::new(cfg.transmit);
         let plausibility = ActuatorPlausibility::new(cfg.plausibility, &profile);
         let mut verifier = verifier;
-        let own: Vec<String> = signer.iter().map(|s| s.sender().to_owned()).collect();
+        if let Some(s) = signer.as_ref().filter(|s| s.sender() != cfg.link.slave_id) {
+            return Err(GatewayError::Config {
+                field: "link.slave_id",
+                value: format!("{} (replies signed as {})", cfg.link.slave_id, s.sender()),
+                why: "replies and state broadcasts are signed as link.slave_id (--sender-id)",
+            });
+        }
+        let own = vec![cfg.link.slave_id.clone()];
         verifier.bind_roles(&cfg.link.master_ids, &own)?;
+        let peers = cfg.link.fleet_peers();
+        verifier.bind_fleet(&peers)?;
+        let own_id = NodeId::new(&cfg.link.slave_id)?;
+        let fleet_peers = peers
+            .iter()
+            .map(|p| NodeId::new(p))
+            .collect::<Result<Vec<_>, _>>()?;
         let mut s = Self {
             cfg,
             profile,
@@ -167,6 +189,9 @@ impl Slave {
             feedback: Feedback::default(),
             gate,
             neighbours,
+            own_id,
+            fleet_peers,
+            next_state_broadcast: 0.0,
             mode: Mode::Idle,
             verifier,
             signer: signer.map_or(ReplySigner::Plain, ReplySigner::Signed),
@@ -265,6 +290,16 @@ impl Slave {
             accepted_by: self.verifier.accepted_by_sender().to_vec(),
             ..self.report.clone()
         }
+    }
+
+    /// The vehicles around us as the link reports them.
+    pub fn neighbours(&self) -> &Neighbours {
+        &self.neighbours
+    }
+
+    /// Our id in the fleet.
+    pub fn id(&self) -> NodeId {
+        self.own_id
     }
 
     /// Our time of the last authenticated master datagram.
