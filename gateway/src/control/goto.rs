@@ -162,6 +162,20 @@ impl GotoController {
         master: Option<&MasterEstimate>,
         t: f64,
     ) -> Result<GotoOutput, ControlError> {
+        self.step_holding(slave, slave_speed_mps, master, false, t)
+    }
+
+    /// As [`GotoController::step`], `master` being the most dangerous vehicle (see
+    /// `fleet_risk`); with `hold` (a stale vehicle within range: maximally risky) the speed
+    /// target is 0 — the slave slows to a stop on its path — and the risk reported is 1.
+    pub fn step_holding(
+        &mut self,
+        slave: &Pose,
+        slave_speed_mps: f64,
+        master: Option<&MasterEstimate>,
+        hold: bool,
+        t: f64,
+    ) -> Result<GotoOutput, ControlError> {
         slave.validate("slave pose")?;
         ensure_finite("slave speed", slave_speed_mps)?;
         ensure_finite("t", t)?;
@@ -186,6 +200,7 @@ impl GotoController {
             Some(m) => risk_index(&self.config.risk, &m.pose, slave.x, slave.y)?,
             None => 0.0,
         };
+        let risk = if hold { 1.0 } else { risk };
 
         let to_target = (self.path.target().position() - slave.position()).norm();
         let past_end = projection.remaining_m <= self.config.arrival_tolerance_m
@@ -255,6 +270,9 @@ impl GotoController {
             }
         }
 
+        if hold {
+            speed_target = 0.0;
+        }
         // Speed increases are rate-limited, decreases are immediate.
         let speed = speed_target
             .min(self.last_speed_cmd + self.config.max_accel_mps2 * dt)

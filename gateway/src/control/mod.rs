@@ -5,13 +5,15 @@
 //! pathway (Eqs. 26-28), [`goto`] ties them together. FOLLOW (section 2.3): [`point_follower`]
 //! gives the errors to the target point (Eq. 5), [`sliding_mode`] (Eqs. 6-13) and [`pd_follow`]
 //! (Eqs. 29-30) the control laws, [`follow_controller`] the common trait.
-//! [`master_predictor`] dead-reckons the master between its 2 Hz statuses.
+//! [`master_predictor`] dead-reckons the master between its 2 Hz statuses; [`fleet_risk`] picks
+//! the most dangerous of the master and the other slaves of a fleet.
 //!
 //! Conventions: X east, Y north, heading from north clockwise (rad); steering > 0 turns right;
 //! lateral errors > 0 = right of the reference line.
 
 pub mod avoidance;
 pub mod error;
+pub mod fleet_risk;
 pub mod follow_controller;
 pub mod goto;
 pub mod master_predictor;
@@ -30,6 +32,7 @@ mod closed_loop_tests;
 
 pub use avoidance::{AvoidanceMode, AvoidanceParams, Operation, TurnSide};
 pub use error::ControlError;
+pub use fleet_risk::{Threat, Vehicle, most_dangerous};
 pub use follow_controller::{
     FollowController, FollowInput, FollowOutput, PdFollow, SlidingModeFollow, SlidingModeGains,
 };

@@ -5,7 +5,7 @@ use super::{ControlTrace, Slave};
 use crate::config::FollowLaw;
 use crate::control::{
     ControlError, FollowController, FollowInput, GotoController, PdFollow, Pose, SlidingModeFollow,
-    VehicleGeometry, VehicleMotion,
+    Threat, Vehicle, VehicleGeometry, VehicleMotion, most_dangerous,
 };
 use crate::safety_gate::{Reason, Wish};
 
@@ -107,10 +107,31 @@ impl Slave {
         let speed = self.feedback.wheel_speed_mps.unwrap_or(0.0);
         let master = self.neighbours.master_at(t, self.cfg.link_latency_s);
         let geometry = self.geometry();
+        // Every vehicle is an obstacle: the master and the fleet's other slaves, the most
+        // dangerous one avoided; a stale one within range stops us (control::fleet_risk).
+        let lk = &self.cfg.link;
+        let masters = self.neighbours.vehicles_into(
+            t,
+            self.cfg.link_latency_s,
+            lk.master_timeout_s(),
+            lk.slave_state_timeout_s(),
+            &mut self.vehicles,
+        );
+        let range = lk.stale_neighbour_range_m;
+        let risk_params = self.cfg.goto.risk;
+        let threat = |vehicles: &[Vehicle]| most_dangerous(&risk_params, &pose, vehicles, range);
         let (steer, v_wish, risk, lat, spacing) = match &mut self.mode {
             Mode::Idle => return ModeOutcome::NoWish,
             Mode::Goto(g) => {
-                let out = match g.step(&pose, speed, master.as_ref(), t) {
+                let (chosen, hold) = match threat(&self.vehicles) {
+                    Ok(Threat::Clear) => (None, false),
+                    Ok(Threat::Vehicle { index, .. }) => {
+                        (self.vehicles.get(index).map(|v| v.estimate), false)
+                    }
+                    Ok(Threat::StaleInRange { .. }) => (None, true),
+                    Err(e) => return ModeOutcome::Fault(e),
+                };
+                let out = match g.step_holding(&pose, speed, chosen.as_ref(), hold, t) {
                     Ok(out) => out,
                     Err(e) => return ModeOutcome::Fault(e),
                 };
@@ -149,10 +170,17 @@ impl Slave {
                     geometry,
                 };
                 let out = controller.step(&input, dt);
+                // The formation's geometry keeps the spacing to the master; of the other
+                // slaves, a stale one within range stops us until it is seen again.
+                let others = self.vehicles.get(masters..).unwrap_or_default();
+                let hold = match threat(others) {
+                    Ok(t) => matches!(t, Threat::StaleInRange { .. }),
+                    Err(e) => return ModeOutcome::Fault(e),
+                };
                 (
                     out.steer_rad,
-                    out.speed_mps,
-                    0.0,
+                    if hold { 0.0 } else { out.speed_mps },
+                    if hold { 1.0 } else { 0.0 },
                     out.lateral_error,
                     out.spacing_error,
                 )

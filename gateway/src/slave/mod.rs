@@ -101,6 +101,8 @@ pub struct Slave {
     /// The fleet's other slaves (`link.fleet_slave_ids` without our id).
     fleet_peers: Vec<NodeId>,
     next_state_broadcast: f64,
+    /// The vehicles around us this period (reused: no allocation per period).
+    vehicles: Vec<crate::control::Vehicle>,
     mode: Mode,
     verifier: Verifier,
     signer: ReplySigner,
@@ -192,6 +194,7 @@ impl Slave {
             own_id,
             fleet_peers,
             next_state_broadcast: 0.0,
+            vehicles: Vec::new(),
             mode: Mode::Idle,
             verifier,
             signer: signer.map_or(ReplySigner::Plain, ReplySigner::Signed),

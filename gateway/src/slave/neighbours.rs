@@ -4,7 +4,7 @@
 //! on our own clock (the time it was accepted), never its stamp.
 
 use crate::control::{
-    ControlError, MasterEstimate, MasterPredictor, MasterPredictorConfig, MasterStatus,
+    ControlError, MasterEstimate, MasterPredictor, MasterPredictorConfig, MasterStatus, Vehicle,
 };
 use crate::link::{GateWord, NodeId, VehicleMode};
 
@@ -135,6 +135,41 @@ impl Neighbours {
     /// The fleet's other slaves seen so far.
     pub fn slaves(&self) -> &[SlaveNeighbour] {
         &self.slaves
+    }
+
+    /// As [`Neighbours::obstacles`], into `out` (cleared first; no allocation once it has
+    /// grown to the fleet's size): the master first, if any. Returns how many masters lead
+    /// (0 or 1).
+    pub fn vehicles_into(
+        &self,
+        t: f64,
+        latency_s: f64,
+        master_timeout_s: f64,
+        slave_timeout_s: f64,
+        out: &mut Vec<Vehicle>,
+    ) -> usize {
+        out.clear();
+        let fresh_master = self.master_status_age(t) <= master_timeout_s;
+        let masters = match self.master_at(t, latency_s) {
+            Some(estimate) => {
+                out.push(Vehicle {
+                    estimate,
+                    stale: !fresh_master,
+                });
+                1
+            }
+            None => 0,
+        };
+        for s in &self.slaves {
+            let fresh = t - s.rx_t <= slave_timeout_s;
+            if let Some(estimate) = s.at(t, latency_s) {
+                out.push(Vehicle {
+                    estimate,
+                    stale: !fresh,
+                });
+            }
+        }
+        masters
     }
 
     /// Every vehicle as an obstacle at `t`: the master (stale after `master_timeout_s`) and
