@@ -49,7 +49,11 @@ fn goto_north(rig: &mut Rig, y: f64) {
         )
         .unwrap();
     assert!(rig.datagram(d.as_bytes()).is_some());
-    assert!(rig.slave.gate().is_engaged(), "{:?}", rig.slave.gate_state());
+    assert!(
+        rig.slave.gate().is_engaged(),
+        "{:?}",
+        rig.slave.gate_state()
+    );
 }
 
 /// slave2 standing at (x, y), its state sent every 0.5 s while `on(t)`.
@@ -119,7 +123,11 @@ fn goto_slows_for_another_slave_on_its_path_as_it_would_for_the_master() {
         (12.0..=15.7).contains(&y),
         "stopped at y = {y}, expected a little short of 35 - 19.4 = 15.6 m"
     );
-    assert!(rig.slave.gate().is_engaged(), "{:?}", rig.slave.gate_state());
+    assert!(
+        rig.slave.gate().is_engaged(),
+        "{:?}",
+        rig.slave.gate_state()
+    );
     assert!(max_risk > 0.5 && max_risk < 0.63, "max risk {max_risk}");
     assert!(rig.slave.feedback().wheel_speed_mps.unwrap().abs() < 0.05);
 }
@@ -141,14 +149,24 @@ fn a_neighbour_lost_within_range_stops_goto_until_it_is_seen_again() {
     }
     let y_stopped = y_of(&rig);
     let v = rig.slave.feedback().wheel_speed_mps.unwrap();
-    assert!(v.abs() < 0.05, "still at {v} m/s with slave2 lost 17 m away");
-    assert!(rig.slave.gate().is_engaged(), "{:?}", rig.slave.gate_state());
+    assert!(
+        v.abs() < 0.05,
+        "still at {v} m/s with slave2 lost 17 m away"
+    );
+    assert!(
+        rig.slave.gate().is_engaged(),
+        "{:?}",
+        rig.slave.gate_state()
+    );
     assert_eq!(rig.slave.trace().risk, 1.0);
     while rig.t() < 19.5 {
         let on = seen(rig.t());
         n.step(&mut rig, on);
     }
-    assert!((y_of(&rig) - y_stopped).abs() < 0.05, "moved while slave2 was lost");
+    assert!(
+        (y_of(&rig) - y_stopped).abs() < 0.05,
+        "moved while slave2 was lost"
+    );
     while rig.t() < 35.0 {
         let on = seen(rig.t());
         n.step(&mut rig, on);

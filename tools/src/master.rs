@@ -7,7 +7,7 @@ use crate::scenario::{Command, Scenario};
 use dbc::Frame;
 use dbc::bench_sync::{BENCH_ADDRESS, Sync};
 use dbc::geo::LocalTangentPlane;
-use gateway::link::{LinkMessage, Signer, Verifier};
+use gateway::link::{Addressed, LinkMessage, NodeId, Signer, Verifier};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -309,9 +309,16 @@ pub enum MasterLink {
 impl MasterLink {
     /// The datagram for `m`.
     pub fn encode(&mut self, m: &LinkMessage) -> Option<String> {
+        self.encode_to(None, m)
+    }
+
+    /// The datagram for `m`, a command addressed to the fleet's slave `to` (other messages
+    /// are broadcasts and carry no recipient).
+    pub fn encode_to(&mut self, to: Option<NodeId>, m: &LinkMessage) -> Option<String> {
+        let to = to.filter(|_| m.is_command());
         match self {
-            MasterLink::Signed(s) => s.sign(m).ok(),
-            MasterLink::Plain => m.format().ok(),
+            MasterLink::Signed(s) => s.sign_to(to, m).ok(),
+            MasterLink::Plain => Addressed { to, message: *m }.format().ok(),
         }
     }
 }
@@ -329,6 +336,7 @@ pub struct MasterNode {
     keep_truth: bool,
     t: f64,
     replies: u64,
+    recipient: Option<NodeId>,
 }
 
 impl MasterNode {
@@ -344,7 +352,13 @@ impl MasterNode {
             keep_truth: true,
             t: 0.0,
             replies: 0,
+            recipient: None,
         }
+    }
+
+    /// Address every command to the fleet's slave `to` (`None`: the pair's datagrams).
+    pub fn set_recipient(&mut self, to: Option<NodeId>) {
+        self.recipient = to;
     }
 
     /// Start step `k`: the datagrams to send now, then the tick frame to put on the bus.
@@ -373,7 +387,11 @@ impl MasterNode {
         if silent {
             msgs.clear();
         }
-        let dgs: Vec<String> = msgs.iter().filter_map(|m| self.link.encode(m)).collect();
+        let to = self.recipient;
+        let dgs: Vec<String> = msgs
+            .iter()
+            .filter_map(|m| self.link.encode_to(to, m))
+            .collect();
         self.sent = self.sent.wrapping_add(dgs.len() as u16);
         self.awaiting = Some(k);
         let tick = Sync::Tick {

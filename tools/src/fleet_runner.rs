@@ -1,0 +1,335 @@
+//! One master, several slaves in lockstep (issue 13): each slave has its own plant, its own
+//! embedded bus and its own gateway, exactly as in the pair's runner (`runner`), and every
+//! lane's bench clock steps together. The master drives one trajectory; each lane's copy of
+//! it broadcasts the same `M` and sends that lane's slave its own addressed command. Every
+//! slave's state broadcast `V` reaches every other slave after the link delay.
+
+use crate::master::{MasterLink, MasterNode, MasterSim};
+use crate::runner::{
+    GATEWAY_SYNC_SA, PLANT_SYNC_SA, RunError, RunOptions, RunOutput, bench_key, gateway_config,
+    plant_for,
+};
+use crate::scenario::{Command, GotoSpec, MasterSpec, Scenario, SlaveSpec};
+use dbc::Frame;
+use dbc::bus::Bus;
+use dbc::embedded_bus::{EmbeddedBus, EmbeddedEndpoint};
+use dbc::geo::LocalTangentPlane;
+use dbc::profile::TractorProfile;
+use gateway::link::{NodeId, Signer, Verifier};
+use gateway::lockstep::GatewayNode;
+use gateway::slave::Slave;
+use plant_vcan::lockstep::PlantNode;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use std::path::Path;
+
+/// One slave of a fleet scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetSlave {
+    /// Its id (`link.slave_id`).
+    pub id: String,
+    /// Its start.
+    pub start: SlaveSpec,
+    /// Its command.
+    pub command: Command,
+}
+
+/// A fleet scenario: the pair's scenario fields, one master, several slaves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FleetScenario {
+    /// Name.
+    pub name: String,
+    /// What it shows.
+    pub figure: String,
+    /// Simulated seconds after the command.
+    pub duration_s: f64,
+    /// Control / simulation step, s.
+    pub dt_s: f64,
+    /// Master status period, s.
+    pub status_period_s: f64,
+    /// Link delay, s (also of the slaves' state broadcasts).
+    pub link_delay_s: f64,
+    /// When the master sends the commands, s.
+    pub command_at_s: f64,
+    /// Centre distance under which two tractors touch, m.
+    pub contact_m: f64,
+    /// The master.
+    pub master: MasterSpec,
+    /// The slaves.
+    pub slaves: Vec<FleetSlave>,
+    /// GOTO settings (all slaves).
+    #[serde(default)]
+    pub goto: GotoSpec,
+}
+
+/// The built-in fleet scenarios.
+pub const BUILTIN_FLEET: [(&str, &str); 2] = [
+    ("formation", include_str!("../scenarios/formation.toml")),
+    (
+        "fleet-crossing",
+        include_str!("../scenarios/fleet-crossing.toml"),
+    ),
+];
+
+impl FleetScenario {
+    /// A built-in fleet scenario by name, or a TOML file by path.
+    pub fn load(name_or_path: &str) -> Result<Self, RunError> {
+        let text = match BUILTIN_FLEET.iter().find(|(n, _)| *n == name_or_path) {
+            Some((_, t)) => (*t).to_string(),
+            None if Path::new(name_or_path).exists() => std::fs::read_to_string(name_or_path)
+                .map_err(|e| RunError::Setup(format!("{name_or_path}: {e}")))?,
+            None => {
+                return Err(RunError::Setup(format!(
+                    "no fleet scenario {name_or_path:?} (built-in: formation, fleet-crossing)"
+                )));
+            }
+        };
+        let sc: Self =
+            toml::from_str(&text).map_err(|e| RunError::Setup(format!("{name_or_path}: {e}")))?;
+        if sc.slaves.is_empty() || sc.slaves.len() > 64 {
+            return Err(RunError::Setup(format!(
+                "{name_or_path}: 1 to 64 slaves, not {}",
+                sc.slaves.len()
+            )));
+        }
+        for s in &sc.slaves {
+            sc.lane(s)
+                .validate()
+                .map_err(|e| RunError::Setup(e.to_string()))?;
+        }
+        Ok(sc)
+    }
+
+    /// The pair's scenario of one slave (same master, its start and command).
+    pub fn lane(&self, s: &FleetSlave) -> Scenario {
+        Scenario {
+            name: format!("{}/{}", self.name, s.id),
+            figure: self.figure.clone(),
+            duration_s: self.duration_s,
+            dt_s: self.dt_s,
+            status_period_s: self.status_period_s,
+            link_delay_s: self.link_delay_s,
+            command_at_s: self.command_at_s,
+            contact_m: self.contact_m,
+            master: self.master,
+            slave: s.start,
+            command: s.command,
+            goto: self.goto,
+        }
+    }
+}
+
+/// One slave's lane: its master copy (bench clock), plant, bus and gateway.
+struct Lane {
+    id: NodeId,
+    master: MasterNode,
+    plant: PlantNode,
+    gw: GatewayNode,
+    bus: EmbeddedBus,
+    m_ep: EmbeddedEndpoint,
+    p_ep: EmbeddedEndpoint,
+    g_ep: EmbeddedEndpoint,
+    /// State broadcasts of the others in flight to this lane: (arrival time, datagram).
+    inbox: VecDeque<(f64, String)>,
+}
+
+impl Lane {
+    fn step(&mut self, k: u32) -> Result<(), RunError> {
+        let io = |e: dbc::bus::BusError| RunError::Setup(e.to_string());
+        let (dgs, tick) = self.master.begin_step(k);
+        for d in dgs {
+            for f in self.gw.on_datagram(d.as_bytes()) {
+                self.g_ep.transmit(&f).map_err(io)?;
+            }
+        }
+        if let Some(t) = tick {
+            self.m_ep.transmit(&t).map_err(io)?;
+        }
+        let mut done = false;
+        for _round in 0..8 {
+            let mut moved = false;
+            while let Some(f) = self.p_ep.receive().map_err(io)? {
+                moved = true;
+                for o in self.plant.on_frame(&f) {
+                    self.p_ep.transmit(&o).map_err(io)?;
+                }
+            }
+            while let Some(f) = self.g_ep.receive().map_err(io)? {
+                moved = true;
+                for o in self.gw.on_frame(&f) {
+                    self.g_ep.transmit(&o).map_err(io)?;
+                }
+            }
+            while let Some(f) = self.m_ep.receive().map_err(io)? {
+                moved = true;
+                done |= self.master.on_frame(&f);
+            }
+            if done || !moved {
+                break;
+            }
+        }
+        for r in self.gw.take_replies() {
+            self.master.on_reply(r.as_bytes());
+        }
+        if done {
+            Ok(())
+        } else {
+            Err(RunError::Stalled(k))
+        }
+    }
+
+    /// Hand the state broadcasts due at `t` to the slave (between two control periods).
+    fn deliver_states(&mut self, t: f64) {
+        while self.inbox.front().is_some_and(|(at, _)| *at <= t + 1e-9) {
+            if let Some((_, d)) = self.inbox.pop_front() {
+                let _ = self.gw.slave_mut().on_datagram(d.as_bytes(), t);
+            }
+        }
+    }
+
+    fn output(&mut self, frames: Vec<Frame>) -> RunOutput {
+        RunOutput {
+            master: self.master.truth().to_vec(),
+            plant: self.plant.truth().to_vec(),
+            gateway: self.gw.trace().to_vec(),
+            frames,
+            transitions: self.gw.slave().gate().transitions().to_vec(),
+            replies: self.master.replies(),
+            link_events: Vec::new(),
+            reissued: self.master.sim.reissued(),
+            report: self.gw.slave().link_report(),
+        }
+    }
+}
+
+/// Everything a fleet run produced: one pair's output per slave (its master truth is the
+/// shared master's).
+#[derive(Debug, Clone)]
+pub struct FleetOutput {
+    /// The slaves' ids, in scenario order.
+    pub ids: Vec<String>,
+    /// Per slave, in the same order.
+    pub lanes: Vec<RunOutput>,
+}
+
+/// Run a fleet scenario in lockstep. `opts.key` signs every datagram (`None`: bench key).
+pub fn run_fleet(sc: &FleetScenario, opts: &RunOptions) -> Result<FleetOutput, RunError> {
+    let profile = TractorProfile::default_profile().map_err(|e| RunError::Setup(e.to_string()))?;
+    let key = match &opts.key {
+        Some(k) => k.clone(),
+        None => bench_key()?,
+    };
+    let ids: Vec<String> = sc.slaves.iter().map(|s| s.id.clone()).collect();
+    let setup = |e: String| RunError::Setup(e);
+    let mut lanes = Vec::with_capacity(sc.slaves.len());
+    for s in &sc.slaves {
+        let lane_sc = sc.lane(s);
+        let mut cfg = gateway_config(&lane_sc, &opts.config, opts.law);
+        cfg.link.slave_id.clone_from(&s.id);
+        cfg.link.fleet_slave_ids.clone_from(&ids);
+        let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)
+            .map_err(|e| setup(e.to_string()))?;
+        let signer = Signer::new(&s.id, key.clone(), 1).map_err(|e| setup(e.to_string()))?;
+        let slave = Slave::new(
+            cfg.clone(),
+            profile.clone(),
+            Verifier::new(key.clone()),
+            Some(signer),
+        )
+        .map_err(|e| setup(e.to_string()))?;
+        let plant = plant_for(&lane_sc, &profile, &cfg, opts.faults)?;
+        let bus = EmbeddedBus::new();
+        if opts.capture {
+            bus.start_capture();
+        }
+        let m_ep = bus.endpoint();
+        let p_ep = bus.endpoint();
+        let mut g_ep = bus.endpoint();
+        g_ep.set_receive_own(true);
+        let mut sim = MasterSim::new(&lane_sc, ltp);
+        sim.set_reply_verifier(
+            Verifier::with_allowed_senders(key.clone(), &[s.id.as_str()])
+                .map_err(|e| setup(e.to_string()))?,
+        );
+        let master_signer =
+            Signer::new("master1", key.clone(), 1).map_err(|e| setup(e.to_string()))?;
+        let mut master = MasterNode::new(sim, MasterLink::Signed(master_signer), sc.dt_s);
+        let id = NodeId::new(&s.id).map_err(|e| setup(e.to_string()))?;
+        master.set_recipient(Some(id));
+        lanes.push(Lane {
+            id,
+            master,
+            plant: PlantNode::new(plant, sc.dt_s, PLANT_SYNC_SA, true),
+            gw: GatewayNode::new(slave, sc.dt_s, GATEWAY_SYNC_SA, true),
+            bus,
+            m_ep,
+            p_ep,
+            g_ep,
+            inbox: VecDeque::new(),
+        });
+    }
+    let steps = (sc.duration_s + sc.command_at_s) / sc.dt_s;
+    let steps = steps.round().clamp(0.0, f64::from(u32::MAX - 1)) as u32;
+    let mut outbox: Vec<(NodeId, String)> = Vec::new();
+    for k in 0..=steps {
+        let t = f64::from(k) * sc.dt_s;
+        for lane in &mut lanes {
+            lane.deliver_states(t);
+            lane.step(k)?;
+        }
+        // Every slave's V, when due, to every other slave after the link delay.
+        outbox.clear();
+        for lane in &mut lanes {
+            if let Some(d) = lane.gw.slave_mut().state_broadcast(t) {
+                outbox.push((lane.id, d));
+            }
+        }
+        for lane in &mut lanes {
+            for (from, d) in &outbox {
+                if *from != lane.id {
+                    lane.inbox.push_back((t + sc.link_delay_s, d.clone()));
+                }
+            }
+        }
+    }
+    let io = |e: dbc::bus::BusError| RunError::Setup(e.to_string());
+    let mut outs = Vec::with_capacity(lanes.len());
+    for lane in &mut lanes {
+        if let Some(e) = lane.master.end_frame(steps) {
+            lane.m_ep.transmit(&e).map_err(io)?;
+        }
+        let frames = lane.bus.take_capture();
+        outs.push(lane.output(frames));
+    }
+    Ok(FleetOutput { ids, lanes: outs })
+}
+
+/// Closest approach between any two vehicles (the master and every slave) after `from_s`:
+/// (distance m, time s, the two names).
+pub fn min_pairwise(out: &FleetOutput, from_s: f64) -> Option<(f64, f64, String, String)> {
+    let mut best: Option<(f64, f64, String, String)> = None;
+    let master = out.lanes.first().map(|l| &l.master)?;
+    let steps = out.lanes.iter().map(|l| l.plant.len()).min().unwrap_or(0);
+    for i in 0..steps.min(master.len()) {
+        let t = master[i].t;
+        if t + 1e-9 < from_s {
+            continue;
+        }
+        let mut pos: Vec<(&str, f64, f64)> = vec![("master", master[i].x, master[i].y)];
+        for (id, l) in out.ids.iter().zip(&out.lanes) {
+            let s = &l.plant[i].state;
+            pos.push((id.as_str(), s.x, s.y));
+        }
+        for a in 0..pos.len() {
+            for b in a + 1..pos.len() {
+                let d = ((pos[a].1 - pos[b].1).powi(2) + (pos[a].2 - pos[b].2).powi(2)).sqrt();
+                if best.as_ref().is_none_or(|x| d < x.0) {
+                    best = Some((d, t, pos[a].0.to_owned(), pos[b].0.to_owned()));
+                }
+            }
+        }
+    }
+    best
+}

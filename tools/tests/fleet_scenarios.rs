@@ -1,0 +1,70 @@
+//! The fleet's scenarios, asserted from the runner's own output (issue 13): no two vehicles
+//! ever closer than the contact distance, and in formation each slave, started with the
+//! pair's 2 m / 5 deg error, within 1.1 x the pair's RMS figures.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use tools::fleet_runner::{FleetScenario, min_pairwise, run_fleet};
+use tools::metrics::{follow_metrics, samples};
+use tools::runner::{RunOptions, run_embedded};
+use tools::scenario::Scenario;
+
+#[test]
+fn formation_of_three_keeps_the_pairs_figures_and_its_distance() {
+    let pair_sc = Scenario::load("follow").unwrap();
+    let pair = run_embedded(&pair_sc, &RunOptions::default()).unwrap();
+    let pair_m = follow_metrics(&samples(&pair_sc, &pair));
+    let sc = FleetScenario::load("formation").unwrap();
+    let out = run_fleet(&sc, &RunOptions::default()).unwrap();
+    assert_eq!(out.lanes.len(), 3);
+    for (s, lane) in sc.slaves.iter().zip(&out.lanes) {
+        let m = follow_metrics(&samples(&sc.lane(s), lane));
+        println!(
+            "{}: RMS lateral {:.3} m (pair {:.3}), spacing {:.3} m (pair {:.3})",
+            s.id, m.rms_lateral_m, pair_m.rms_lateral_m, m.rms_spacing_m, pair_m.rms_spacing_m
+        );
+        assert!(
+            lane.gateway.last().is_some_and(|g| g.engaged),
+            "{} not engaged at the end: {:?}",
+            s.id,
+            lane.transitions
+        );
+        assert!(
+            m.rms_lateral_m <= 1.1 * pair_m.rms_lateral_m,
+            "{}: {m:?}",
+            s.id
+        );
+        assert!(
+            m.rms_spacing_m <= 1.1 * pair_m.rms_spacing_m,
+            "{}: {m:?}",
+            s.id
+        );
+        assert!(
+            lane.report.neighbour_states > 700,
+            "{}: {:?}",
+            s.id,
+            lane.report
+        );
+        assert_eq!(lane.report.role_refused, 0);
+    }
+    let (d, t, a, b) = min_pairwise(&out, 0.0).unwrap();
+    println!("closest approach {d:.2} m at {t:.2} s ({a} - {b})");
+    assert!(d > sc.contact_m, "{a} and {b} at {d} m at {t} s");
+}
+
+#[test]
+fn three_slaves_crossing_each_other_and_the_master_never_touch() {
+    let sc = FleetScenario::load("fleet-crossing").unwrap();
+    let out = run_fleet(&sc, &RunOptions::default()).unwrap();
+    let (d, t, a, b) = min_pairwise(&out, 0.0).unwrap();
+    println!("closest approach {d:.2} m at {t:.2} s ({a} - {b})");
+    assert!(d > sc.contact_m, "{a} and {b} at {d} m at {t} s");
+    for (id, lane) in out.ids.iter().zip(&out.lanes) {
+        let last = lane.plant.last().unwrap().state;
+        println!(
+            "{id}: end ({:.1}, {:.1}); {:?}",
+            last.x, last.y, lane.transitions
+        );
+        // Each was engaged on its GOTO at some point (not refused as unaddressed).
+        assert!(lane.gateway.iter().any(|g| g.engaged), "{id}");
+    }
+}
