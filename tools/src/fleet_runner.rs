@@ -312,12 +312,12 @@ pub fn min_pairwise(out: &FleetOutput, from_s: f64) -> Option<(f64, f64, String,
     let mut best: Option<(f64, f64, String, String)> = None;
     let master = out.lanes.first().map(|l| &l.master)?;
     let steps = out.lanes.iter().map(|l| l.plant.len()).min().unwrap_or(0);
-    for i in 0..steps.min(master.len()) {
-        let t = master[i].t;
+    for (i, m) in master.iter().enumerate().take(steps) {
+        let t = m.t;
         if t + 1e-9 < from_s {
             continue;
         }
-        let mut pos: Vec<(&str, f64, f64)> = vec![("master", master[i].x, master[i].y)];
+        let mut pos: Vec<(&str, f64, f64)> = vec![("master", m.x, m.y)];
         for (id, l) in out.ids.iter().zip(&out.lanes) {
             let s = &l.plant[i].state;
             pos.push((id.as_str(), s.x, s.y));
