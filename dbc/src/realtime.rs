@@ -61,6 +61,7 @@ impl fmt::Display for RealtimeOutcome {
 /// Largest SCHED_FIFO priority on Linux.
 pub const MAX_FIFO_PRIORITY: u8 = 99;
 
+#[cfg(feature = "realtime")]
 /// Put the calling thread (and every thread it spawns later) on SCHED_FIFO at `priority`
 /// (1..=99; 0 = leave scheduling alone) and lock the process's memory. Never fails: what the
 /// OS refused comes back as [`RealtimeOutcome::NotPermitted`].
