@@ -3,6 +3,15 @@
 //! A line: `(1700000000.123456) vcan0 0CF00400#FFFF7D2012FFFFFF` — 29-bit ids have 8 hex digits,
 //! 11-bit ids 3. `candump -L -x` appends the direction as a fourth field, `R` (received) or `T`
 //! (transmitted by this host); `canplayer` ignores it. Both forms are read and written.
+//!
+//! [`parse_line`] reads every line candump writes: data frames, remote frames (`123#R`,
+//! `123#R4`), error frames (an 8-digit id with `CAN_ERR_FLAG` 0x20000000 set, the eight
+//! error-class bytes as data, linux/can/error.h) and CAN FD frames (`123##<flags><data>`). Its
+//! grammar is socketcan's `dump` module's (can-utils `lib.h` `parse_canframe()`), and a property
+//! test (`tests/candump_reference.rs`) proves the two equal on the same inputs; it needs no
+//! socketcan, so it builds on any platform. The one deviation: a line with a fifth field is
+//! refused here (socketcan ignores what follows the direction). [`parse_record`] keeps to the
+//! data frames the tractor's code handles.
 
 use crate::frame::Frame;
 use std::fmt::Write as _;
@@ -34,6 +43,14 @@ pub enum LogError {
         line: usize,
         /// The field.
         text: String,
+    },
+    /// A well-formed line whose frame is not a classic data frame.
+    #[error("line {line}: {kind}, not a data frame")]
+    NotData {
+        /// 1-based line number.
+        line: usize,
+        /// What it holds.
+        kind: FrameKind,
     },
 }
 
@@ -102,71 +119,298 @@ pub fn format_record_with_direction(
     s
 }
 
-/// Parse one line of a candump -L log (line number for errors).
-pub fn parse_record(line_no: usize, line: &str) -> Result<LogRecord, LogError> {
+/// `CAN_ERR_FLAG` of linux/can.h: the identifier word of an error frame.
+pub const CAN_ERR_FLAG: u32 = 0x2000_0000;
+/// `CAN_ERR_MASK` of linux/can.h: the error-class bits.
+pub const CAN_ERR_MASK: u32 = 0x1FFF_FFFF;
+/// `CANFD_FDF` of linux/can.h: set in every CAN FD frame's flags.
+pub const CANFD_FDF: u8 = 0x04;
+
+/// What kind of frame a candump line holds (for [`LogError::NotData`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameKind {
+    /// A classic data frame.
+    Data,
+    /// A remote transmission request.
+    Remote,
+    /// An error frame.
+    Error,
+    /// A CAN FD frame.
+    Fd,
+}
+
+impl std::fmt::Display for FrameKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            FrameKind::Data => "data frame",
+            FrameKind::Remote => "remote frame",
+            FrameKind::Error => "error frame",
+            FrameKind::Fd => "CAN FD frame",
+        })
+    }
+}
+
+/// The frame of one candump line, any kind.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum DumpFrame {
+    /// A classic data frame.
+    Data(Frame),
+    /// A remote transmission request: identifier and requested length (0..=8).
+    Remote {
+        /// Identifier.
+        id: u32,
+        /// 29-bit identifier (8 hex digits).
+        extended: bool,
+        /// Requested data length.
+        dlc: u8,
+    },
+    /// An error frame: the error-class bits (identifier without `CAN_ERR_FLAG`) and the eight
+    /// bytes of detail (linux/can/error.h; missing bytes are zero).
+    Error {
+        /// Error class, `CAN_ERR_*` bits.
+        class: u32,
+        /// Detail bytes.
+        data: [u8; 8],
+    },
+    /// A CAN FD frame: flags nibble as written (BRS 0x1, ESI 0x2, FDF 0x4) and 0..=64 bytes.
+    Fd {
+        /// Identifier.
+        id: u32,
+        /// 29-bit identifier (8 hex digits).
+        extended: bool,
+        /// The flags nibble.
+        flags: u8,
+        /// Data as written.
+        data: Vec<u8>,
+    },
+}
+
+impl DumpFrame {
+    /// Its kind.
+    pub fn kind(&self) -> FrameKind {
+        match self {
+            DumpFrame::Data(_) => FrameKind::Data,
+            DumpFrame::Remote { .. } => FrameKind::Remote,
+            DumpFrame::Error { .. } => FrameKind::Error,
+            DumpFrame::Fd { .. } => FrameKind::Fd,
+        }
+    }
+}
+
+/// One line of a candump log, any frame kind.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DumpRecord {
+    /// Time stamp, microseconds (candump writes exactly six fractional digits).
+    pub t_us: u64,
+    /// Interface name.
+    pub iface: String,
+    /// The frame.
+    pub frame: DumpFrame,
+    /// The `-x` direction mark, where the line has one.
+    pub direction: Option<Direction>,
+}
+
+impl DumpRecord {
+    /// The time stamp in seconds.
+    pub fn time_s(&self) -> f64 {
+        self.t_us as f64 / 1e6
+    }
+}
+
+/// Format any record as candump -L (-x with a direction) writes it.
+pub fn format_dump_record(rec: &DumpRecord) -> String {
+    let mut s = format!(
+        "({}.{:06}) {} ",
+        rec.t_us / 1_000_000,
+        rec.t_us % 1_000_000,
+        rec.iface
+    );
+    let id = |s: &mut String, id: u32, ext: bool| {
+        let _ = if ext {
+            write!(s, "{id:08X}")
+        } else {
+            write!(s, "{id:03X}")
+        };
+    };
+    match &rec.frame {
+        DumpFrame::Data(f) => {
+            id(&mut s, f.id(), f.is_extended());
+            s.push('#');
+            hex_into(&mut s, f.data());
+        }
+        DumpFrame::Remote { id: i, extended, dlc } => {
+            id(&mut s, *i, *extended);
+            s.push_str("#R");
+            if *dlc > 0 {
+                let _ = write!(s, "{dlc:X}");
+            }
+        }
+        DumpFrame::Error { class, data } => {
+            let _ = write!(s, "{:08X}#", (class & CAN_ERR_MASK) | CAN_ERR_FLAG);
+            hex_into(&mut s, data);
+        }
+        DumpFrame::Fd {
+            id: i,
+            extended,
+            flags,
+            data,
+        } => {
+            id(&mut s, *i, *extended);
+            let _ = write!(s, "##{:X}", flags & 0x0F);
+            hex_into(&mut s, data);
+        }
+    }
+    if let Some(d) = rec.direction {
+        s.push(' ');
+        s.push(d.mark());
+    }
+    s
+}
+
+fn hex_into(s: &mut String, bytes: &[u8]) {
+    for b in bytes {
+        let _ = write!(s, "{b:02X}");
+    }
+}
+
+/// Decode an even-length string of hex digits (either case), as the `hex` crate does.
+fn from_hex(text: &str) -> Option<Vec<u8>> {
+    let b = text.as_bytes();
+    if b.len() % 2 != 0 {
+        return None;
+    }
+    let nibble = |c: u8| (c as char).to_digit(16).map(|d| d as u8);
+    b.chunks(2)
+        .map(|p| Some((nibble(p[0])? << 4) | nibble(p[1])?))
+        .collect()
+}
+
+/// Parse one line of a candump log, any frame kind (line number for errors).
+///
+/// The grammar of socketcan's `dump::Reader` (see the module text): the line is trimmed and
+/// split at single spaces; `(sec.usec)` with exactly six digits; the interface; the frame; an
+/// optional `R`/`T` (either case). A fifth field is refused.
+pub fn parse_line(line_no: usize, line: &str) -> Result<DumpRecord, LogError> {
+    let line = line.trim();
     let shape = || LogError::Shape {
         line: line_no,
         text: line.chars().take(80).collect(),
     };
-    let mut parts = line.split_whitespace();
-    let (t, iface, fr, direction) = match (
-        parts.next(),
-        parts.next(),
-        parts.next(),
-        parts.next(),
-        parts.next(),
-    ) {
-        (Some(t), Some(i), Some(f), None, None) => (t, i, f, None),
-        (Some(t), Some(i), Some(f), Some("R"), None) => (t, i, f, Some(Direction::Rx)),
-        (Some(t), Some(i), Some(f), Some("T"), None) => (t, i, f, Some(Direction::Tx)),
-        _ => return Err(shape()),
-    };
-    let t_inner = t
-        .strip_prefix('(')
-        .and_then(|x| x.strip_suffix(')'))
-        .ok_or_else(shape)?;
+    let mut fields = line.split(' ');
+    let ts = fields.next().ok_or_else(shape)?;
     let time_err = || LogError::Time {
         line: line_no,
-        text: t_inner.to_string(),
+        text: ts.chars().take(40).collect(),
     };
-    let (secs, frac) = t_inner.split_once('.').ok_or_else(time_err)?;
-    if secs.is_empty()
-        || frac.is_empty()
-        || !secs.bytes().all(|b| b.is_ascii_digit())
-        || !frac.bytes().all(|b| b.is_ascii_digit())
-    {
+    let inner = ts
+        .strip_prefix('(')
+        .and_then(|x| x.strip_suffix(')'))
+        .filter(|_| ts.len() >= 3)
+        .ok_or_else(time_err)?;
+    let (secs, usec) = inner.split_once('.').ok_or_else(time_err)?;
+    if usec.len() != 6 {
         return Err(time_err());
     }
-    let time_s: f64 = t_inner.parse().map_err(|_| time_err())?;
+    let secs: u64 = secs.parse().map_err(|_| time_err())?;
+    let usec: u64 = usec.parse().map_err(|_| time_err())?;
+    let t_us = secs
+        .checked_mul(1_000_000)
+        .and_then(|v| v.checked_add(usec))
+        .ok_or_else(time_err)?;
+    let iface = fields.next().ok_or_else(shape)?;
+    let raw = fields.next().ok_or_else(shape)?;
     let ferr = || LogError::FrameField {
         line: line_no,
-        text: fr.to_string(),
+        text: raw.chars().take(160).collect(),
     };
-    let (id_txt, data_txt) = fr.split_once('#').ok_or_else(ferr)?;
-    if data_txt.starts_with('R') || data_txt.starts_with('#') {
-        return Err(ferr()); // remote and CAN FD frames are not ours
-    }
-    let id = u32::from_str_radix(id_txt, 16).map_err(|_| ferr())?;
-    if data_txt.len() % 2 != 0 || data_txt.len() > 16 {
-        return Err(ferr());
-    }
-    let mut data = Vec::with_capacity(8);
-    for i in (0..data_txt.len()).step_by(2) {
-        let b = data_txt.get(i..i + 2).ok_or_else(ferr)?;
-        data.push(u8::from_str_radix(b, 16).map_err(|_| ferr())?);
-    }
-    let frame = match id_txt.len() {
-        8 => Frame::extended(id, &data),
-        3 => Frame::standard(id, &data),
+    let (id_txt, data_txt) = raw.split_once('#').ok_or_else(ferr)?;
+    let extended = match id_txt.len() {
+        3 => false,
+        8 => true,
         _ => return Err(ferr()),
+    };
+    let raw_id = u32::from_str_radix(id_txt, 16).map_err(|_| ferr())?;
+    let max_id = if extended { 0x1FFF_FFFF } else { 0x7FF };
+    let frame = if raw_id & CAN_ERR_FLAG != 0 {
+        let bytes = from_hex(data_txt).filter(|d| d.len() <= 8).ok_or_else(ferr)?;
+        let mut data = [0u8; 8];
+        data[..bytes.len()].copy_from_slice(&bytes);
+        DumpFrame::Error {
+            class: raw_id & CAN_ERR_MASK,
+            data,
+        }
+    } else if raw_id > max_id {
+        return Err(ferr());
+    } else if let Some(fd) = data_txt.strip_prefix('#') {
+        let flags = fd
+            .get(..1)
+            .and_then(|f| u8::from_str_radix(f, 16).ok())
+            .ok_or_else(ferr)?;
+        let data = fd
+            .get(1..)
+            .and_then(from_hex)
+            .filter(|d| d.len() <= 64)
+            .ok_or_else(ferr)?;
+        DumpFrame::Fd {
+            id: raw_id,
+            extended,
+            flags,
+            data,
+        }
+    } else if let Some(len) = data_txt.strip_prefix('R') {
+        let dlc = if len.is_empty() {
+            0
+        } else {
+            usize::from_str_radix(len, 16).map_err(|_| ferr())?
+        };
+        DumpFrame::Remote {
+            id: raw_id,
+            extended,
+            dlc: u8::try_from(dlc).ok().filter(|d| *d <= 8).ok_or_else(ferr)?,
+        }
+    } else {
+        let data = from_hex(data_txt).ok_or_else(ferr)?;
+        let f = if extended {
+            Frame::extended(raw_id, &data)
+        } else {
+            Frame::standard(raw_id, &data)
+        };
+        DumpFrame::Data(f.map_err(|_| ferr())?)
+    };
+    let direction = match fields.next() {
+        None => None,
+        Some("R" | "r") => Some(Direction::Rx),
+        Some("T" | "t") => Some(Direction::Tx),
+        Some(_) => return Err(shape()),
+    };
+    if fields.next().is_some() {
+        return Err(shape());
     }
-    .map_err(|_| ferr())?;
-    Ok(LogRecord {
-        time_s,
+    Ok(DumpRecord {
+        t_us,
         iface: iface.to_string(),
         frame,
         direction,
     })
+}
+
+/// Parse one line of a candump -L log holding a data frame (line number for errors); remote,
+/// error and CAN FD lines are [`LogError::NotData`].
+pub fn parse_record(line_no: usize, line: &str) -> Result<LogRecord, LogError> {
+    let rec = parse_line(line_no, line)?;
+    let time_s = rec.time_s();
+    match rec.frame {
+        DumpFrame::Data(frame) => Ok(LogRecord {
+            time_s,
+            iface: rec.iface,
+            frame,
+            direction: rec.direction,
+        }),
+        other => Err(LogError::NotData {
+            line: line_no,
+            kind: other.kind(),
+        }),
+    }
 }
 
 /// Parse a whole log; blank lines are skipped.
@@ -216,18 +460,88 @@ mod tests {
     fn rejects_bad_lines() {
         for bad in [
             "",
-            "(1.0) vcan0",
-            "1.0 vcan0 123#00",
-            "(x.0) vcan0 123#00",
-            "(1.0) vcan0 123#0",
-            "(1.0) vcan0 1234#00",
-            "(1.0) vcan0 123#R",
-            "(1.0) vcan0 123##100",
-            "(1.0) vcan0 123#000000000000000000",
-            "(1.0) vcan0 GG3#00",
-            "(1.0) vcan0 123#00 extra",
+            "(1.000000) vcan0",
+            "1.000000 vcan0 123#00",
+            "(1.0) vcan0 123#00",
+            "(x.000000) vcan0 123#00",
+            "(1.000000) vcan0 123#0",
+            "(1.000000) vcan0 1234#00",
+            "(1.000000) vcan0 800#00",
+            "(1.000000) vcan0 123#000000000000000000",
+            "(1.000000) vcan0 GG3#00",
+            "(1.000000) vcan0 123#00 extra",
+            "(1.000000) vcan0 123#R9",
+            "(1.000000) vcan0 123##",
+            "(1.000000) vcan0 20000004#000000000000000000",
         ] {
-            assert!(parse_record(1, bad).is_err(), "{bad:?} accepted");
+            assert!(parse_line(1, bad).is_err(), "{bad:?} accepted");
         }
+    }
+
+    #[test]
+    fn every_frame_kind_candump_writes() {
+        let cases = [
+            (
+                "(1.000000) can0 20000004#000C000000000000 R",
+                DumpFrame::Error {
+                    class: 0x4,
+                    data: [0, 0x0C, 0, 0, 0, 0, 0, 0],
+                },
+            ),
+            (
+                "(1.000000) can0 123#R",
+                DumpFrame::Remote {
+                    id: 0x123,
+                    extended: false,
+                    dlc: 0,
+                },
+            ),
+            (
+                "(1.000000) can0 18EAFF80#R3",
+                DumpFrame::Remote {
+                    id: 0x18EA_FF80,
+                    extended: true,
+                    dlc: 3,
+                },
+            ),
+            (
+                "(1.000000) can0 120##5001122",
+                DumpFrame::Fd {
+                    id: 0x120,
+                    extended: false,
+                    flags: 5,
+                    data: vec![0, 0x11, 0x22],
+                },
+            ),
+        ];
+        for (line, frame) in cases {
+            let rec = parse_line(7, line).unwrap();
+            assert_eq!(rec.frame, frame, "{line}");
+            assert_eq!(rec.t_us, 1_000_000);
+            assert_eq!(format_dump_record(&rec), line);
+            assert_eq!(
+                parse_record(7, line),
+                Err(LogError::NotData {
+                    line: 7,
+                    kind: frame.kind()
+                })
+            );
+        }
+        // An error frame with fewer than eight bytes reads as zero-padded.
+        let short = parse_line(1, "(1.000000) can0 20000100#01").unwrap();
+        assert_eq!(
+            short.frame,
+            DumpFrame::Error {
+                class: 0x100,
+                data: [1, 0, 0, 0, 0, 0, 0, 0]
+            }
+        );
+        // Lower case, as hand-written logs have it, and candump's direction marks.
+        let lc = parse_line(1, "(2.500000) can0 18eaff80#00ee00 t").unwrap();
+        assert_eq!(lc.direction, Some(Direction::Tx));
+        assert_eq!(
+            lc.frame,
+            DumpFrame::Data(Frame::extended(0x18EA_FF80, &[0, 0xEE, 0]).unwrap())
+        );
     }
 }
