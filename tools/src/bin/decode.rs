@@ -1,29 +1,40 @@
 //! `decode`: decode a `candump -L` log (ours or one taken with can-utils' candump) through
-//! tractor.dbc into a readable table: time, interface, identifier, message, source, values.
+//! tractor.dbc (and any `--dbc FILE`) into a readable table: time, interface, identifier,
+//! message, source, values. Live behind `candump -L can0 | decode -`: every line is written
+//! out as soon as it is decoded.
 
 use clap::Parser;
-use dbc::candump::parse_record;
+use dbc::candump::{DumpFrame, parse_line};
 use dbc::decoder::decode;
 use std::io::{BufRead, BufReader, Write};
+use tools::dbc_file::DbcFile;
 use tools::log_lines::{Line, Lines, MAX_LINE};
 
 /// Malformed lines reported one by one; the rest are counted.
 const MAX_LINE_MESSAGES: u64 = 20;
 use std::path::PathBuf;
 
-/// Decode a candump -L log through tractor.dbc.
+/// Decode a candump -L log through tractor.dbc and any other DBC.
 ///
-/// Reads FILE (or standard input with `-`), one `(time) iface id#data` line per frame, and
-/// prints one line per frame with the message name, source and destination addresses and every
-/// signal in physical units; J1939 "not available" and "error" values print as n/a and error.
-/// Frames that are not in tractor.dbc print as `?` and are counted. Lines that are not UTF-8,
-/// longer than 1024 bytes or not a candump -L record are skipped with their line number (the
-/// first 20, then a count); the rest still decodes and the summary still prints.
+/// Reads FILE (or standard input with `-`, live: `candump -L can0 | decode -`), one
+/// `(time) iface id#data [R|T]` line per frame (candump -L, -L -x), and prints one line per
+/// frame with the message name, source and destination addresses and every signal in physical
+/// units; J1939 "not available" and "error" values print as n/a and error. A frame is looked up
+/// in tractor.dbc first, then in each `--dbc FILE` in order (J1939 messages match by PGN, from
+/// any source address). Error frames print their causes in words (linux/can/error.h), remote
+/// and CAN FD frames print as such; all three are counted. Frames found in no DBC print as `?`
+/// and are counted. Lines that are not UTF-8, longer than 1024 bytes or not a candump record
+/// are skipped with their line number (the first 20, then a count); the rest still decodes and
+/// the summary still prints.
 #[derive(Debug, Parser)]
 #[command(name = "decode", version, about, long_about)]
 struct Args {
     /// candump -L log file, or - for standard input.
     file: PathBuf,
+    /// Another DBC file to decode with (an OEM's, a J1939 Digital Annex export); repeatable,
+    /// tried in order after the built-in tractor.dbc.
+    #[arg(long = "dbc", value_name = "FILE")]
+    dbc: Vec<PathBuf>,
     /// Only messages with this name (e.g. TSC1, EEC1, AGSC); repeatable.
     #[arg(long = "only")]
     only: Vec<String>,
@@ -51,8 +62,14 @@ fn frame_bits(extended: bool, len: usize) -> (f64, f64) {
 /// What did not decode.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 struct Skipped {
-    /// Frames whose identifier is not in tractor.dbc.
+    /// Frames whose identifier is in no DBC.
     unknown: u64,
+    /// Error frames (decoded to words, not counted as malformed).
+    error_frames: u64,
+    /// Remote frames.
+    remote_frames: u64,
+    /// CAN FD frames (not decoded: tractor.dbc is classic CAN).
+    fd_frames: u64,
     /// Lines that are not UTF-8.
     not_utf8: u64,
     /// Lines longer than MAX_LINE bytes.
@@ -85,7 +102,7 @@ impl Skipped {
             ));
         }
         if self.unknown > 0 {
-            kinds.push(format!("{} frame(s) not in tractor.dbc", self.unknown));
+            kinds.push(format!("{} frame(s) in no DBC", self.unknown));
         }
         (!kinds.is_empty()).then(|| format!("--strict: {}", kinds.join(", ")))
     }
@@ -93,7 +110,30 @@ impl Skipped {
 
 fn main() {
     let args = Args::parse();
-    match run(&args) {
+    let mut dbcs = Vec::with_capacity(args.dbc.len());
+    for p in &args.dbc {
+        match DbcFile::load(p) {
+            Ok(d) => dbcs.push(d),
+            Err(e) => {
+                eprintln!("decode: {e}");
+                std::process::exit(1);
+            }
+        }
+    }
+    let reader: Box<dyn BufRead> = if args.file.as_os_str() == "-" {
+        Box::new(BufReader::new(std::io::stdin()))
+    } else {
+        match std::fs::File::open(&args.file) {
+            Ok(f) => Box::new(BufReader::new(f)),
+            Err(e) => {
+                eprintln!("decode: {}: {e}", args.file.display());
+                std::process::exit(1);
+            }
+        }
+    };
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    match run(&args, &dbcs, reader, &mut out) {
         Ok(skipped) if args.strict && skipped.strict_failure().is_some() => {
             eprintln!("decode: {}", skipped.strict_failure().unwrap_or_default());
             std::process::exit(2);
@@ -106,16 +146,38 @@ fn main() {
     }
 }
 
-fn run(args: &Args) -> Result<Skipped, String> {
-    let reader: Box<dyn BufRead> = if args.file.as_os_str() == "-" {
-        Box::new(BufReader::new(std::io::stdin()))
-    } else {
-        Box::new(BufReader::new(
-            std::fs::File::open(&args.file).map_err(|e| format!("{}: {e}", args.file.display()))?,
-        ))
-    };
-    let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+/// Per-message counts for the summary.
+#[derive(Debug, Default)]
+struct Stats(Vec<(String, u64, f64, f64)>);
+
+impl Stats {
+    fn count(&mut self, name: &str, t: f64) {
+        match self.0.iter_mut().find(|s| s.0 == name) {
+            Some(s) => {
+                s.1 += 1;
+                s.3 = t;
+            }
+            None => self.0.push((name.to_string(), 1, t, t)),
+        }
+    }
+}
+
+/// The causes of an error frame in words (socketcan's error types, linux/can/error.h).
+fn error_words(class: u32, data: &[u8; 8]) -> String {
+    match socketcan::CanErrorFrame::new_error(class, data) {
+        Ok(f) => f.into_error().to_string(),
+        Err(e) => format!("error class 0x{class:08X} ({e})"),
+    }
+}
+
+/// Decode every line of `reader` to `out`; each output line is flushed before the next input
+/// line is read, so that `decode -` behind candump is live on a pipe.
+fn run<R: BufRead, W: Write>(
+    args: &Args,
+    dbcs: &[DbcFile],
+    reader: R,
+    out: &mut W,
+) -> Result<Skipped, String> {
     let mut skipped = Skipped::default();
     let mut told = 0u64;
     let tell = |told: &mut u64, what: String| {
@@ -125,9 +187,11 @@ fn run(args: &Args) -> Result<Skipped, String> {
         }
     };
     let mut lines = Lines::new(reader);
-    let mut stats: Vec<(&'static str, u64, f64, f64)> = Vec::new();
+    let mut stats = Stats::default();
     let (mut bits, mut bits_worst, mut t_first, mut t_last) =
         (0.0, 0.0, f64::INFINITY, f64::NEG_INFINITY);
+    let wanted = |name: &str| args.only.is_empty() || args.only.iter().any(|n| n == name);
+    let write_err = |e: std::io::Error| format!("writing the output: {e}");
     while let Some((no, line)) = lines.next_line().map_err(|e| e.to_string())? {
         let line = match line {
             Line::Text(l) => l,
@@ -148,7 +212,7 @@ fn run(args: &Args) -> Result<Skipped, String> {
         if line.trim().is_empty() {
             continue;
         }
-        let rec = match parse_record(no, line.trim()) {
+        let rec = match parse_line(no, &line) {
             Ok(r) => r,
             Err(e) => {
                 skipped.bad_record += 1;
@@ -156,44 +220,89 @@ fn run(args: &Args) -> Result<Skipped, String> {
                 continue;
             }
         };
-        let (b, bw) = frame_bits(rec.frame.is_extended(), rec.frame.len());
-        bits += b;
-        bits_worst += bw;
-        t_first = t_first.min(rec.time_s);
-        t_last = t_last.max(rec.time_s);
-        match decode(&rec.frame) {
-            Ok(d) => {
-                if !args.only.is_empty() && !args.only.iter().any(|n| n == d.message.name) {
+        let t = rec.time_s();
+        t_first = t_first.min(t);
+        t_last = t_last.max(t);
+        let head = |id: u32, ext: bool| {
+            if ext {
+                format!("{t:>17.6} {} {id:08X}", rec.iface)
+            } else {
+                format!("{t:>17.6} {} {id:>8X}", rec.iface)
+            }
+        };
+        let text = match &rec.frame {
+            DumpFrame::Data(frame) => {
+                let (b, bw) = frame_bits(frame.is_extended(), frame.len());
+                bits += b;
+                bits_worst += bw;
+                let decoded = match decode(frame) {
+                    Ok(d) => Ok((d.message.name.to_string(), d.to_string())),
+                    Err(e) => match dbcs.iter().find_map(|f| f.find(frame)) {
+                        Some(m) => Ok((m.name.clone(), m.render(frame))),
+                        None => Err(e),
+                    },
+                };
+                match decoded {
+                    Ok((name, text)) => {
+                        if !wanted(&name) {
+                            continue;
+                        }
+                        stats.count(&name, t);
+                        format!("{} {text}", head(frame.id(), frame.is_extended()))
+                    }
+                    Err(e) => {
+                        skipped.unknown += 1;
+                        if !args.only.is_empty() {
+                            continue;
+                        }
+                        format!("{} ? ({e})", head(frame.id(), frame.is_extended()))
+                    }
+                }
+            }
+            DumpFrame::Error { class, data } => {
+                skipped.error_frames += 1;
+                if !args.only.is_empty() {
                     continue;
                 }
-                match stats.iter_mut().find(|s| s.0 == d.message.name) {
-                    Some(s) => {
-                        s.1 += 1;
-                        s.3 = rec.time_s;
-                    }
-                    None => stats.push((d.message.name, 1, rec.time_s, rec.time_s)),
-                }
-                let _ = writeln!(
-                    out,
-                    "{:>17.6} {} {:08X} {d}",
-                    rec.time_s,
-                    rec.iface,
-                    rec.frame.id()
-                );
+                format!(
+                    "{} ERROR FRAME {}",
+                    head(class | dbc::candump::CAN_ERR_FLAG, true),
+                    error_words(*class, data)
+                )
             }
-            Err(e) => {
-                skipped.unknown += 1;
-                if args.only.is_empty() {
-                    let _ = writeln!(
-                        out,
-                        "{:>17.6} {} {:08X} ? ({e})",
-                        rec.time_s,
-                        rec.iface,
-                        rec.frame.id()
-                    );
+            DumpFrame::Remote { id, extended, dlc } => {
+                skipped.remote_frames += 1;
+                let (b, bw) = frame_bits(*extended, 0);
+                bits += b;
+                bits_worst += bw;
+                if !args.only.is_empty() {
+                    continue;
                 }
+                format!("{} REMOTE dlc={dlc}", head(*id, *extended))
             }
-        }
+            DumpFrame::Fd {
+                id,
+                extended,
+                flags,
+                data,
+            } => {
+                skipped.fd_frames += 1;
+                if !args.only.is_empty() {
+                    continue;
+                }
+                let mut hex = String::with_capacity(2 * data.len());
+                for b in data {
+                    hex.push_str(&format!("{b:02X}"));
+                }
+                format!(
+                    "{} CAN FD flags=0x{flags:X} len={} {hex}",
+                    head(*id, *extended),
+                    data.len()
+                )
+            }
+        };
+        writeln!(out, "{text}").map_err(write_err)?;
+        out.flush().map_err(write_err)?;
     }
     if told > MAX_LINE_MESSAGES {
         eprintln!(
@@ -207,7 +316,7 @@ fn run(args: &Args) -> Result<Skipped, String> {
             "\n{:<16} {:>8} {:>10}",
             "message", "frames", "rate (Hz)"
         );
-        for (name, n, t0, t1) in &stats {
+        for (name, n, t0, t1) in &stats.0 {
             let rate = if *n > 1 && t1 > t0 {
                 (*n - 1) as f64 / (t1 - t0)
             } else {
@@ -216,6 +325,9 @@ fn run(args: &Args) -> Result<Skipped, String> {
             let _ = writeln!(out, "{name:<16} {n:>8} {rate:>10.2}");
         }
         let _ = writeln!(out, "{:<16} {:>8}", "not in dbc", skipped.unknown);
+        let _ = writeln!(out, "{:<16} {:>8}", "error frames", skipped.error_frames);
+        let _ = writeln!(out, "{:<16} {:>8}", "remote frames", skipped.remote_frames);
+        let _ = writeln!(out, "{:<16} {:>8}", "CAN FD frames", skipped.fd_frames);
         let _ = writeln!(
             out,
             "{:<16} {:>8} (not UTF-8 {}, too long {}, not a record {})",
@@ -236,12 +348,81 @@ fn run(args: &Args) -> Result<Skipped, String> {
             );
         }
     }
+    out.flush().map_err(write_err)?;
     Ok(skipped)
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
-    use super::frame_bits;
+    use super::{Args, frame_bits, run};
+    use clap::Parser;
+    use std::cell::RefCell;
+    use std::io::{BufReader, Read, Write};
+    use std::rc::Rc;
+
+    /// Output that becomes visible only when flushed (as a pipe behind a buffer does).
+    #[derive(Default)]
+    struct Shared {
+        pending: Vec<u8>,
+        visible: Vec<u8>,
+    }
+    struct Sink(Rc<RefCell<Shared>>);
+    impl Write for Sink {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.0.borrow_mut().pending.extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            let mut s = self.0.borrow_mut();
+            let p = std::mem::take(&mut s.pending);
+            s.visible.extend(p);
+            Ok(())
+        }
+    }
+    /// candump on a pipe: one line per read; each read notes how many output lines were
+    /// visible by then.
+    struct Candump {
+        lines: Vec<&'static str>,
+        next: usize,
+        out: Rc<RefCell<Shared>>,
+        visible_at_read: Vec<usize>,
+    }
+    impl Read for Candump {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            let seen = self.out.borrow().visible.iter().filter(|b| **b == b'\n').count();
+            self.visible_at_read.push(seen);
+            let Some(line) = self.lines.get(self.next) else {
+                return Ok(0);
+            };
+            self.next += 1;
+            let n = line.len().min(buf.len());
+            buf[..n].copy_from_slice(&line.as_bytes()[..n]);
+            Ok(n)
+        }
+    }
+
+    #[test]
+    fn each_line_is_out_before_the_next_is_read() {
+        let shared = Rc::new(RefCell::new(Shared::default()));
+        let mut feed = Candump {
+            lines: vec![
+                "(1700000000.000000) can0 0CF00400#FFFF7D2012FFFFFF\n",
+                "(1700000000.010000) can0 20000004#000C000000000000 R\n",
+                "(1700000000.020000) can0 18EEFF80#0100A00000820120 T\n",
+            ],
+            next: 0,
+            out: Rc::clone(&shared),
+            visible_at_read: Vec::new(),
+        };
+        let args = Args::parse_from(["decode", "-"]);
+        let mut sink = Sink(Rc::clone(&shared));
+        run(&args, &[], BufReader::new(&mut feed), &mut sink).unwrap();
+        // Before line k is read, the k lines before it are out; the EOF read sees all three.
+        assert_eq!(feed.visible_at_read, vec![0, 1, 2, 3]);
+        let text = String::from_utf8(shared.borrow().visible.clone()).unwrap();
+        assert!(text.lines().next().unwrap().contains("EEC1 SA=0x00"), "{text}");
+    }
 
     #[test]
     fn frame_lengths_match_iso_11898() {
