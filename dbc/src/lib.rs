@@ -27,5 +27,7 @@ pub mod embedded_bus;
 pub mod geo;
 pub mod log_filter;
 pub mod profile;
+pub mod raw_filter;
 pub mod realtime;
+#[cfg(feature = "socketcan")]
 pub mod socketcan_bus;

@@ -6,9 +6,10 @@
 
 use crate::bus::{Bus, BusError};
 use crate::frame::Frame;
+use crate::raw_filter::RawFilter;
 use socketcan::{
-    CanFrame, CanSocket, EmbeddedFrame, ExtendedId, Frame as _, Id, Socket, SocketOptions,
-    StandardId,
+    CanFilter, CanFrame, CanSocket, EmbeddedFrame, ExtendedId, Frame as _, Id, Socket,
+    SocketOptions, StandardId,
 };
 use std::io;
 
@@ -68,6 +69,19 @@ pub fn classify_io(iface: &str, e: &io::Error) -> BusError {
     }
 }
 
+/// Install receive filters (`CAN_RAW_FILTER`) on `socket`: only frames passing one of them
+/// are delivered (error frames pass by their own mask). An empty set delivers every frame.
+pub fn set_raw_filters(socket: &CanSocket, filters: &[RawFilter]) -> io::Result<()> {
+    if filters.is_empty() {
+        return socket.set_filter_accept_all();
+    }
+    let f: Vec<CanFilter> = filters
+        .iter()
+        .map(|f| CanFilter::new(f.id, f.mask))
+        .collect();
+    socket.set_filters(&f)
+}
+
 /// A non-blocking raw CAN socket bound to one interface.
 #[derive(Debug)]
 pub struct SocketCanBus {
@@ -97,6 +111,11 @@ impl SocketCanBus {
         self.socket
             .set_recv_own_msgs(on)
             .map_err(|e| classify_io(&self.iface, &e))
+    }
+
+    /// Deliver only frames passing one of `filters` (`CAN_RAW_FILTER`); empty: all frames.
+    pub fn set_filters(&self, filters: &[RawFilter]) -> Result<(), BusError> {
+        set_raw_filters(&self.socket, filters).map_err(|e| classify_io(&self.iface, &e))
     }
 
     /// The interface name.

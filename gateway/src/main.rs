@@ -250,9 +250,12 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
         .map_err(|e| format!("signal handlers: {e}"))?;
     let mut bus = SocketCanBus::open(iface).map_err(|e| e.to_string())?;
     bus.set_receive_own(true).map_err(|e| e.to_string())?;
+    bus.set_filters(&gateway::read_filter::read_filters())
+        .map_err(|e| e.to_string())?;
     let udp = UdpSocket::bind(args.listen).map_err(|e| format!("UDP {}: {e}", args.listen))?;
     udp.set_nonblocking(true).map_err(|e| e.to_string())?;
     let mut rec = open_recorder(args, iface)?;
+    let mut error_frames = gateway::error_frame_log::ErrorFrameLog::default();
     let mut node = GatewayNode::new(
         slave,
         period_s,
@@ -303,6 +306,11 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
                 out.extend(node.on_frame(&f));
             }
             Ok(None) => {}
+            Err(BusError::ErrorFrame(bits)) => {
+                if let Some(w) = error_frames.on_error_frame(bits, node.time()) {
+                    tracing::warn!("{w}");
+                }
+            }
             Err(e) => tracing::warn!("CAN: {e}"),
         }
         for f in &out {

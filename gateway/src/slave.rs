@@ -388,7 +388,8 @@ impl Slave {
         }
         self.counts.frames_in += 1;
         let before = self.claimer.address();
-        let out = self.claimer.on_frame(frame, t);
+        let mut out = self.claimer.on_frame(frame, t);
+        out.extend(crate::request_nack::nack_for(frame, self.claimer.address()));
         if self.claimer.address() != before {
             self.refresh_whitelist();
             if self.claimer.address().is_none() {

@@ -4,7 +4,7 @@
 
 use dbc::Frame;
 use dbc::bus::BusError;
-use dbc::socketcan_bus::{classify_io, from_socketcan, to_socketcan};
+use dbc::socketcan_bus::{classify_io, from_socketcan, set_raw_filters, to_socketcan};
 use socketcan::{CanSocket, Socket, SocketOptions};
 use std::io;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -39,6 +39,9 @@ pub struct CanPort {
 fn open(iface: &str) -> Result<CanSocket, BusError> {
     let s = CanSocket::open(iface).map_err(|e| classify_io(iface, &e))?;
     s.set_error_filter_accept_all()
+        .map_err(|e| classify_io(iface, &e))?;
+    // The kernel delivers only what the gateway reads (gateway::read_filter).
+    set_raw_filters(&s, &gateway::read_filter::read_filters())
         .map_err(|e| classify_io(iface, &e))?;
     s.set_read_timeout(READ_TIMEOUT)
         .map_err(|e| classify_io(iface, &e))?;

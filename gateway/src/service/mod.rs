@@ -110,6 +110,7 @@ struct Service {
     iface_name: String,
     counts: Counts,
     down_reported: bool,
+    error_frames: gateway::error_frame_log::ErrorFrameLog,
     t0_wall: f64,
     start: Instant,
 }
@@ -187,6 +188,11 @@ impl Service {
                 self.send_all(out);
             }
             CanEvent::Error(e) => {
+                if let BusError::ErrorFrame(bits) = e
+                    && let Some(w) = self.error_frames.on_error_frame(bits, t)
+                {
+                    tracing::warn!("{w}");
+                }
                 self.slave.on_bus_error(&e, t);
                 self.report_down(&e);
             }
@@ -437,6 +443,7 @@ pub fn run(
         iface_name,
         counts: Counts::default(),
         down_reported: false,
+        error_frames: gateway::error_frame_log::ErrorFrameLog::default(),
         t0_wall: wall_s(),
         start,
     };
