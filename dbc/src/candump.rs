@@ -238,7 +238,11 @@ pub fn format_dump_record(rec: &DumpRecord) -> String {
             s.push('#');
             hex_into(&mut s, f.data());
         }
-        DumpFrame::Remote { id: i, extended, dlc } => {
+        DumpFrame::Remote {
+            id: i,
+            extended,
+            dlc,
+        } => {
             id(&mut s, *i, *extended);
             s.push_str("#R");
             if *dlc > 0 {
@@ -332,7 +336,9 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<DumpRecord, LogError> {
     let raw_id = u32::from_str_radix(id_txt, 16).map_err(|_| ferr())?;
     let max_id = if extended { 0x1FFF_FFFF } else { 0x7FF };
     let frame = if raw_id & CAN_ERR_FLAG != 0 {
-        let bytes = from_hex(data_txt).filter(|d| d.len() <= 8).ok_or_else(ferr)?;
+        let bytes = from_hex(data_txt)
+            .filter(|d| d.len() <= 8)
+            .ok_or_else(ferr)?;
         let mut data = [0u8; 8];
         data[..bytes.len()].copy_from_slice(&bytes);
         DumpFrame::Error {
@@ -366,7 +372,10 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<DumpRecord, LogError> {
         DumpFrame::Remote {
             id: raw_id,
             extended,
-            dlc: u8::try_from(dlc).ok().filter(|d| *d <= 8).ok_or_else(ferr)?,
+            dlc: u8::try_from(dlc)
+                .ok()
+                .filter(|d| *d <= 8)
+                .ok_or_else(ferr)?,
         }
     } else {
         let data = from_hex(data_txt).ok_or_else(ferr)?;

@@ -147,7 +147,10 @@ mod tests {
         let f = <Frame as embedded_can::Frame>::new(eid, &[1, 2, 3]).unwrap();
         assert_eq!(f, Frame::extended(0x0CF0_0400, &[1, 2, 3]).unwrap());
         assert_eq!(embedded_can::Frame::id(&f), Id::Extended(eid));
-        assert_eq!((f.dlc(), f.is_remote_frame(), f.is_data_frame()), (3, false, true));
+        assert_eq!(
+            (f.dlc(), f.is_remote_frame(), f.is_data_frame()),
+            (3, false, true)
+        );
         let sid = StandardId::new(0x7FF).unwrap();
         let s = <Frame as embedded_can::Frame>::new(sid, &[]).unwrap();
         assert_eq!(embedded_can::Frame::id(&s), Id::Standard(sid));

@@ -55,7 +55,10 @@ mod tests {
         let eec1 = RawFilter::pgn(61444); // PDU2 0xF004
         assert_eq!((eec1.id, eec1.mask), (0x80F0_0400, 0xC3FF_FF00));
         for id in [0x0CF0_0400, 0x18F0_0427, 0x0CF0_04FE] {
-            assert!(eec1.passes(&Frame::extended(id, &[0; 8]).unwrap()), "{id:X}");
+            assert!(
+                eec1.passes(&Frame::extended(id, &[0; 8]).unwrap()),
+                "{id:X}"
+            );
         }
         // Another group extension, another PGN; an 11-bit frame with the same low bits.
         assert!(!eec1.passes(&Frame::extended(0x0CF0_0500, &[0; 8]).unwrap()));

@@ -55,7 +55,11 @@ fn ours(line: &str) -> Option<DumpRecord> {
     if let DumpFrame::Fd { flags, data, .. } = &mut rec.frame {
         *flags |= CANFD_FDF;
         let valid = [0usize, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
-        let len = valid.iter().copied().find(|v| *v >= data.len()).unwrap_or(64);
+        let len = valid
+            .iter()
+            .copied()
+            .find(|v| *v >= data.len())
+            .unwrap_or(64);
         data.resize(len, 0);
     }
     Some(rec)
@@ -131,8 +135,8 @@ fn arb_line() -> impl Strategy<Value = String> {
 
 /// Characters that make near-miss lines: the grammar's own, and a few that are not.
 const ALPHABET: &[char] = &[
-    '0', '1', '7', '8', '9', 'A', 'F', 'a', 'f', 'G', 'R', 'r', 'T', 't', 'x', '#', '.', '(',
-    ')', ' ', '+', '-', '_', '\t', 'é',
+    '0', '1', '7', '8', '9', 'A', 'F', 'a', 'f', 'G', 'R', 'r', 'T', 't', 'x', '#', '.', '(', ')',
+    ' ', '+', '-', '_', '\t', 'é',
 ];
 
 proptest! {

@@ -124,7 +124,10 @@ mod tests {
     fn words_for_the_classes() {
         assert_eq!(class_words(0x0080), "bus error");
         assert_eq!(class_words(0x00A0), "no ACK on transmission, bus error");
-        assert_eq!(class_words(0x0004 | 0x8000), "controller problem, class 0x8000");
+        assert_eq!(
+            class_words(0x0004 | 0x8000),
+            "controller problem, class 0x8000"
+        );
         assert_eq!(class_words(0), "no class bits");
     }
 

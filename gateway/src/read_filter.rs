@@ -88,7 +88,10 @@ mod tests {
         // Every PGN the feedback intake takes is in the filter (none would be lost).
         for pgn in 0..=0x3FFFF_u32 {
             if FeedbackKind::of_pgn(pgn).is_some() {
-                assert!(read_pgns().contains(&pgn), "feedback PGN {pgn} filtered out");
+                assert!(
+                    read_pgns().contains(&pgn),
+                    "feedback PGN {pgn} filtered out"
+                );
             }
         }
     }

@@ -25,7 +25,10 @@ pub fn nack_for(frame: &Frame, our_address: Option<u8>) -> Option<Frame> {
         return None;
     }
     let requested = Request::from_frame(frame).ok()?.requested_pgn.value()?;
-    if PROVIDED_ON_REQUEST.iter().any(|p| f64::from(*p) == requested) {
+    if PROVIDED_ON_REQUEST
+        .iter()
+        .any(|p| f64::from(*p) == requested)
+    {
         return None;
     }
     Acknowledgment {
@@ -58,7 +61,10 @@ mod tests {
         // Priority 6, PGN 0xE800 to global (0xFF), from 0x80.
         assert_eq!(nack.id(), 0x18E8_FF80);
         // Control 1 (NACK), group function 0xFF, reserved 0xFF 0xFF, requester 0x00, PGN LE.
-        assert_eq!(nack.data(), &[0x01, 0xFF, 0xFF, 0xFF, 0x00, 0xEE, 0xFE, 0x00]);
+        assert_eq!(
+            nack.data(),
+            &[0x01, 0xFF, 0xFF, 0xFF, 0x00, 0xEE, 0xFE, 0x00]
+        );
         let ack = Acknowledgment::from_frame(&nack).unwrap();
         assert_eq!(ack.acknowledged_pgn, Sig::Value(65262.0));
         // A PDU1 PGN (TSC1, PGN 0) asked of us: NACKed with PGN 0.

@@ -19,18 +19,18 @@ fn gateway_socket_gets_exactly_what_it_reads() {
     let mut tx = SocketCanBus::open(IFACE).unwrap();
     let f = |id: u32| Frame::extended(id, &[0x11; 8]).unwrap();
     let sent = vec![
-        f(0x0CF0_0400),                            // EEC1 from the engine: read
-        f(0x0CF0_0427),                            // EEC1 from 0x27: read (wrong source is detected)
-        f(0x18FE_EE00),                            // Engine Temperature 1: not read
-        Frame::standard(0x0CF, &[1, 2]).unwrap(),  // 11-bit: not read
-        f(0x18FE_CA00),                            // DM1: not read
-        f(0x0CAC_FF13),                            // AGMI: read
-        f(0x1CEC_FF00),                            // TP.CM: not read
-        f(0x09F8_011C),                            // Position, Rapid Update: read
-        f(0x18EE_FF1C),                            // Address Claimed by the GNSS: read
+        f(0x0CF0_0400),                           // EEC1 from the engine: read
+        f(0x0CF0_0427),                           // EEC1 from 0x27: read (wrong source is detected)
+        f(0x18FE_EE00),                           // Engine Temperature 1: not read
+        Frame::standard(0x0CF, &[1, 2]).unwrap(), // 11-bit: not read
+        f(0x18FE_CA00),                           // DM1: not read
+        f(0x0CAC_FF13),                           // AGMI: read
+        f(0x1CEC_FF00),                           // TP.CM: not read
+        f(0x09F8_011C),                           // Position, Rapid Update: read
+        f(0x18EE_FF1C),                           // Address Claimed by the GNSS: read
         Frame::extended(0x18EA_8027, &[0xEE, 0xFE, 0x00]).unwrap(), // Request to us: read
-        f(0x18EF_8000),                            // proprietary A: not read
-        f(0x18FF_F0F9),                            // BenchSync: the marker, read
+        f(0x18EF_8000),                           // proprietary A: not read
+        f(0x18FF_F0F9),                           // BenchSync: the marker, read
     ];
     for fr in &sent {
         tx.transmit(fr).unwrap();

@@ -7,9 +7,7 @@
 //! `@0` Motorola), signed or not, scaled, with their value tables. Multiplexed signals are all
 //! printed; float signals (`SIG_VALTYPE_`) read as integers.
 
-use can_dbc::{
-    AttributeValue, ByteOrder, Dbc, MessageId, ValueDescription, ValueType,
-};
+use can_dbc::{AttributeValue, ByteOrder, Dbc, MessageId, ValueDescription, ValueType};
 use dbc::Frame;
 use dbc::j1939::pgn_of;
 use std::fmt::Write as _;
@@ -330,8 +328,7 @@ VAL_ 2364540158 TorqueMode 0 "LowIdle" 1 "AcceleratorPedal" ;
         assert_eq!(f.messages.len(), 2);
         assert!(f.messages[0].j1939 && !f.messages[1].j1939);
         // EEC1 from 0x00 (the OEM file has source 0xFE): found by PGN 61444.
-        let eec1 =
-            Frame::extended(0x0CF0_0400, &[0x01, 0, 0, 0x20, 0x1C, 0, 0, 0]).unwrap();
+        let eec1 = Frame::extended(0x0CF0_0400, &[0x01, 0, 0, 0x20, 0x1C, 0, 0, 0]).unwrap();
         let m = f.find(&eec1).unwrap();
         assert_eq!(
             m.render(&eec1),

@@ -58,7 +58,10 @@ fn x_log_with_error_remote_and_fd_frames() {
         "{out}"
     );
     assert!(lines[4].ends_with("18EAFF80 REMOTE dlc=3"), "{out}");
-    assert!(lines[5].ends_with("123 CAN FD flags=0x5 len=3 001122"), "{out}");
+    assert!(
+        lines[5].ends_with("123 CAN FD flags=0x5 len=3 001122"),
+        "{out}"
+    );
     for (row, n) in [
         ("EEC1 ", "2"),
         ("TSC1 ", "1"),
@@ -68,7 +71,11 @@ fn x_log_with_error_remote_and_fd_frames() {
         ("bad lines ", "0"),
     ] {
         let line = lines.iter().find(|l| l.starts_with(row)).unwrap();
-        assert_eq!(line.split_whitespace().nth(row.split_whitespace().count()), Some(n), "{line}");
+        assert_eq!(
+            line.split_whitespace().nth(row.split_whitespace().count()),
+            Some(n),
+            "{line}"
+        );
     }
 }
 

@@ -390,7 +390,13 @@ mod tests {
     }
     impl Read for Candump {
         fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-            let seen = self.out.borrow().visible.iter().filter(|b| **b == b'\n').count();
+            let seen = self
+                .out
+                .borrow()
+                .visible
+                .iter()
+                .filter(|b| **b == b'\n')
+                .count();
             self.visible_at_read.push(seen);
             let Some(line) = self.lines.get(self.next) else {
                 return Ok(0);
@@ -421,7 +427,10 @@ mod tests {
         // Before line k is read, the k lines before it are out; the EOF read sees all three.
         assert_eq!(feed.visible_at_read, vec![0, 1, 2, 3]);
         let text = String::from_utf8(shared.borrow().visible.clone()).unwrap();
-        assert!(text.lines().next().unwrap().contains("EEC1 SA=0x00"), "{text}");
+        assert!(
+            text.lines().next().unwrap().contains("EEC1 SA=0x00"),
+            "{text}"
+        );
     }
 
     #[test]
