@@ -34,7 +34,13 @@ fn reference(line: &str) -> Option<DumpRecord> {
         CanAnyFrame::Fd(f) => DumpFrame::Fd {
             id: f.raw_id(),
             extended: f.is_extended(),
-            flags: f.flags().bits(),
+            // The nibble socketcan stores (`flags()` drops the unnamed bit 0x8; its own
+            // candump rendering keeps it).
+            flags: {
+                let text = format!("{f:X}");
+                let nibble = text.split("##").nth(1).and_then(|r| r.get(..1)).unwrap();
+                u8::from_str_radix(nibble, 16).unwrap() | (f.flags().bits() & 0xF0)
+            },
             data: f.data().to_vec(),
         },
     };
