@@ -280,7 +280,7 @@ fn hex_into(s: &mut String, bytes: &[u8]) {
 /// Decode an even-length string of hex digits (either case), as the `hex` crate does.
 fn from_hex(text: &str) -> Option<Vec<u8>> {
     let b = text.as_bytes();
-    if b.len() % 2 != 0 {
+    if !b.len().is_multiple_of(2) {
         return None;
     }
     let nibble = |c: u8| (c as char).to_digit(16).map(|d| d as u8);

@@ -381,6 +381,7 @@ mod tests {
         assert_eq!(PeriodStats::new(0.01).summary().p99_s, 0.0);
     }
 
+    #[cfg(feature = "realtime")]
     #[test]
     fn priority_zero_is_not_requested() {
         assert_eq!(request_realtime(0), RealtimeOutcome::NotRequested);

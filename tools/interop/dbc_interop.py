@@ -72,14 +72,15 @@ def main():
     names = {}
     for idh, data in frames + [(i, d) for i, d, _ in readdressed]:
         try:
+            # decode_message looks up the exact id; get_message_by_frame_id applies the mask.
             msg = masked.get_message_by_frame_id(int(idh, 16))
-            masked.decode_message(int(idh, 16), bytes.fromhex(data), decode_choices=False)
+            msg.decode(bytes.fromhex(data), decode_choices=False)
         except KeyError:
             fail(f"cantools with frame_id_mask=0x{PGN_MASK:08X}: unknown frame id {idh}")
         names[(idh, data)] = msg.name
     for idh, data, orig in readdressed:
-        a = masked.decode_message(int(idh, 16), bytes.fromhex(data), decode_choices=False)
-        b = masked.decode_message(int(orig[0], 16), bytes.fromhex(orig[1]), decode_choices=False)
+        a = masked.get_message_by_frame_id(int(idh, 16)).decode(bytes.fromhex(data), decode_choices=False)
+        b = masked.get_message_by_frame_id(int(orig[0], 16)).decode(bytes.fromhex(orig[1]), decode_choices=False)
         if a != b:
             fail(f"{idh}#{data} decodes to {a}, its original {orig[0]} to {b}")
     total = len(frames) + len(readdressed)

@@ -231,7 +231,11 @@ impl FileSignal {
             let mut pos = self.start;
             for _ in 0..self.size {
                 raw = (raw << 1) | bit(pos)?;
-                pos = if pos % 8 == 0 { pos + 15 } else { pos - 1 };
+                pos = if pos.is_multiple_of(8) {
+                    pos + 15
+                } else {
+                    pos - 1
+                };
             }
         } else {
             for i in (0..self.size).rev() {
