@@ -61,6 +61,7 @@ impl fmt::Display for RealtimeOutcome {
 /// Largest SCHED_FIFO priority on Linux.
 pub const MAX_FIFO_PRIORITY: u8 = 99;
 
+#[cfg(feature = "realtime")]
 /// Put the calling thread (and every thread it spawns later) on SCHED_FIFO at `priority`
 /// (1..=99; 0 = leave scheduling alone) and lock the process's memory. Never fails: what the
 /// OS refused comes back as [`RealtimeOutcome::NotPermitted`].
@@ -380,6 +381,7 @@ mod tests {
         assert_eq!(PeriodStats::new(0.01).summary().p99_s, 0.0);
     }
 
+    #[cfg(feature = "realtime")]
     #[test]
     fn priority_zero_is_not_requested() {
         assert_eq!(request_realtime(0), RealtimeOutcome::NotRequested);
