@@ -77,6 +77,22 @@ fn indicators(def: &SignalDef, conv: Convention) -> (Option<u64>, Option<u64>) {
     }
 }
 
+/// Round half away from zero to an integer, as `f64::round` then `as i64` (saturating), without
+/// the libm call that `round` is on baseline x86-64: truncate (one `cvttsd2si`), then compare the
+/// fraction, which `x - trunc(x)` gives exactly (Sterbenz) for |x| < 2^52 and is 0 beyond.
+#[inline]
+pub fn round_half_away(x: f64) -> i64 {
+    let t = x as i64;
+    let frac = x - t as f64;
+    if frac >= 0.5 {
+        t.saturating_add(1)
+    } else if frac <= -0.5 {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 fn raw_range(def: &SignalDef) -> (i64, i64) {
     let lo = ((def.min - def.offset) / def.factor).round() as i64;
     let hi = ((def.max - def.offset) / def.factor).round() as i64;
