@@ -9,7 +9,9 @@
 
 use crate::bus::{Bus, BusError};
 use crate::frame::Frame;
+use std::cell::RefCell;
 use std::collections::VecDeque;
+use std::rc::Rc;
 use std::sync::{Arc, Mutex};
 
 /// Default per-endpoint receive queue length (frames).
@@ -18,8 +20,9 @@ pub const DEFAULT_QUEUE: usize = 4096;
 /// Which frames of an endpoint are accepted but never delivered (nor echoed).
 pub type VanishFilter = fn(&Frame) -> bool;
 
+/// The bus's queues and counters (behind a [`Cell`]).
 #[derive(Debug, Default)]
-struct Shared {
+pub struct BusState {
     queues: Vec<VecDeque<Frame>>,
     dropped: Vec<u64>,
     receive_own: Vec<bool>,
@@ -29,26 +32,69 @@ struct Shared {
     log: Option<Vec<Frame>>,
 }
 
-/// A bus shared by several endpoints in one process.
-#[derive(Debug, Clone)]
-pub struct EmbeddedBus {
-    shared: Arc<Mutex<Shared>>,
+/// How endpoints share the [`BusState`]: a mutex for endpoints on several threads
+/// ([`EmbeddedBus`]), a plain `RefCell` for the single-threaded lockstep runs ([`LocalBus`]: no
+/// lock taken per frame).
+pub trait Cell: Clone + std::fmt::Debug {
+    /// A new cell.
+    fn new_cell(state: BusState) -> Self;
+    /// Run `f` on the state (an error if the cell is poisoned or already borrowed).
+    fn with<R>(&self, f: impl FnOnce(&mut BusState) -> R) -> Result<R, BusError>;
 }
 
-/// One endpoint of an [`EmbeddedBus`].
+impl Cell for Arc<Mutex<BusState>> {
+    fn new_cell(state: BusState) -> Self {
+        Arc::new(Mutex::new(state))
+    }
+    fn with<R>(&self, f: impl FnOnce(&mut BusState) -> R) -> Result<R, BusError> {
+        match self.lock() {
+            Ok(mut s) => Ok(f(&mut s)),
+            Err(_) => Err(BusError::Io("embedded bus poisoned".into())),
+        }
+    }
+}
+
+impl Cell for Rc<RefCell<BusState>> {
+    fn new_cell(state: BusState) -> Self {
+        Rc::new(RefCell::new(state))
+    }
+    fn with<R>(&self, f: impl FnOnce(&mut BusState) -> R) -> Result<R, BusError> {
+        match self.try_borrow_mut() {
+            Ok(mut s) => Ok(f(&mut s)),
+            Err(_) => Err(BusError::Io("local bus borrowed re-entrantly".into())),
+        }
+    }
+}
+
+/// A bus shared by several endpoints in one process, generic over how they share it.
+#[derive(Debug, Clone)]
+pub struct BusOf<C: Cell> {
+    shared: C,
+}
+
+/// One endpoint of a [`BusOf`].
 #[derive(Debug)]
-pub struct EmbeddedEndpoint {
-    shared: Arc<Mutex<Shared>>,
+pub struct EndpointOf<C: Cell> {
+    shared: C,
     index: usize,
 }
 
-impl Default for EmbeddedBus {
+/// The in-process bus for endpoints on several threads (a mutex per frame).
+pub type EmbeddedBus = BusOf<Arc<Mutex<BusState>>>;
+/// An endpoint of an [`EmbeddedBus`].
+pub type EmbeddedEndpoint = EndpointOf<Arc<Mutex<BusState>>>;
+/// The in-process bus of a single-threaded lockstep run: the same semantics, no lock.
+pub type LocalBus = BusOf<Rc<RefCell<BusState>>>;
+/// An endpoint of a [`LocalBus`].
+pub type LocalEndpoint = EndpointOf<Rc<RefCell<BusState>>>;
+
+impl<C: Cell> Default for BusOf<C> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl EmbeddedBus {
+impl<C: Cell> BusOf<C> {
     /// A new bus with the default receive queue length.
     pub fn new() -> Self {
         Self::with_capacity(DEFAULT_QUEUE)
@@ -57,146 +103,156 @@ impl EmbeddedBus {
     /// A new bus whose endpoints queue at most `capacity` frames each.
     pub fn with_capacity(capacity: usize) -> Self {
         Self {
-            shared: Arc::new(Mutex::new(Shared {
+            shared: C::new_cell(BusState {
                 capacity: capacity.max(1),
-                ..Shared::default()
-            })),
+                ..BusState::default()
+            }),
         }
     }
 
     /// Record every frame transmitted from now on (a bus-side capture, like candump).
     pub fn start_capture(&self) {
-        if let Ok(mut s) = self.shared.lock() {
-            s.log = Some(Vec::new());
-        }
+        let _ = self.shared.with(|s| s.log = Some(Vec::new()));
     }
 
     /// Take the capture so far.
     pub fn take_capture(&self) -> Vec<Frame> {
-        match self.shared.lock() {
-            Ok(mut s) => s.log.as_mut().map(std::mem::take).unwrap_or_default(),
-            Err(_) => Vec::new(),
-        }
-    }
-
-    fn add_endpoint(s: &mut Shared) -> usize {
-        s.queues.push(VecDeque::new());
-        s.dropped.push(0);
-        s.receive_own.push(false);
-        s.vanish.push(None);
-        s.vanished.push(0);
-        s.queues.len() - 1
+        self.shared
+            .with(|s| s.log.as_mut().map(std::mem::take).unwrap_or_default())
+            .unwrap_or_default()
     }
 
     /// A new endpoint (a socket bound to this bus).
-    pub fn endpoint(&self) -> EmbeddedEndpoint {
-        let index = match self.shared.lock() {
-            Ok(mut s) => Self::add_endpoint(&mut s),
-            Err(poisoned) => Self::add_endpoint(&mut poisoned.into_inner()),
-        };
-        EmbeddedEndpoint {
-            shared: Arc::clone(&self.shared),
+    pub fn endpoint(&self) -> EndpointOf<C> {
+        // Never fails: a poisoned or busy cell only happens during a panic elsewhere.
+        let index = self
+            .shared
+            .with(|s| {
+                s.queues.push(VecDeque::new());
+                s.dropped.push(0);
+                s.receive_own.push(false);
+                s.vanish.push(None);
+                s.vanished.push(0);
+                s.queues.len() - 1
+            })
+            .unwrap_or(usize::MAX);
+        EndpointOf {
+            shared: self.shared.clone(),
             index,
         }
     }
 }
 
-impl EmbeddedEndpoint {
+impl<C: Cell> EndpointOf<C> {
     /// Frames this endpoint lost because its queue was full.
     pub fn dropped(&self) -> u64 {
         self.shared
-            .lock()
-            .map(|s| s.dropped.get(self.index).copied().unwrap_or(0))
+            .with(|s| s.dropped.get(self.index).copied().unwrap_or(0))
             .unwrap_or(0)
     }
 
     /// Receive this endpoint's own frames too, in bus order (SocketCAN `CAN_RAW_RECV_OWN_MSGS`):
     /// the echo that confirms a frame reached the bus.
     pub fn set_receive_own(&mut self, on: bool) {
-        if let Ok(mut s) = self.shared.lock()
-            && let Some(r) = s.receive_own.get_mut(self.index)
-        {
-            *r = on;
-        }
+        let _ = self.shared.with(|s| {
+            if let Some(r) = s.receive_own.get_mut(self.index) {
+                *r = on;
+            }
+        });
     }
 
     /// Frames matching `filter` are accepted by `transmit` (it returns `Ok`) but reach nobody,
     /// not even this endpoint's echo: a transmit path that loses frames silently. `None` heals it.
     pub fn set_vanish(&mut self, filter: Option<VanishFilter>) {
-        if let Ok(mut s) = self.shared.lock()
-            && let Some(v) = s.vanish.get_mut(self.index)
-        {
-            *v = filter;
-        }
+        let _ = self.shared.with(|s| {
+            if let Some(v) = s.vanish.get_mut(self.index) {
+                *v = filter;
+            }
+        });
     }
 
     /// Frames accepted but made to vanish so far.
     pub fn vanished(&self) -> u64 {
         self.shared
-            .lock()
-            .map(|s| s.vanished.get(self.index).copied().unwrap_or(0))
+            .with(|s| s.vanished.get(self.index).copied().unwrap_or(0))
             .unwrap_or(0)
     }
 }
 
-impl Bus for EmbeddedEndpoint {
-    fn transmit(&mut self, frame: &Frame) -> Result<(), BusError> {
-        let mut s = self
-            .shared
-            .lock()
-            .map_err(|_| BusError::Io("embedded bus poisoned".into()))?;
-        let cap = s.capacity;
-        let Shared {
-            queues,
-            dropped,
-            log,
-            receive_own,
-            vanish,
-            vanished,
-            ..
-        } = &mut *s;
-        if vanish
-            .get(self.index)
+impl BusState {
+    fn transmit(&mut self, index: usize, frame: &Frame) {
+        let cap = self.capacity;
+        if self
+            .vanish
+            .get(index)
             .copied()
             .flatten()
             .is_some_and(|f| f(frame))
         {
-            if let Some(v) = vanished.get_mut(self.index) {
+            if let Some(v) = self.vanished.get_mut(index) {
                 *v += 1;
             }
-            return Ok(());
+            return;
         }
-        let own = receive_own.get(self.index).copied().unwrap_or(false);
-        for (i, q) in queues.iter_mut().enumerate() {
-            if i == self.index && !own {
+        let own = self.receive_own.get(index).copied().unwrap_or(false);
+        for (i, q) in self.queues.iter_mut().enumerate() {
+            if i == index && !own {
                 continue;
             }
             if q.len() >= cap {
                 q.pop_front();
-                if let Some(d) = dropped.get_mut(i) {
+                if let Some(d) = self.dropped.get_mut(i) {
                     *d += 1;
                 }
             }
             q.push_back(*frame);
         }
-        if let Some(l) = log.as_mut() {
+        if let Some(l) = self.log.as_mut() {
             l.push(*frame);
         }
-        Ok(())
+    }
+}
+
+impl<C: Cell> Bus for EndpointOf<C> {
+    fn transmit(&mut self, frame: &Frame) -> Result<(), BusError> {
+        self.shared.with(|s| s.transmit(self.index, frame))
     }
 
     fn receive(&mut self) -> Result<Option<Frame>, BusError> {
-        let mut s = self
-            .shared
-            .lock()
-            .map_err(|_| BusError::Io("embedded bus poisoned".into()))?;
-        Ok(s.queues.get_mut(self.index).and_then(VecDeque::pop_front))
+        self.shared
+            .with(|s| s.queues.get_mut(self.index).and_then(VecDeque::pop_front))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The same behaviour on the lock-free local bus.
+    #[test]
+    fn the_local_bus_behaves_as_the_threaded_one() {
+        let bus = LocalBus::with_capacity(3);
+        let mut a = bus.endpoint();
+        let mut b = bus.endpoint();
+        bus.start_capture();
+        for i in 0..5u32 {
+            a.transmit(&Frame::extended(i, &[]).unwrap()).unwrap();
+        }
+        assert_eq!(a.receive().unwrap(), None);
+        assert_eq!(b.dropped(), 2);
+        let ids: Vec<u32> = std::iter::from_fn(|| b.receive().unwrap())
+            .map(|f| f.id())
+            .collect();
+        assert_eq!(ids, vec![2, 3, 4]);
+        a.set_receive_own(true);
+        a.set_vanish(Some(|f: &Frame| f.id() == 7));
+        a.transmit(&Frame::extended(7, &[]).unwrap()).unwrap();
+        a.transmit(&Frame::extended(8, &[]).unwrap()).unwrap();
+        assert_eq!(a.vanished(), 1);
+        assert_eq!(a.receive().unwrap().map(|f| f.id()), Some(8));
+        assert_eq!(b.receive().unwrap().map(|f| f.id()), Some(8));
+        assert_eq!(bus.take_capture().len(), 6);
+    }
 
     #[test]
     fn every_other_endpoint_sees_every_frame_in_order() {

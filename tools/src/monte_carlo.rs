@@ -139,39 +139,77 @@ pub fn randomised(base: &Scenario, seed: u64) -> Scenario {
     draw(base, seed).0
 }
 
-/// Run `runs` crossings with seeds `seed0, seed0 + 1, ...`, calling `progress` after each.
+/// Run `seed` alone (every run is independent: its own scenario, plant, gateway and clock).
+fn run_one(
+    base: &Scenario,
+    seed: u64,
+    duration_s: Option<f64>,
+    opts: &RunOptions,
+) -> Result<McRun, RunError> {
+    let (mut sc, crossing_deg, master_mps, lead_s) = draw(base, seed);
+    if let Some(d) = duration_s {
+        sc.duration_s = d;
+    }
+    let o = run_embedded(&sc, opts)?;
+    let m = goto_metrics(&sc, &samples(&sc, &o));
+    let (engaged, passed_crossing, reached_target) = outcome(&sc, &o);
+    Ok(McRun {
+        seed,
+        crossing_deg,
+        master_mps,
+        lead_s,
+        metrics: m,
+        read_back_trips: crate::read_back::read_back_trips(&o.transitions).len(),
+        engaged,
+        passed_crossing,
+        reached_target,
+    })
+}
+
+/// Run `runs` crossings with seeds `seed0, seed0 + 1, ...` over every core, calling `progress`
+/// with the number of runs done after each (monotonic, from 1 to `runs`). The result is in seed
+/// order and identical to a single-thread run ([`run_many_on`] with 1 thread).
 pub fn run_many(
     base: &Scenario,
     seed0: u64,
     runs: u64,
     duration_s: Option<f64>,
-    mut progress: impl FnMut(u64),
+    progress: impl Fn(u64) + Sync,
 ) -> Result<Vec<McRun>, RunError> {
+    run_many_on(0, base, seed0, runs, duration_s, progress)
+}
+
+/// [`run_many`] on `threads` worker threads (0 = one per core).
+pub fn run_many_on(
+    threads: usize,
+    base: &Scenario,
+    seed0: u64,
+    runs: u64,
+    duration_s: Option<f64>,
+    progress: impl Fn(u64) + Sync,
+) -> Result<Vec<McRun>, RunError> {
+    use rayon::prelude::*;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| RunError::Setup(format!("thread pool: {e}")))?;
     let opts = RunOptions::default();
-    let mut out = Vec::new();
-    for i in 0..runs {
-        let seed = seed0.wrapping_add(i);
-        let (mut sc, crossing_deg, master_mps, lead_s) = draw(base, seed);
-        if let Some(d) = duration_s {
-            sc.duration_s = d;
-        }
-        let o = run_embedded(&sc, &opts)?;
-        let m = goto_metrics(&sc, &samples(&sc, &o));
-        let (engaged, passed_crossing, reached_target) = outcome(&sc, &o);
-        out.push(McRun {
-            seed,
-            crossing_deg,
-            master_mps,
-            lead_s,
-            metrics: m,
-            read_back_trips: crate::read_back::read_back_trips(&o.transitions).len(),
-            engaged,
-            passed_crossing,
-            reached_target,
-        });
-        progress(i + 1);
-    }
-    Ok(out)
+    // Counted and reported under one lock, so the count reaches the bar in order; taken once per
+    // run (200 s simulated), never in the closed loop.
+    let done = std::sync::Mutex::new(0u64);
+    pool.install(|| {
+        (0..runs)
+            .into_par_iter()
+            .map(|i| {
+                let r = run_one(base, seed0.wrapping_add(i), duration_s, &opts);
+                if let Ok(mut n) = done.lock() {
+                    *n += 1;
+                    progress(*n);
+                }
+                r
+            })
+            .collect()
+    })
 }
 
 /// The summary: runs, contacts, min / median closest approach, the seeds of the 5 closest.
@@ -302,5 +340,30 @@ impl std::fmt::Display for McSummary {
             .map(|(s, d)| format!("{s} ({d:.2} m)"))
             .collect();
         writeln!(f, "5 closest (seed): {}", seeds.join(", "))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Mutex;
+
+    #[test]
+    fn parallel_runs_equal_single_thread_runs_and_progress_counts_up() {
+        let base = Scenario::load("goto-slowdown").unwrap();
+        let (seed0, runs, dur) = (11, 6, Some(40.0));
+        let single = run_many_on(1, &base, seed0, runs, dur, |_| {}).unwrap();
+        let seen = Mutex::new(Vec::new());
+        let parallel = run_many_on(3, &base, seed0, runs, dur, |n| {
+            seen.lock().unwrap().push(n);
+        })
+        .unwrap();
+        // Bit-identical, in seed order (Debug also tells NaN and -0.0 apart).
+        assert_eq!(format!("{single:?}"), format!("{parallel:?}"));
+        let seeds: Vec<u64> = parallel.iter().map(|r| r.seed).collect();
+        assert_eq!(seeds, (seed0..seed0 + runs).collect::<Vec<_>>());
+        // Every run differs from the others (the seeds are really used).
+        assert!(single.windows(2).all(|w| w[0].crossing_deg != w[1].crossing_deg));
+        assert_eq!(seen.into_inner().unwrap(), (1..=runs).collect::<Vec<_>>());
     }
 }

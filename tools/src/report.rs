@@ -145,23 +145,60 @@ pub fn samples_csv(samples: &[Sample]) -> String {
     let mut s = String::from(
         "t,master_x,master_y,slave_x,slave_y,master_speed,slave_speed,lateral_error,spacing_error,distance,risk,engaged\n",
     );
+    // Shortest round-trip floats (Ryu): exact, and 5-10x cheaper than `{:.N}`, which falls back
+    // to the exact Dragon algorithm for many values.
+    let mut buf = ryu::Buffer::new();
+    s.reserve(samples.len() * 160);
     for x in samples {
-        let _ = writeln!(
-            s,
-            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.5},{:.5},{:.4},{:.5},{}",
-            x.t,
-            x.mx,
-            x.my,
-            x.sx,
-            x.sy,
-            x.mv,
-            x.sv,
-            x.lateral,
-            x.spacing,
-            x.distance,
-            x.risk,
-            u8::from(x.engaged)
-        );
+        for v in [
+            x.t, x.mx, x.my, x.sx, x.sy, x.mv, x.sv, x.lateral, x.spacing, x.distance, x.risk,
+        ] {
+            s.push_str(buf.format(v));
+            s.push(',');
+        }
+        s.push(if x.engaged { '1' } else { '0' });
+        s.push('\n');
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_csv_round_trips_every_float_exactly() {
+        let a = Sample {
+            t: 0.1 + 0.2,
+            mx: -1.0 / 3.0,
+            my: 1e-7,
+            sx: 12345.678901234,
+            sy: -0.0,
+            mv: 1.5,
+            sv: f64::NAN,
+            lateral: 2.0f64.sqrt(),
+            spacing: -7.25,
+            distance: 1e16,
+            risk: 0.0,
+            engaged: true,
+        };
+        let csv = samples_csv(&[a, Sample { engaged: false, ..a }]);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines.len(), 3);
+        assert!(lines[0].starts_with("t,master_x,"));
+        let cols: Vec<&str> = lines[1].split(',').collect();
+        assert_eq!(cols.len(), 12);
+        let want = [
+            a.t, a.mx, a.my, a.sx, a.sy, a.mv, a.sv, a.lateral, a.spacing, a.distance, a.risk,
+        ];
+        for (c, w) in cols.iter().zip(want) {
+            let back: f64 = c.parse().unwrap();
+            assert!(
+                back.to_bits() == w.to_bits() || (back.is_nan() && w.is_nan()),
+                "{c} != {w}"
+            );
+        }
+        assert_eq!(cols[11], "1");
+        assert!(lines[2].ends_with(",0"));
+    }
 }

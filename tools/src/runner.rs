@@ -6,7 +6,7 @@ use crate::master::{LinkEvent, LinkModel, MasterLink, MasterNode, MasterRow, Mas
 use crate::scenario::{Avoid, Command, Scenario};
 use dbc::Frame;
 use dbc::bus::Bus;
-use dbc::embedded_bus::EmbeddedBus;
+use dbc::embedded_bus::LocalBus;
 use dbc::geo::LocalTangentPlane;
 use dbc::profile::TractorProfile;
 use gateway::config::{FollowLaw, GatewayConfig};
@@ -178,7 +178,7 @@ pub fn run_embedded(sc: &Scenario, opts: &RunOptions) -> Result<RunOutput, RunEr
     let slave = Slave::new(cfg.clone(), profile.clone(), verifier, slave_signer)
         .map_err(|e| RunError::Setup(e.to_string()))?;
     let plant = plant_for(sc, &profile, &cfg, opts.faults)?;
-    let bus = EmbeddedBus::new();
+    let bus = LocalBus::new();
     if opts.capture {
         bus.start_capture();
     }

@@ -294,9 +294,11 @@ fn run(args: &Args) -> Result<(), String> {
         let wall = started.elapsed().as_secs_f64();
         let s = samples(&sc, &out);
         let csv = args.out.join(format!("{stem}.csv"));
+        let csv_started = std::time::Instant::now();
         std::fs::write(&csv, samples_csv(&s)).map_err(|e| format!("{}: {e}", csv.display()))?;
+        let csv_s = csv_started.elapsed().as_secs_f64();
         eprintln!(
-            "{stem}: {} steps in {wall:.2} s wall ({:.0} simulated s per wall s); series in {}",
+            "{stem}: {} steps in {wall:.2} s wall ({:.0} simulated s per wall s); series in {} (csv {csv_s:.4} s)",
             out.plant.len(),
             (sc.command_at_s + sc.duration_s) / wall.max(1e-9),
             csv.display()
