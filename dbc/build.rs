@@ -262,7 +262,7 @@ fn spec_of(s: &can_dbc::Signal, conv: &str, values: &[(u64, String)]) -> Spec {
                 (Some(max - 1), Some(max))
             }
             _ => {
-                if len >= 8 && len % 8 == 0 {
+                if len >= 8 && len.is_multiple_of(8) {
                     (Some(0xFE << (len - 8)), Some(mask(len)))
                 } else if len >= 2 {
                     (None, Some(mask(len)))
@@ -272,7 +272,7 @@ fn spec_of(s: &can_dbc::Signal, conv: &str, values: &[(u64, String)]) -> Spec {
             }
         }
     };
-    let banded = conv == "J1939" && values.is_empty() && len >= 8 && len % 8 == 0;
+    let banded = conv == "J1939" && values.is_empty() && len >= 8 && len.is_multiple_of(8);
     Spec {
         start: s.start_bit,
         len,

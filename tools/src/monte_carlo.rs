@@ -363,7 +363,11 @@ mod tests {
         let seeds: Vec<u64> = parallel.iter().map(|r| r.seed).collect();
         assert_eq!(seeds, (seed0..seed0 + runs).collect::<Vec<_>>());
         // Every run differs from the others (the seeds are really used).
-        assert!(single.windows(2).all(|w| w[0].crossing_deg != w[1].crossing_deg));
+        assert!(
+            single
+                .windows(2)
+                .all(|w| w[0].crossing_deg != w[1].crossing_deg)
+        );
         assert_eq!(seen.into_inner().unwrap(), (1..=runs).collect::<Vec<_>>());
     }
 }

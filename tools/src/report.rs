@@ -182,7 +182,13 @@ mod tests {
             risk: 0.0,
             engaged: true,
         };
-        let csv = samples_csv(&[a, Sample { engaged: false, ..a }]);
+        let csv = samples_csv(&[
+            a,
+            Sample {
+                engaged: false,
+                ..a
+            },
+        ]);
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines.len(), 3);
         assert!(lines[0].starts_with("t,master_x,"));

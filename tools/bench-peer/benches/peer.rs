@@ -109,8 +109,8 @@ fn peer_position(d: &[u8]) -> (f32, f32) {
 fn same_bytes_and_values() {
     // Encode: byte for byte.
     for counter in 0..8u8 {
-        let ours = tsc1_checksum::sealed_frame(&ours_tsc1(counter), TSC1_SA, TSC1_DA, counter)
-            .unwrap();
+        let ours =
+            tsc1_checksum::sealed_frame(&ours_tsc1(counter), TSC1_SA, TSC1_DA, counter).unwrap();
         let theirs = peer_tsc1_sealed(1500.0, counter).unwrap();
         assert_eq!(ours, theirs, "TSC1 counter {counter}");
         assert!(tsc1_checksum::verify(ours.id(), ours.data()).is_ok());
