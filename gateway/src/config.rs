@@ -117,6 +117,11 @@ impl Default for SafetyConfig {
 pub struct LinkConfig {
     /// Sender ids allowed to command this gateway (1..=16 ids, never our own).
     pub master_ids: Vec<String>,
+    /// This vehicle's id on the link and in telemetry (`tractor/<fleet>/<slave_id>/state`).
+    pub slave_id: String,
+    /// Supervisor ids (0..=8): their envelopes are accepted for STOP (CS) only; any other
+    /// message from them is rejected and counted (`wrong_role`). Never a master id.
+    pub supervisor_ids: Vec<String>,
     /// The master's status period, s, in [0.05, 2] (2 Hz in the paper).
     pub status_period_s: f64,
     /// Missed status periods before the link times out, in [1, 10].
@@ -136,6 +141,8 @@ impl Default for LinkConfig {
     fn default() -> Self {
         Self {
             master_ids: vec!["master1".to_owned()],
+            slave_id: "slave1".to_owned(),
+            supervisor_ids: Vec::new(),
             status_period_s: 0.5,
             missed_updates: 3,
             max_stamp_ahead_s: 0.5,
@@ -355,6 +362,36 @@ impl GatewayConfig {
                     field: "link.master_ids",
                     value: format!("{:?}", id.chars().take(32).collect::<String>()),
                     why: "a sender id is 1 to 16 of [A-Za-z0-9_-]",
+                });
+            }
+        }
+        let sender_ok = |id: &str| {
+            !id.is_empty()
+                && id.len() <= 16
+                && id
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+        };
+        if !sender_ok(&l.slave_id) || l.master_ids.contains(&l.slave_id) {
+            return Err(GatewayError::Config {
+                field: "link.slave_id",
+                value: format!("{:?}", l.slave_id.chars().take(32).collect::<String>()),
+                why: "a sender id is 1 to 16 of [A-Za-z0-9_-], not a master id",
+            });
+        }
+        if l.supervisor_ids.len() > 8 {
+            return Err(GatewayError::Config {
+                field: "link.supervisor_ids",
+                value: l.supervisor_ids.len().to_string(),
+                why: "name at most 8 supervisor ids",
+            });
+        }
+        for id in &l.supervisor_ids {
+            if !sender_ok(id) || l.master_ids.contains(id) || *id == l.slave_id {
+                return Err(GatewayError::Config {
+                    field: "link.supervisor_ids",
+                    value: format!("{:?}", id.chars().take(32).collect::<String>()),
+                    why: "a supervisor id is 1 to 16 of [A-Za-z0-9_-], neither a master id nor our own",
                 });
             }
         }

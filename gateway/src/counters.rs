@@ -191,6 +191,7 @@ impl LinkReport {
             ("bad_tag", v.bad_tag),
             ("unknown_sender", v.unknown_sender),
             ("reflected", v.reflected),
+            ("wrong_role", v.wrong_role),
             ("replayed", v.replayed),
             ("malformed", v.malformed),
             ("stamp_ahead", self.stamp_ahead),

@@ -12,4 +12,7 @@ pub mod options;
 pub mod recorder;
 pub mod safety_gate;
 pub mod slave;
+pub mod telemetry;
+#[cfg(feature = "telemetry")]
+pub mod telemetry_zenoh;
 pub mod transmit_confirmation;

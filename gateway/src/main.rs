@@ -64,9 +64,10 @@ struct Args {
     /// Accept unauthenticated master datagrams. Bench use only; warns once a minute.
     #[arg(long)]
     insecure: bool,
-    /// Sender id this gateway signs its replies with.
-    #[arg(long, default_value = "slave1")]
-    sender_id: String,
+    /// Sender id this gateway signs its replies with (default: `[link] slave_id` of the
+    /// configuration, "slave1").
+    #[arg(long)]
+    sender_id: Option<String>,
     /// Gateway configuration file (TOML). Every key, its default, range and meaning:
     /// `gateway --print-default-config` (the same text as gateway/examples/tractor-gateway.toml).
     #[arg(long)]
@@ -110,6 +111,40 @@ struct Args {
     /// Load a key file that group or others may read (tests only; refused otherwise).
     #[arg(long)]
     allow_insecure_key_permissions: bool,
+    /// Publish fleet telemetry on zenoh: `tractor/<fleet>/<slave_id>/state` at 10 Hz and
+    /// `…/signals` (the decoded CAN signals) at --signals-hz.
+    #[arg(long)]
+    telemetry: bool,
+    /// Fleet name in the telemetry key expressions.
+    #[arg(long, default_value = "fleet1")]
+    fleet: String,
+    /// Decoded CAN signals published per second, in [0.5, 50].
+    #[arg(long, default_value_t = 5.0)]
+    signals_hz: f64,
+    /// Master-link transport: udp (the paper's; default) or zenoh (envelopes on
+    /// `tractor/<fleet>/<slave_id>/link`, replies on `…/reply`; UDP stays open too).
+    #[arg(long, value_enum, default_value = "udp")]
+    link: LinkTransport,
+    /// Zenoh mode: peer (default, LAN, no router) or client (through a router).
+    #[arg(long, value_name = "MODE")]
+    zenoh_mode: Option<String>,
+    /// Zenoh endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    zenoh_connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    zenoh_listen: Vec<String>,
+    /// Turn zenoh's multicast scouting off (loopback tests; networks without multicast).
+    #[arg(long)]
+    zenoh_no_multicast: bool,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum LinkTransport {
+    /// UDP datagrams (the paper's link).
+    Udp,
+    /// Zenoh payloads (plus UDP).
+    Zenoh,
 }
 
 /// Every option within its documented range, before anything starts.
@@ -123,6 +158,14 @@ fn check_args(args: &Args) -> Result<String, gateway::error::GatewayError> {
     }
     if let Some(mb) = args.record_max_mb {
         o::check_record_max_mb(mb)?;
+    }
+    gateway::config::within("--signals-hz", args.signals_hz, 0.5, 50.0)?;
+    if args.link == LinkTransport::Zenoh && !args.telemetry {
+        return Err(gateway::error::GatewayError::Config {
+            field: "--link",
+            value: "zenoh".into(),
+            why: "the zenoh link needs --telemetry (the zenoh session)",
+        });
     }
     o::log_filter(&args.log, std::env::var("RUST_LOG").ok().as_deref())
 }
@@ -192,9 +235,13 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
                 .map_err(|e| e.to_string())?;
             // Replies never reuse a sequence number across restarts: start from the µs clock.
             let first_seq = gateway::link::first_seq_now();
-            let signer =
-                Signer::new(&args.sender_id, key.clone(), first_seq).map_err(|e| e.to_string())?;
-            (Verifier::new(key), Some(signer))
+            let sender = args.sender_id.as_deref().unwrap_or(&cfg.link.slave_id);
+            let signer = Signer::new(sender, key.clone(), first_seq).map_err(|e| e.to_string())?;
+            let mut verifier = Verifier::new(key);
+            verifier
+                .allow_supervisors(&cfg.link.supervisor_ids)
+                .map_err(|e| e.to_string())?;
+            (verifier, Some(signer))
         }
         (None, true) => {
             tracing::warn!("master link is UNAUTHENTICATED (--insecure): any host on the network can command this tractor");
@@ -227,6 +274,33 @@ fn run(args: Args) -> Result<(), String> {
         }
         (Clock::Realtime, iface) => {
             let rec = open_recorder(&args, iface.as_deref().unwrap_or("embedded"))?;
+            #[cfg(feature = "telemetry")]
+            let telemetry = args.telemetry.then(|| service::TelemetrySetup {
+                zenoh: gateway::telemetry_zenoh::ZenohOptions {
+                    mode: args.zenoh_mode.clone(),
+                    connect: args.zenoh_connect.clone(),
+                    listen: args.zenoh_listen.clone(),
+                    no_multicast: args.zenoh_no_multicast,
+                },
+                tap: service::telemetry_tap::TapOptions {
+                    fleet: args.fleet.clone(),
+                    vehicle: args
+                        .sender_id
+                        .clone()
+                        .unwrap_or_else(|| slave.config().link.slave_id.clone()),
+                    link: match args.link {
+                        LinkTransport::Udp => format!("udp/{}", args.listen),
+                        LinkTransport::Zenoh => "zenoh".into(),
+                    },
+                    state_period_s: 0.1,
+                    signals_period_s: 1.0 / args.signals_hz,
+                },
+                link_over_zenoh: args.link == LinkTransport::Zenoh,
+            });
+            #[cfg(not(feature = "telemetry"))]
+            if args.telemetry {
+                return Err("this gateway was built without the `telemetry` feature".into());
+            }
             let opts = service::ServiceOptions {
                 iface,
                 listen: args.listen,
@@ -234,6 +308,8 @@ fn run(args: Args) -> Result<(), String> {
                 duration_s: args.duration,
                 insecure: args.insecure,
                 realtime_priority: args.realtime_priority,
+                #[cfg(feature = "telemetry")]
+                telemetry,
             };
             let exit = service::run(&opts, slave, rec)?;
             match exit.error {

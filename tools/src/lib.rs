@@ -13,3 +13,4 @@ pub mod read_back;
 pub mod report;
 pub mod runner;
 pub mod scenario;
+pub mod supervisor;

@@ -53,6 +53,8 @@ pub const KEY_FILE_HEADER: &str = "tractor-link-key-v1";
 pub const KEY_LEN: usize = 32;
 /// Most senders a verifier tracks.
 pub const MAX_SENDERS: usize = 16;
+/// Most supervisor ids a verifier takes.
+pub const MAX_SUPERVISORS: usize = 8;
 /// Longest sender id.
 pub const MAX_SENDER_LEN: usize = 16;
 /// The sender reported for datagrams accepted by an insecure verifier.
@@ -287,6 +289,8 @@ pub struct RejectCounts {
     pub replayed: u64,
     /// Signed by a slave id (our own replies sent back to us).
     pub reflected: u64,
+    /// Signed by a supervisor id around a message other than a stop command (CS).
+    pub wrong_role: u64,
     /// Authentic envelope around a message that does not parse (or, insecure, a bad message).
     pub malformed: u64,
 }
@@ -301,6 +305,7 @@ impl RejectCounts {
             + self.unknown_sender
             + self.replayed
             + self.reflected
+            + self.wrong_role
             + self.malformed
     }
 }
@@ -311,6 +316,7 @@ enum Mode {
         key: Key,
         allowed: Option<Vec<String>>,
         slaves: Vec<String>,
+        supervisors: Vec<String>,
     },
     Insecure,
 }
@@ -336,6 +342,7 @@ impl Verifier {
                 key,
                 allowed: None,
                 slaves: Vec::new(),
+                supervisors: Vec::new(),
             },
             last_seq: Vec::new(),
             accepted_by: Vec::new(),
@@ -358,6 +365,7 @@ impl Verifier {
                 key,
                 allowed: Some(allowed),
                 slaves: Vec::new(),
+                supervisors: Vec::new(),
             },
             last_seq: Vec::new(),
             accepted_by: Vec::new(),
@@ -406,6 +414,41 @@ impl Verifier {
         Ok(())
     }
 
+    /// The supervisor role: envelopes signed by one of `ids` (0..=8, none of them a master or
+    /// slave id bound by [`Verifier::bind_roles`]) are accepted for a stop command (CS) only;
+    /// any other message from them is rejected as [`LinkError::WrongRole`] and counted.
+    /// No-op for an insecure verifier.
+    pub fn allow_supervisors(&mut self, ids: &[String]) -> Result<(), LinkError> {
+        for s in ids {
+            check_sender(s)?;
+        }
+        if ids.len() > MAX_SUPERVISORS {
+            return Err(LinkError::BadSender(format!("{} supervisor ids", ids.len())));
+        }
+        if let Mode::Authenticated {
+            allowed,
+            slaves,
+            supervisors,
+            ..
+        } = &mut self.mode
+        {
+            if let Some(id) = ids.iter().find(|id| {
+                slaves.contains(id) || allowed.as_ref().is_some_and(|a| a.contains(id))
+            }) {
+                return Err(LinkError::BadSender(format!(
+                    "{id:?} cannot be a supervisor and a master or slave"
+                )));
+            }
+            *supervisors = ids.to_vec();
+        }
+        Ok(())
+    }
+
+    /// Whether `sender` is one of the supervisor ids.
+    pub fn is_supervisor(&self, sender: &str) -> bool {
+        matches!(&self.mode, Mode::Authenticated { supervisors, .. } if supervisors.iter().any(|s| s == sender))
+    }
+
     /// Datagrams accepted per sender id, in order of first acceptance.
     pub fn accepted_by_sender(&self) -> &[(String, u64)] {
         &self.accepted_by
@@ -441,7 +484,15 @@ impl Verifier {
                 key,
                 allowed,
                 slaves,
-            } => check_authenticated(key, allowed.as_deref(), slaves, &self.last_seq, datagram),
+                supervisors,
+            } => check_authenticated(
+                key,
+                allowed.as_deref(),
+                slaves,
+                supervisors,
+                &self.last_seq,
+                datagram,
+            ),
         };
         match result {
             Ok(v) => {
@@ -472,6 +523,7 @@ impl Verifier {
                     LinkError::UnknownSender(_) => &mut c.unknown_sender,
                     LinkError::Replayed { .. } => &mut c.replayed,
                     LinkError::Reflected(_) => &mut c.reflected,
+                    LinkError::WrongRole { .. } => &mut c.wrong_role,
                     LinkError::Empty
                     | LinkError::BadChar { .. }
                     | LinkError::BadEnvelope { .. }
@@ -495,6 +547,7 @@ fn check_authenticated(
     key: &Key,
     allowed: Option<&[String]>,
     slaves: &[String],
+    supervisors: &[String],
     last_seq: &[(String, u64)],
     datagram: &[u8],
 ) -> Result<Verified, LinkError> {
@@ -537,10 +590,12 @@ fn check_authenticated(
     if slaves.iter().any(|s| s == sender) {
         return Err(LinkError::Reflected(sender.to_owned()));
     }
-    let known = match allowed {
-        Some(list) => list.iter().any(|s| s == sender),
-        None => last.is_some() || last_seq.len() < MAX_SENDERS,
-    };
+    let supervisor = supervisors.iter().any(|s| s == sender);
+    let known = supervisor
+        || match allowed {
+            Some(list) => list.iter().any(|s| s == sender),
+            None => last.is_some() || last_seq.len() < MAX_SENDERS,
+        };
     if !known {
         return Err(LinkError::UnknownSender(sender.to_owned()));
     }
@@ -558,6 +613,12 @@ fn check_authenticated(
         });
     }
     let message = LinkMessage::parse_str(payload)?;
+    if supervisor && !matches!(message, LinkMessage::StopCommand { .. }) {
+        return Err(LinkError::WrongRole {
+            sender: sender.to_owned(),
+            header: message.header(),
+        });
+    }
     Ok(Verified {
         sender: sender.to_owned(),
         seq,
@@ -983,5 +1044,87 @@ mod tests {
             prop_assert_eq!(got.message, m.rounded());
             prop_assert_eq!(got.seq, first);
         }
+    }
+
+    fn roles() -> Verifier {
+        let mut v = Verifier::new(test_key(1));
+        let ok = v.bind_roles(&["master1".into()], &["slave1".into()]);
+        assert!(ok.is_ok());
+        assert!(v.allow_supervisors(&["super1".into()]).is_ok());
+        v
+    }
+
+    #[test]
+    fn a_supervisor_may_stop_and_nothing_else() -> Result<(), LinkError> {
+        let mut v = roles();
+        let mut sup = signer("super1", 1, 100);
+        // FOLLOW, GOTO, the master's state and a situation request: rejected, counted, and
+        // the sequence number is not consumed.
+        let follow = LinkMessage::FollowCommand {
+            t: 12.0,
+            distance_m: 10.0,
+            offset_angle_deg: 0.0,
+        };
+        let state = LinkMessage::MasterState {
+            t: 12.0,
+            lat_deg: 43.0,
+            lon_deg: 141.0,
+            heading_deg: 0.0,
+            speed_mps: 1.0,
+        };
+        let req = LinkMessage::SituationRequest { t: 12.0 };
+        for (i, m) in [goto(), follow, state, req].iter().enumerate() {
+            let d = sign(&mut sup, m);
+            match v.verify(d.as_bytes()) {
+                Err(LinkError::WrongRole { sender, header }) => {
+                    assert_eq!(sender, "super1");
+                    assert_eq!(header, m.header());
+                }
+                other => panic!("{m:?}: {other:?}"),
+            }
+            assert_eq!(v.counts().wrong_role, i as u64 + 1);
+        }
+        assert_eq!(v.last_seq("super1"), None);
+        let d = sign(&mut sup, &stop(13.0));
+        let got = v.verify(d.as_bytes())?;
+        assert_eq!(got.sender, "super1");
+        assert_eq!(got.message, stop(13.0));
+        assert!(v.is_supervisor("super1") && !v.is_supervisor("master1"));
+        // Replayed and forged supervisor stops are rejected as any other.
+        assert!(matches!(
+            v.verify(d.as_bytes()),
+            Err(LinkError::Replayed { .. })
+        ));
+        let mut forger = signer("super1", 2, 10_000);
+        let f = sign(&mut forger, &stop(14.0));
+        assert_eq!(v.verify(f.as_bytes()), Err(LinkError::BadTag));
+        let c = v.counts();
+        assert_eq!((c.accepted, c.wrong_role, c.replayed, c.bad_tag), (1, 4, 1, 1));
+        // The master keeps its full command set.
+        let mut m = signer("master1", 1, 5);
+        assert!(v.verify(sign(&mut m, &goto()).as_bytes()).is_ok());
+        Ok(())
+    }
+
+    #[test]
+    fn a_supervisor_id_is_never_a_master_or_slave_id() {
+        let mut v = roles();
+        assert!(v.allow_supervisors(&["master1".into()]).is_err());
+        assert!(v.allow_supervisors(&["slave1".into()]).is_err());
+        assert!(v.allow_supervisors(&["bad id".into()]).is_err());
+        let many: Vec<String> = (0..=MAX_SUPERVISORS).map(|i| format!("s{i}")).collect();
+        assert!(v.allow_supervisors(&many).is_err());
+        // Without the role a supervisor's stop is an unknown sender.
+        let mut plain = Verifier::new(test_key(1));
+        assert!(
+            plain
+                .bind_roles(&["master1".into()], &["slave1".into()])
+                .is_ok()
+        );
+        let mut sup = signer("super1", 1, 1);
+        assert!(matches!(
+            plain.verify(sign(&mut sup, &stop(1.0)).as_bytes()),
+            Err(LinkError::UnknownSender(_))
+        ));
     }
 }

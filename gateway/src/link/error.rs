@@ -87,6 +87,14 @@ pub enum LinkError {
     /// A datagram signed with this gateway's own id (or another slave's): a reflected reply.
     #[error("sender {0:?} is a slave, not a master: reflected reply rejected")]
     Reflected(String),
+    /// A supervisor may only stop (CS); it sent something else.
+    #[error("sender {sender:?} is a supervisor: only a stop command (CS) is accepted, not {header}")]
+    WrongRole {
+        /// The supervisor id.
+        sender: String,
+        /// The message's header.
+        header: &'static str,
+    },
     /// A sequence number not above the last one accepted from the same sender.
     #[error("sender {sender:?}: seq {seq} replayed or reordered (last accepted {last})")]
     Replayed {

@@ -16,6 +16,8 @@
 pub mod can_port;
 pub mod interface_state;
 pub mod stop_signals;
+#[cfg(feature = "telemetry")]
+pub mod telemetry_tap;
 
 use can_port::{CanEvent, CanPort};
 use dbc::Frame;
@@ -59,6 +61,30 @@ pub struct ServiceOptions {
     pub insecure: bool,
     /// SCHED_FIFO priority (0 = normal scheduling).
     pub realtime_priority: u8,
+    /// Fleet telemetry and the zenoh master link.
+    #[cfg(feature = "telemetry")]
+    pub telemetry: Option<TelemetrySetup>,
+}
+
+/// Telemetry on zenoh, and optionally the master link over zenoh too.
+#[cfg(feature = "telemetry")]
+#[derive(Debug)]
+pub struct TelemetrySetup {
+    /// How to join zenoh.
+    pub zenoh: gateway::telemetry_zenoh::ZenohOptions,
+    /// What to publish.
+    pub tap: telemetry_tap::TapOptions,
+    /// Also take master-link envelopes from `tractor/<fleet>/<vehicle>/link` and answer on
+    /// `…/reply` (`--link zenoh`).
+    pub link_over_zenoh: bool,
+}
+
+/// Where a master-link datagram came from, so the reply goes back the same way.
+#[derive(Debug, Clone, Copy)]
+enum Peer {
+    Udp(SocketAddr),
+    #[cfg(feature = "telemetry")]
+    Zenoh,
 }
 
 /// The outcome of a run.
@@ -112,6 +138,10 @@ struct Service {
     down_reported: bool,
     t0_wall: f64,
     start: Instant,
+    #[cfg(feature = "telemetry")]
+    tap: Option<telemetry_tap::TelemetryTap>,
+    #[cfg(feature = "telemetry")]
+    zenoh_reply: Option<zenoh::pubsub::Publisher<'static>>,
 }
 
 impl Service {
@@ -183,6 +213,10 @@ impl Service {
                     Direction::Rx
                 };
                 self.record(at_s, &frame, dir);
+                #[cfg(feature = "telemetry")]
+                if let Some(tap) = self.tap.as_mut() {
+                    tap.on_frame(&frame);
+                }
                 let out = self.slave.on_frame(&frame, t);
                 self.send_all(out);
             }
@@ -194,11 +228,22 @@ impl Service {
         }
     }
 
-    fn on_datagram(&mut self, bytes: &[u8], from: SocketAddr) {
+    fn on_datagram(&mut self, bytes: &[u8], from: Peer) {
         self.counts.datagrams += 1;
         let t = self.now_s();
         if let Some(reply) = self.slave.on_datagram(bytes, t) {
-            let _ = self.udp.send_to(reply.as_bytes(), from);
+            match from {
+                Peer::Udp(addr) => {
+                    let _ = self.udp.send_to(reply.as_bytes(), addr);
+                }
+                #[cfg(feature = "telemetry")]
+                Peer::Zenoh => {
+                    if let Some(p) = &self.zenoh_reply {
+                        use zenoh::Wait;
+                        let _ = p.put(reply.into_bytes()).wait();
+                    }
+                }
+            }
         }
     }
 
@@ -228,12 +273,20 @@ impl Service {
                     Direction::Rx
                 };
                 self.record(wall_s(), &f, dir);
+                #[cfg(feature = "telemetry")]
+                if let Some(tap) = self.tap.as_mut() {
+                    tap.on_frame(&f);
+                }
                 let out = self.slave.on_frame(&f, t);
                 self.send_all(out);
             }
         }
         let out = self.slave.tick(t);
         self.send_all(out);
+        #[cfg(feature = "telemetry")]
+        if let Some(tap) = self.tap.as_mut() {
+            tap.tick(&self.slave, t);
+        }
     }
 
     /// The last act: one round of release frames (retried briefly while the queue is full).
@@ -347,7 +400,7 @@ pub fn run(
         .map_err(|e| e.to_string())?;
     let udp_rx_sock = udp.try_clone().map_err(|e| e.to_string())?;
     let (can_tx, can_rx) = crossbeam_channel::bounded::<CanEvent>(CAN_QUEUE);
-    let (udp_tx, udp_rx) = crossbeam_channel::bounded::<(Vec<u8>, SocketAddr)>(UDP_QUEUE);
+    let (udp_tx, udp_rx) = crossbeam_channel::bounded::<(Vec<u8>, Peer)>(UDP_QUEUE);
     let running = Arc::new(std::sync::atomic::AtomicBool::new(true));
     let udp_dropped = Arc::new(std::sync::atomic::AtomicU64::new(0));
 
@@ -388,6 +441,11 @@ pub fn run(
             }))
         }
     };
+    #[cfg(feature = "telemetry")]
+    let zenoh_parts = match &opts.telemetry {
+        Some(setup) => Some(start_telemetry(setup, &udp_tx, &udp_dropped)?),
+        None => None,
+    };
     {
         let running = Arc::clone(&running);
         let dropped = Arc::clone(&udp_dropped);
@@ -399,7 +457,7 @@ pub fn run(
                     match udp_rx_sock.recv_from(&mut buf) {
                         Ok((n, from)) => {
                             let d = buf.get(..n).unwrap_or(&[]).to_vec();
-                            match udp_tx.try_send((d, from)) {
+                            match udp_tx.try_send((d, Peer::Udp(from))) {
                                 Ok(()) => {}
                                 Err(crossbeam_channel::TrySendError::Full(_)) => {
                                     dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -439,6 +497,19 @@ pub fn run(
         down_reported: false,
         t0_wall: wall_s(),
         start,
+        #[cfg(feature = "telemetry")]
+        tap: None,
+        #[cfg(feature = "telemetry")]
+        zenoh_reply: None,
+    };
+    #[cfg(feature = "telemetry")]
+    let _zenoh_link_subscriber = match zenoh_parts {
+        Some(parts) => {
+            svc.tap = Some(parts.tap);
+            svc.zenoh_reply = parts.reply;
+            parts.subscriber
+        }
+        None => None,
     };
     if let Io::Embedded(sim) = &mut svc.io {
         for f in sim.plant.start(svc.t0_wall) {
@@ -588,4 +659,68 @@ pub fn run(
         );
     }
     Ok(exit)
+}
+
+/// The telemetry tap, and for `--link zenoh` the link's subscriber and reply publisher.
+#[cfg(feature = "telemetry")]
+struct ZenohParts {
+    tap: telemetry_tap::TelemetryTap,
+    subscriber: Option<zenoh::pubsub::Subscriber<()>>,
+    reply: Option<zenoh::pubsub::Publisher<'static>>,
+}
+
+/// Open the zenoh session, start the publisher thread; with the link over zenoh, feed its
+/// envelopes into the same bounded queue as the UDP datagrams (drops counted the same way).
+#[cfg(feature = "telemetry")]
+fn start_telemetry(
+    setup: &TelemetrySetup,
+    link_tx: &crossbeam_channel::Sender<(Vec<u8>, Peer)>,
+    dropped: &Arc<std::sync::atomic::AtomicU64>,
+) -> Result<ZenohParts, String> {
+    use gateway::telemetry::key_expr;
+    use zenoh::Wait;
+    let session = gateway::telemetry_zenoh::open_session(&setup.zenoh)?;
+    let (fleet, vehicle) = (&setup.tap.fleet, &setup.tap.vehicle);
+    let (subscriber, reply) = if setup.link_over_zenoh {
+        let tx = link_tx.clone();
+        let dropped = Arc::clone(dropped);
+        let sub = session
+            .declare_subscriber(key_expr(fleet, vehicle, "link"))
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                if bytes.len() > MAX_DATAGRAM {
+                    // Longer than any datagram we read: cut as the UDP reader would.
+                    let _ = tx.try_send((bytes[..MAX_DATAGRAM].to_vec(), Peer::Zenoh));
+                    return;
+                }
+                if tx.try_send((bytes.to_vec(), Peer::Zenoh)).is_err() {
+                    dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+            })
+            .wait()
+            .map_err(|e| format!("zenoh link subscriber: {e}"))?;
+        let reply = session
+            .declare_publisher(key_expr(fleet, vehicle, "reply"))
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .express(true)
+            .wait()
+            .map_err(|e| format!("zenoh reply publisher: {e}"))?;
+        tracing::info!(
+            key = %key_expr(fleet, vehicle, "link"),
+            "master link also over zenoh (same authenticated envelope)"
+        );
+        (Some(sub), Some(reply))
+    } else {
+        (None, None)
+    };
+    let sender = gateway::telemetry_zenoh::spawn_publisher(session, fleet, vehicle)?;
+    tracing::info!(
+        key = %key_expr(fleet, vehicle, "state"),
+        "publishing telemetry on zenoh"
+    );
+    Ok(ZenohParts {
+        tap: telemetry_tap::TelemetryTap::new(setup.tap.clone(), sender),
+        subscriber,
+        reply,
+    })
 }

@@ -97,6 +97,144 @@ struct Args {
     /// 0 = normal scheduling (a warning where the OS refuses).
     #[arg(long, value_name = "N", default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
     realtime_priority: u8,
+    /// Publish the master's state on zenoh (`tractor/<fleet>/<sender-id>/state`, 10 Hz,
+    /// with its risk ellipse), realtime clock.
+    #[arg(long)]
+    telemetry: bool,
+    /// Fleet name in the key expressions.
+    #[arg(long, default_value = "fleet1")]
+    fleet: String,
+    /// Master-link transport: udp (default) or zenoh (`tractor/<fleet>/<slave-id>/link`,
+    /// replies on `…/reply`; needs --telemetry for the session). Realtime clock.
+    #[arg(long, default_value = "udp", value_parser = ["udp", "zenoh"])]
+    link: String,
+    /// Zenoh mode: peer (default) or client.
+    #[arg(long, value_name = "MODE")]
+    zenoh_mode: Option<String>,
+    /// Zenoh endpoint to connect to (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    zenoh_connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    zenoh_listen: Vec<String>,
+    /// Turn zenoh's multicast scouting off.
+    #[arg(long)]
+    zenoh_no_multicast: bool,
+}
+
+/// The zenoh side of a realtime run: the telemetry publisher and, for `--link zenoh`, the
+/// link's publisher and its replies.
+struct ZenohSide {
+    telemetry: gateway::telemetry_zenoh::TelemetrySender,
+    link: Option<(zenoh::pubsub::Publisher<'static>, crossbeam_channel::Receiver<Vec<u8>>)>,
+    _replies: Option<zenoh::pubsub::Subscriber<()>>,
+    seq: u64,
+    next_state: f64,
+}
+
+fn open_zenoh(args: &Args) -> Result<Option<ZenohSide>, MasterSimError> {
+    use gateway::telemetry::key_expr;
+    use zenoh::Wait;
+    if !args.telemetry {
+        if args.link == "zenoh" {
+            return Err(MasterSimError::Setup(
+                "--link zenoh needs --telemetry (the zenoh session)".into(),
+            ));
+        }
+        return Ok(None);
+    }
+    let session = gateway::telemetry_zenoh::open_session(&gateway::telemetry_zenoh::ZenohOptions {
+        mode: args.zenoh_mode.clone(),
+        connect: args.zenoh_connect.clone(),
+        listen: args.zenoh_listen.clone(),
+        no_multicast: args.zenoh_no_multicast,
+    })
+    .map_err(MasterSimError::Setup)?;
+    let (link, replies) = if args.link == "zenoh" {
+        let publisher = session
+            .declare_publisher(key_expr(&args.fleet, &args.slave_id, "link"))
+            .express(true)
+            .wait()
+            .map_err(setup)?;
+        let (tx, rx) = crossbeam_channel::bounded::<Vec<u8>>(1024);
+        let sub = session
+            .declare_subscriber(key_expr(&args.fleet, &args.slave_id, "reply"))
+            .callback(move |s| {
+                let _ = tx.try_send(s.payload().to_bytes().to_vec());
+            })
+            .wait()
+            .map_err(setup)?;
+        (Some((publisher, rx)), Some(sub))
+    } else {
+        (None, None)
+    };
+    let telemetry = gateway::telemetry_zenoh::spawn_publisher(session, &args.fleet, &args.sender_id)
+        .map_err(MasterSimError::Setup)?;
+    Ok(Some(ZenohSide {
+        telemetry,
+        link,
+        _replies: replies,
+        seq: 0,
+        next_state: 0.0,
+    }))
+}
+
+impl ZenohSide {
+    /// Publish the master's state when due (10 Hz).
+    fn publish(
+        &mut self,
+        args: &Args,
+        ltp: &LocalTangentPlane,
+        row: &MasterRow,
+        now_unix: f64,
+        commanded: bool,
+    ) {
+        use gateway::telemetry::*;
+        if now_unix < self.next_state {
+            return;
+        }
+        self.next_state = now_unix + 0.1;
+        let risk = gateway::control::risk_index::RiskParams::default();
+        let wgs = ltp.to_wgs84(row.x, row.y);
+        let s = VehicleState {
+            v: TELEMETRY_VERSION,
+            fleet: args.fleet.clone(),
+            vehicle: args.sender_id.clone(),
+            role: Role::Master,
+            seq: self.seq,
+            t_unix: now_unix,
+            pose: Some(PlanePose {
+                x_m: row.x,
+                y_m: row.y,
+                heading_deg: row.heading.to_degrees().rem_euclid(360.0),
+            }),
+            lat_deg: Some(wgs.0),
+            lon_deg: Some(wgs.1),
+            speed_mps: Some(row.speed),
+            mode: if commanded { "commanding" } else { "standing" }.into(),
+            gate: Gate::Engaged,
+            disengage_reason: None,
+            link_age_s: None,
+            stale_feedback: Vec::new(),
+            risk: None,
+            risk_ellipse: Some(RiskEllipse {
+                sigma_x_m: risk.sigma_x_m,
+                sigma_y_m: risk.sigma_y_m,
+            }),
+            target: None,
+            lateral_error_m: None,
+            spacing_error_m: None,
+            link: None,
+            counters: TelemetryCounters {
+                telemetry_dropped: self.telemetry.dropped(),
+                ..TelemetryCounters::default()
+            },
+            transitions: Vec::new(),
+        };
+        self.seq += 1;
+        self.telemetry
+            .offer(gateway::telemetry_zenoh::Outgoing::State(Box::new(s)));
+    }
 }
 
 /// Why master-sim stopped.
@@ -198,7 +336,7 @@ fn run(args: &Args) -> Result<(), MasterSimError> {
         None => None,
     };
     let (steps, replies) = match args.clock {
-        Clock::Realtime => run_realtime(args, &sc, sim, link, &udp, &mut truth)?,
+        Clock::Realtime => run_realtime(args, &sc, &ltp, sim, link, &udp, &mut truth)?,
         Clock::Lockstep => {
             let iface = args.iface.as_deref().ok_or_else(|| {
                 MasterSimError::Setup(
@@ -290,6 +428,7 @@ fn send(udp: &UdpSocket, to: SocketAddr, d: &str) -> Result<(), MasterSimError> 
 fn run_realtime(
     args: &Args,
     sc: &Scenario,
+    ltp: &LocalTangentPlane,
     mut sim: MasterSim,
     mut link: MasterLink,
     udp: &UdpSocket,
@@ -301,6 +440,7 @@ fn run_realtime(
         dbc::realtime::RealtimeOutcome::Fifo { .. } => tracing::info!("{rt}"),
         dbc::realtime::RealtimeOutcome::NotRequested => {}
     }
+    let mut zside = open_zenoh(args)?;
     let epoch = args.epoch.unwrap_or_else(unix_now);
     // The gateway runs on UNIX (GNSS) time: stamp the messages on it.
     sim.set_epoch(epoch);
@@ -331,7 +471,15 @@ fn run_realtime(
         if !silent {
             for m in &msgs {
                 if let Some(d) = link.encode(m) {
-                    send(udp, args.target, &d)?;
+                    match zside.as_ref().and_then(|z| z.link.as_ref()) {
+                        Some((p, _)) => {
+                            use zenoh::Wait;
+                            if let Err(e) = p.put(d.into_bytes()).wait() {
+                                tracing::warn!("zenoh link: {e}");
+                            }
+                        }
+                        None => send(udp, args.target, &d)?,
+                    }
                 }
             }
         }
@@ -339,6 +487,17 @@ fn run_realtime(
             tracing::debug!(reply = %String::from_utf8_lossy(r), "reply");
             sim.on_reply(r, t);
         })?;
+        if let Some(z) = zside.as_mut() {
+            if let Some((_, rx)) = &z.link {
+                for r in rx.try_iter() {
+                    replies += 1;
+                    sim.on_reply(&r, t);
+                }
+            }
+            if !silent {
+                z.publish(args, ltp, &sim.row(step), unix_now(), t >= sc.command_at_s);
+            }
+        }
         step = step.wrapping_add(1);
         next += period;
         let now = Instant::now();

@@ -1,0 +1,552 @@
+//! `supervisor`: the human supervisor's live view of the fleet, with an authenticated STOP.
+//!
+//! Subscribes to `tractor/**` on zenoh (the telemetry of every gateway and master-sim) and
+//! serves one page (all assets embedded in this binary): the field map, a card per vehicle,
+//! live charts of any decoded CAN signal, STOP per vehicle and STOP ALL. A STOP is a CS signed
+//! with the link key as a supervisor id (`[link] supervisor_ids` of the gateways), sent to the
+//! vehicle's link (UDP unicast to the address in its telemetry, or zenoh for `--link zenoh`);
+//! it is repeated every 200 ms until the vehicle's signed SS comes back, for at most 1 s, and
+//! the page says which vehicles confirmed and which did not. Stopping needs the login token
+//! read from `--token-file` at start; without it the page can only watch.
+
+use axum::Json;
+use axum::Router;
+use axum::extract::State;
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::{get, post};
+use clap::Parser;
+use gateway::link::{Key, LinkMessage, Signer, Verifier};
+use gateway::telemetry::{self, SignalSample, VehicleState};
+use gateway::telemetry_zenoh::ZenohOptions;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tokio::sync::broadcast;
+use tools::supervisor::{FleetView, Token, parse_key};
+use zenoh::Wait;
+
+const INDEX_HTML: &str = include_str!("../../assets/supervisor/index.html");
+/// A STOP is repeated this often until confirmed.
+const STOP_RETRY: Duration = Duration::from_millis(200);
+/// A STOP not confirmed within this long is reported as not confirmed.
+const STOP_DEADLINE: Duration = Duration::from_secs(1);
+/// Events that may wait for a slow page before it misses some (it then catches up).
+const EVENT_QUEUE: usize = 1024;
+
+/// The human supervisor: live fleet view in the browser, with an authenticated STOP.
+#[derive(Debug, Parser)]
+#[command(name = "supervisor", version, about, long_about)]
+struct Args {
+    /// HTTP address of the page.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    http: SocketAddr,
+    /// File holding the login token the page must present to stop anything (one line,
+    /// >= 16 printable characters; e.g. `head -c 24 /dev/urandom | base64 > token`).
+    #[arg(long, value_name = "FILE")]
+    token_file: PathBuf,
+    /// The link key file (the gateways'); STOPs are signed with it.
+    #[arg(long, value_name = "FILE")]
+    key: PathBuf,
+    /// Sender id of the STOPs: one of the gateways' `[link] supervisor_ids`.
+    #[arg(long, default_value = "supervisor1")]
+    sender_id: String,
+    /// UDP address STOPs are sent from (the vehicles' SS replies come back here).
+    #[arg(long, default_value = "0.0.0.0:0")]
+    bind: SocketAddr,
+    /// Zenoh mode: peer (default) or client.
+    #[arg(long, value_name = "MODE")]
+    zenoh_mode: Option<String>,
+    /// Zenoh endpoint to connect to (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    zenoh_connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    zenoh_listen: Vec<String>,
+    /// Turn zenoh's multicast scouting off.
+    #[arg(long)]
+    zenoh_no_multicast: bool,
+    /// Load key and token files that group or others may read (tests only).
+    #[arg(long)]
+    allow_insecure_key_permissions: bool,
+    /// Log filter.
+    #[arg(long, default_value = "info")]
+    log: String,
+}
+
+fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// One event for the page.
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "type", rename_all = "lowercase")]
+enum PageEvent {
+    State {
+        key: String,
+        rx_unix: f64,
+        state: Box<VehicleState>,
+    },
+    Signals {
+        key: String,
+        sample: Box<SignalSample>,
+    },
+}
+
+/// Signed SS replies seen, by vehicle id: our clock when the latest arrived.
+type Confirmations = Arc<Mutex<HashMap<String, Instant>>>;
+
+struct Stopper {
+    signer: Signer,
+    udp: UdpSocket,
+    session: zenoh::Session,
+}
+
+struct Shared {
+    fleet: Mutex<FleetView>,
+    events: broadcast::Sender<String>,
+    token: Token,
+    stopper: Mutex<Stopper>,
+    confirmations: Confirmations,
+    received: AtomicU64,
+    unauthorised: AtomicU64,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let filter = match dbc::log_filter::choose(&args.log, std::env::var("RUST_LOG").ok().as_deref())
+    {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("supervisor: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
+        .with_writer(std::io::stderr)
+        .init();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("supervisor: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let key = Key::load_with(&args.key, args.allow_insecure_key_permissions)
+        .map_err(|e| e.to_string())?;
+    let token_text = std::fs::read_to_string(&args.token_file)
+        .map_err(|e| format!("token file {}: {e}", args.token_file.display()))?;
+    if let Some(w) = token_mode_warning(&args.token_file) {
+        if !args.allow_insecure_key_permissions {
+            return Err(format!("token file {}: {w}", args.token_file.display()));
+        }
+        tracing::warn!("token file {}: {w}", args.token_file.display());
+    }
+    let token = Token::from_file_contents(&token_text).map_err(|e| e.to_string())?;
+    let signer = Signer::new(&args.sender_id, key.clone(), gateway::link::first_seq_now())
+        .map_err(|e| e.to_string())?;
+    let session = gateway::telemetry_zenoh::open_session(&ZenohOptions {
+        mode: args.zenoh_mode.clone(),
+        connect: args.zenoh_connect.clone(),
+        listen: args.zenoh_listen.clone(),
+        no_multicast: args.zenoh_no_multicast,
+    })?;
+    let udp = UdpSocket::bind(args.bind).map_err(|e| format!("UDP {}: {e}", args.bind))?;
+    udp.set_read_timeout(Some(Duration::from_millis(100)))
+        .map_err(|e| e.to_string())?;
+    let (events, _) = broadcast::channel(EVENT_QUEUE);
+    let confirmations: Confirmations = Arc::default();
+    let shared = Arc::new(Shared {
+        fleet: Mutex::new(FleetView::default()),
+        events,
+        token,
+        stopper: Mutex::new(Stopper {
+            signer,
+            udp: udp.try_clone().map_err(|e| e.to_string())?,
+            session: session.clone(),
+        }),
+        confirmations: Arc::clone(&confirmations),
+        received: AtomicU64::new(0),
+        unauthorised: AtomicU64::new(0),
+    });
+    // SS replies: verified with the link key; only a vehicle's own id counts for it.
+    let reply_verifier = Arc::new(Mutex::new(Verifier::new(key)));
+    {
+        let conf = Arc::clone(&confirmations);
+        let v = Arc::clone(&reply_verifier);
+        std::thread::Builder::new()
+            .name("stop-replies".into())
+            .spawn(move || {
+                let mut buf = [0u8; 2048];
+                loop {
+                    match udp.recv_from(&mut buf) {
+                        Ok((n, _)) => on_reply(&v, &conf, buf.get(..n).unwrap_or(&[])),
+                        Err(e)
+                            if matches!(
+                                e.kind(),
+                                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                            ) => {}
+                        Err(e) => {
+                            tracing::warn!("UDP receive: {e}");
+                            std::thread::sleep(Duration::from_millis(100));
+                        }
+                    }
+                }
+            })
+            .map_err(|e| e.to_string())?;
+    }
+    let _replies = {
+        let conf = Arc::clone(&confirmations);
+        let v = Arc::clone(&reply_verifier);
+        session
+            .declare_subscriber("tractor/*/*/reply")
+            .callback(move |s| on_reply(&v, &conf, &s.payload().to_bytes()))
+            .wait()
+            .map_err(|e| format!("zenoh: {e}"))?
+    };
+    let _telemetry = {
+        let shared = Arc::clone(&shared);
+        session
+            .declare_subscriber("tractor/**")
+            .callback(move |s| on_sample(&shared, s.key_expr().as_str(), &s.payload().to_bytes()))
+            .wait()
+            .map_err(|e| format!("zenoh: {e}"))?
+    };
+    let app = Router::new()
+        .route("/", get(index))
+        .route("/api/events", get(events_stream))
+        .route("/api/fleet", get(fleet_snapshot))
+        .route("/api/login", post(login))
+        .route("/api/stop", post(stop))
+        .with_state(Arc::clone(&shared));
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    rt.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(args.http)
+            .await
+            .map_err(|e| format!("HTTP {}: {e}", args.http))?;
+        let addr = listener.local_addr().map_err(|e| e.to_string())?;
+        println!("supervisor: open http://{addr}/");
+        tracing::info!("serving the page on http://{addr}/ (subscribed to tractor/**)");
+        axum::serve(listener, app)
+            .with_graceful_shutdown(async {
+                let _ = tokio::signal::ctrl_c().await;
+            })
+            .await
+            .map_err(|e| e.to_string())
+    })?;
+    tracing::info!(
+        samples = shared.received.load(Ordering::Relaxed),
+        rejected = lock(&shared.fleet).rejected,
+        unauthorised = shared.unauthorised.load(Ordering::Relaxed),
+        "supervisor stopped"
+    );
+    Ok(())
+}
+
+fn token_mode_warning(p: &std::path::Path) -> Option<String> {
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(p).ok()?.permissions().mode();
+    (mode & 0o077 != 0).then(|| format!("mode {:o}: group or others may read it", mode & 0o777))
+}
+
+fn on_reply(v: &Mutex<Verifier>, conf: &Confirmations, bytes: &[u8]) {
+    let Ok(ok) = lock(v).verify(bytes) else {
+        return;
+    };
+    if let LinkMessage::StopStatus { .. } = ok.message {
+        lock(conf).insert(ok.sender, Instant::now());
+    }
+}
+
+fn on_sample(shared: &Shared, key: &str, bytes: &[u8]) {
+    let Some(topic) = parse_key(key) else {
+        return;
+    };
+    let rx = unix_now();
+    let ev = match topic.topic.as_str() {
+        "state" => match telemetry::decode::<VehicleState>(bytes) {
+            Ok(s) => {
+                if !lock(&shared.fleet).on_state(&topic, s.clone(), rx) {
+                    return;
+                }
+                PageEvent::State {
+                    key: format!("{}/{}", topic.fleet, topic.vehicle),
+                    rx_unix: rx,
+                    state: Box::new(s),
+                }
+            }
+            Err(e) => {
+                let mut f = lock(&shared.fleet);
+                f.rejected += 1;
+                if f.rejected.is_power_of_two() {
+                    tracing::warn!(rejected = f.rejected, "{key}: {e}");
+                }
+                return;
+            }
+        },
+        "signals" => match telemetry::decode::<SignalSample>(bytes) {
+            Ok(s) => {
+                if !lock(&shared.fleet).on_signals(&topic, s.clone()) {
+                    return;
+                }
+                PageEvent::Signals {
+                    key: format!("{}/{}", topic.fleet, topic.vehicle),
+                    sample: Box::new(s),
+                }
+            }
+            Err(_) => {
+                lock(&shared.fleet).rejected += 1;
+                return;
+            }
+        },
+        _ => return,
+    };
+    shared.received.fetch_add(1, Ordering::Relaxed);
+    if let Ok(text) = serde_json::to_string(&ev) {
+        // No page connected is not an error.
+        let _ = shared.events.send(text);
+    }
+}
+
+async fn index() -> Html<&'static str> {
+    Html(INDEX_HTML)
+}
+
+async fn events_stream(
+    State(shared): State<Arc<Shared>>,
+) -> Sse<impl futures_util::Stream<Item = Result<Event, std::convert::Infallible>>> {
+    let rx = shared.events.subscribe();
+    let stream = futures_util::stream::unfold(rx, |mut rx| async move {
+        loop {
+            match rx.recv().await {
+                Ok(text) => return Some((Ok(Event::default().data(text)), rx)),
+                // A slow page missed some samples: carry on with the newest.
+                Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                Err(broadcast::error::RecvError::Closed) => return None,
+            }
+        }
+    });
+    Sse::new(stream).keep_alive(KeepAlive::default())
+}
+
+#[derive(Debug, Serialize)]
+struct Snapshot {
+    now_unix: f64,
+    rejected: u64,
+    vehicles: Vec<SnapshotVehicle>,
+}
+
+#[derive(Debug, Serialize)]
+struct SnapshotVehicle {
+    key: String,
+    stale: bool,
+    age_s: f64,
+    state: VehicleState,
+}
+
+async fn fleet_snapshot(State(shared): State<Arc<Shared>>) -> Json<Snapshot> {
+    let now = unix_now();
+    let f = lock(&shared.fleet);
+    Json(Snapshot {
+        now_unix: now,
+        rejected: f.rejected,
+        vehicles: f
+            .vehicles()
+            .iter()
+            .map(|(k, h)| SnapshotVehicle {
+                key: k.clone(),
+                stale: f.is_stale(k, now),
+                age_s: now - h.rx_unix,
+                state: h.state.clone(),
+            })
+            .collect(),
+    })
+}
+
+fn authorised(shared: &Shared, headers: &HeaderMap) -> bool {
+    let h = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok());
+    let ok = shared.token.matches_bearer(h);
+    if !ok {
+        let n = shared.unauthorised.fetch_add(1, Ordering::Relaxed) + 1;
+        tracing::warn!(attempts = n, "request without a valid login token refused");
+    }
+    ok
+}
+
+async fn login(State(shared): State<Arc<Shared>>, headers: HeaderMap) -> StatusCode {
+    if authorised(&shared, &headers) {
+        StatusCode::NO_CONTENT
+    } else {
+        StatusCode::UNAUTHORIZED
+    }
+}
+
+#[derive(Debug, Deserialize)]
+struct StopRequest {
+    /// `all` or `<fleet>/<vehicle>`.
+    target: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+struct StopOutcome {
+    key: String,
+    confirmed: bool,
+    latency_ms: Option<f64>,
+    sends: u32,
+    error: Option<String>,
+}
+
+/// Where a STOP goes.
+#[derive(Debug, Clone)]
+enum LinkTarget {
+    Udp(SocketAddr),
+    Zenoh(String),
+}
+
+async fn stop(
+    State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
+    Json(req): Json<StopRequest>,
+) -> Response {
+    if !authorised(&shared, &headers) {
+        return (StatusCode::UNAUTHORIZED, "login token required").into_response();
+    }
+    // Only slaves have a link to stop; the master is driven by its own operator.
+    let targets: Vec<(String, String, Result<LinkTarget, String>)> = {
+        let f = lock(&shared.fleet);
+        f.vehicles()
+            .iter()
+            .filter(|(k, h)| {
+                h.state.role == telemetry::Role::Slave && (req.target == "all" || **k == req.target)
+            })
+            .map(|(k, h)| {
+                let s = &h.state;
+                let target = match s.link.as_deref() {
+                    Some("zenoh") => Ok(LinkTarget::Zenoh(telemetry::key_expr(
+                        &s.fleet, &s.vehicle, "link",
+                    ))),
+                    Some(l) => l
+                        .strip_prefix("udp/")
+                        .and_then(|a| a.parse().ok())
+                        .map(LinkTarget::Udp)
+                        .ok_or_else(|| format!("link {l:?} not understood")),
+                    None => Err("no link address in its telemetry".into()),
+                };
+                (k.clone(), s.vehicle.clone(), target)
+            })
+            .collect()
+    };
+    if targets.is_empty() {
+        return (StatusCode::NOT_FOUND, "no such vehicle").into_response();
+    }
+    tracing::warn!(target = %req.target, vehicles = targets.len(), "STOP requested from the page");
+    let sh = Arc::clone(&shared);
+    let outcome = tokio::task::spawn_blocking(move || send_stops(&sh, &targets)).await;
+    match outcome {
+        Ok(o) => {
+            for r in &o {
+                if r.confirmed {
+                    tracing::info!(
+                        vehicle = %r.key,
+                        latency_ms = r.latency_ms,
+                        "STOP confirmed (signed SS)"
+                    );
+                } else {
+                    tracing::error!(vehicle = %r.key, error = ?r.error, "STOP NOT confirmed within 1 s");
+                }
+            }
+            Json(o).into_response()
+        }
+        Err(e) => (StatusCode::INTERNAL_SERVER_ERROR, e.to_string()).into_response(),
+    }
+}
+
+/// Send CS to every target every [`STOP_RETRY`] until its SS is back or [`STOP_DEADLINE`].
+fn send_stops(
+    shared: &Shared,
+    targets: &[(String, String, Result<LinkTarget, String>)],
+) -> Vec<StopOutcome> {
+    let t0 = Instant::now();
+    let mut out: Vec<StopOutcome> = targets
+        .iter()
+        .map(|(k, _, t)| StopOutcome {
+            key: k.clone(),
+            confirmed: false,
+            latency_ms: None,
+            sends: 0,
+            error: t.as_ref().err().cloned(),
+        })
+        .collect();
+    let mut next_send = t0;
+    while t0.elapsed() < STOP_DEADLINE {
+        let now = Instant::now();
+        if now >= next_send {
+            next_send = now + STOP_RETRY;
+            let mut st = lock(&shared.stopper);
+            for (o, (_, _, target)) in out.iter_mut().zip(targets) {
+                let Ok(target) = target else { continue };
+                if o.confirmed {
+                    continue;
+                }
+                let cs = LinkMessage::StopCommand { t: unix_now() };
+                let d = match st.signer.sign(&cs) {
+                    Ok(d) => d,
+                    Err(e) => {
+                        o.error = Some(e.to_string());
+                        continue;
+                    }
+                };
+                let res = match target {
+                    LinkTarget::Udp(a) => st.udp.send_to(d.as_bytes(), a).map(|_| ()).map_err(|e| e.to_string()),
+                    LinkTarget::Zenoh(k) => st
+                        .session
+                        .put(k.as_str(), d.into_bytes())
+                        .wait()
+                        .map_err(|e| e.to_string()),
+                };
+                o.sends += 1;
+                if let Err(e) = res {
+                    o.error = Some(e);
+                }
+            }
+        }
+        {
+            let conf = lock(&shared.confirmations);
+            for (o, (_, id, _)) in out.iter_mut().zip(targets) {
+                if !o.confirmed
+                    && let Some(at) = conf.get(id)
+                    && *at >= t0
+                {
+                    o.confirmed = true;
+                    o.latency_ms = Some(at.duration_since(t0).as_secs_f64() * 1e3);
+                }
+            }
+        }
+        if out.iter().all(|o| o.confirmed) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    out
+}

@@ -1,0 +1,319 @@
+#!/usr/bin/env python3
+"""The supervisor in a real headless Chromium, over W3C WebDriver (Debian's chromedriver).
+
+Starts, on loopback: the supervisor (zenoh listening on one TCP port, multicast scouting off),
+N gateways on the in-process embedded bus with the simulated tractor (each with its own
+slave_id, field origin and UDP port, telemetry on zenoh), and N master-sims running the FOLLOW
+scenario against them. Then drives the page and checks:
+
+1. one marker per vehicle (N masters + N slaves), and they move;
+2. a chosen signal's chart (EEC1 engine speed of slave1) gets new points;
+3. STOP ALL clicked without the login token is refused: no gateway leaves FOLLOW;
+4. a wrong token is refused at login;
+5. with the token, STOP ALL puts every gateway in the safe state within 1 s of the click:
+   each gateway's own log line `disengaged: stop command` carries its clock `t`, compared
+   with the click's time; and the page shows every STOP as confirmed (signed SS).
+
+WebDriver is spoken directly (JSON over HTTP, the W3C protocol), so the test needs nothing
+but python3 and the two Debian packages. Exit status 0 only when every check passed.
+"""
+import argparse
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+import urllib.request
+
+CHROME_ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--window-size=1400,1000",
+]
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def http(method, url, body=None, timeout=30):
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(url, data=data, method=method,
+                                 headers={"Content-Type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=timeout) as r:
+            text = r.read().decode()
+            return r.status, (json.loads(text) if text else None)
+    except urllib.error.HTTPError as e:
+        text = e.read().decode()
+        try:
+            return e.code, json.loads(text)
+        except ValueError:
+            return e.code, text
+    except (urllib.error.URLError, ConnectionError) as e:
+        return 0, str(e)
+
+
+class WebDriver:
+    def __init__(self, url):
+        self.url = url
+        self.sid = None
+
+    def start(self, user_data_dir):
+        caps = {"capabilities": {"alwaysMatch": {
+            "browserName": "chrome",
+            "goog:chromeOptions": {
+                "binary": shutil.which("chromium") or "/usr/bin/chromium",
+                "args": CHROME_ARGS + [f"--user-data-dir={user_data_dir}"],
+            }}}}
+        st, r = http("POST", f"{self.url}/session", caps, timeout=90)
+        if st != 200:
+            raise RuntimeError(f"WebDriver session: {st} {r}")
+        self.sid = r["value"]["sessionId"]
+
+    def cmd(self, method, path, body=None):
+        st, r = http(method, f"{self.url}/session/{self.sid}{path}", body)
+        if st != 200:
+            raise RuntimeError(f"WebDriver {path}: {st} {r}")
+        return r["value"]
+
+    def get(self, url):
+        self.cmd("POST", "/url", {"url": url})
+
+    def js(self, script, *args):
+        return self.cmd("POST", "/execute/sync", {"script": script, "args": list(args)})
+
+    def find(self, css):
+        v = self.cmd("POST", "/element", {"using": "css selector", "value": css})
+        return next(iter(v.values()))
+
+    def click(self, css):
+        self.cmd("POST", f"/element/{self.find(css)}/click", {})
+
+    def type(self, css, text):
+        el = self.find(css)
+        self.cmd("POST", f"/element/{el}/clear", {})
+        self.cmd("POST", f"/element/{el}/value", {"text": text})
+
+    def text(self, css):
+        return self.cmd("GET", f"/element/{self.find(css)}/text")
+
+    def screenshot(self, path):
+        import base64
+        with open(path, "wb") as f:
+            f.write(base64.b64decode(self.cmd("GET", "/screenshot")))
+
+    def quit(self):
+        if self.sid:
+            try:
+                http("DELETE", f"{self.url}/session/{self.sid}", timeout=10)
+            except Exception:
+                pass
+
+
+def wait_for(what, fn, timeout_s):
+    """Poll fn until it returns a true value; the value, or a failure naming `what`."""
+    end = time.time() + timeout_s
+    last = None
+    while time.time() < end:
+        try:
+            last = fn()
+            if last:
+                return last
+        except RuntimeError as e:
+            last = e
+        time.sleep(0.2)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what} (last: {last!r})")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bin", default="target/debug")
+    ap.add_argument("--vehicles", type=int, default=3)
+    ap.add_argument("--screenshot", default=None, help="also save a screenshot of the page here")
+    ap.add_argument("--keep", action="store_true", help="keep the work directory")
+    a = ap.parse_args()
+    n = a.vehicles
+    work = tempfile.mkdtemp(prefix="supervisor-test-")
+    procs = []
+    fails = []
+    wd = None
+
+    def spawn(name, argv):
+        log = open(os.path.join(work, f"{name}.log"), "w")
+        p = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        procs.append((name, p))
+        return p
+
+    def check(ok, what):
+        print(("PASS " if ok else "FAIL ") + what, flush=True)
+        if not ok:
+            fails.append(what)
+
+    try:
+        key = os.path.join(work, "link.key")
+        subprocess.run([f"{a.bin}/keygen", "--out", key], check=True, stdout=subprocess.DEVNULL)
+        token = "tok-" + os.urandom(12).hex()
+        token_file = os.path.join(work, "token")
+        with open(token_file, "w") as f:
+            f.write(token + "\n")
+        os.chmod(token_file, 0o600)
+        http_port, zport = free_port(), free_port()
+        zep = f"tcp/127.0.0.1:{zport}"
+        spawn("supervisor", [f"{a.bin}/supervisor", "--http", f"127.0.0.1:{http_port}",
+                             "--token-file", token_file, "--key", key, "--bind", "127.0.0.1:0",
+                             "--zenoh-listen", zep, "--zenoh-no-multicast"])
+        base = f"http://127.0.0.1:{http_port}"
+        wait_for("the supervisor's page", lambda: http("GET", f"{base}/api/fleet")[0] == 200, 60)
+        for i in range(1, n + 1):
+            cfg = os.path.join(work, f"gw{i}.toml")
+            with open(cfg, "w") as f:
+                # Each pair on its own strip of the field: origins 40 m apart, east.
+                f.write(f'[link]\nmaster_ids = ["master{i}"]\nslave_id = "slave{i}"\n'
+                        f'supervisor_ids = ["supervisor1"]\n\n[origin]\n'
+                        f'lat_deg = 43.0731\nlon_deg = {141.3456 + 0.00049 * (i - 1):.6f}\n'
+                        # 2N+1 realtime processes share 2 busy cores: the embedded tractor
+                        # is late now and then; looser plausibility keeps FOLLOW engaged
+                        # (the check itself is tested elsewhere).
+                        '\n[plausibility]\nsustain_s = 3.0\ncurvature_tolerance_per_m = 0.1\n')
+            port = free_port()
+            spawn(f"gateway{i}", [f"{a.bin}/gateway", "--key", key, "--config", cfg,
+                                  "--listen", f"127.0.0.1:{port}", "--telemetry",
+                                  "--zenoh-connect", zep, "--zenoh-no-multicast"])
+            spawn(f"master{i}", [f"{a.bin}/master-sim", "follow", "--key", key, "--config", cfg,
+                                 "--target", f"127.0.0.1:{port}", "--sender-id", f"master{i}",
+                                 "--slave-id", f"slave{i}", "--duration", "600", "--telemetry",
+                                 "--zenoh-connect", zep, "--zenoh-no-multicast"])
+        ud = os.path.join(work, "chromium-profile")
+        os.mkdir(ud)
+        dport = free_port()
+        spawn("chromedriver", [shutil.which("chromedriver") or "/usr/bin/chromedriver",
+                               f"--port={dport}"])
+        wd = WebDriver(f"http://127.0.0.1:{dport}")
+        wait_for("chromedriver", lambda: http("GET", f"{wd.url}/status")[0] == 200, 30)
+        wd.start(ud)
+        wd.get(base + "/")
+
+        # 1. One marker per vehicle, and they move.
+        keys = {f"fleet1/{r}{i}" for i in range(1, n + 1) for r in ("master", "slave")}
+        markers_js = "return window.view ? window.view.markers : {}"
+        m1 = wait_for(f"{2 * n} markers", lambda: (lambda m: m if set(m) == keys else None)(
+            wd.js(markers_js)), 90)
+        check(set(m1) == keys, f"one marker per vehicle: {sorted(m1)}")
+        cards = wd.js("return document.querySelectorAll('.card').length")
+        check(cards == 2 * n, f"one card per vehicle ({cards})")
+        # Every slave engaged in FOLLOW before the rest of the test.
+        wait_for("every slave engaged", lambda: all(
+            v["gate"] == "engaged" for k, v in wd.js(markers_js).items() if v["role"] == "slave"), 60)
+        m1 = wd.js(markers_js)
+        time.sleep(2.0)
+        m2 = wd.js(markers_js)
+        moved = [k for k in keys if abs(m2[k]["x"] - m1[k]["x"]) + abs(m2[k]["y"] - m1[k]["y"]) > 0.3]
+        check(sorted(moved) == sorted(keys), f"every marker moved over 2 s: {sorted(moved)}")
+
+        # 2. A chosen signal's chart updates.
+        wd.js("""const v = document.getElementById('chart-vehicle'); v.value = 'fleet1/slave1';
+                 v.dispatchEvent(new Event('change'));""")
+        sig = "EEC1.EngSpeed"
+        wait_for("the signal list", lambda: wd.js(
+            f"return [...document.getElementById('chart-signal').options].some(o => o.value == '{sig}')"), 30)
+        wd.js(f"document.getElementById('chart-signal').value = '{sig}'")
+        c1 = wait_for("chart points", lambda: (lambda c: c if c["drawn"] > 2 and c["signal"] == sig else None)(
+            wd.js("return window.view.chart")), 30)
+        time.sleep(1.5)
+        c2 = wd.js("return window.view.chart")
+        check(c2["signal"] == sig and c2["lastT"] > c1["lastT"],
+              f"chart of {sig} updates: last point {c1['lastT']:.2f} -> {c2['lastT']:.2f}, {c2['drawn']} points")
+
+        # 3. Without the token nothing can be stopped.
+        wd.click("#stop-all")
+        wait_for("the refusal", lambda: "REFUSED" in wd.text("#stop-status"), 10)
+        wd.click(".card[data-key='fleet1/slave1'] button.stop")
+        wait_for("the second refusal", lambda: wd.js(
+            "return window.view.lastStop && window.view.lastStop.target == 'fleet1/slave1' && window.view.lastStop.refused"), 10)
+        st, _ = http("POST", f"{base}/api/stop", {"target": "all"})
+        check(st == 401, f"POST /api/stop without a token: {st}")
+        time.sleep(1.2)
+        gates = {k: v["gate"] for k, v in wd.js(markers_js).items() if v["role"] == "slave"}
+        check(all(g == "engaged" for g in gates.values()), f"still engaged after refused STOPs: {gates}")
+        # 4. A wrong token is refused at login.
+        wd.type("#token", "not-the-token-at-all")
+        wd.click("#login")
+        wait_for("wrong-token message", lambda: "wrong token" in wd.text("#auth-status"), 10)
+        wd.click("#stop-all")
+        wait_for("refusal after a wrong token", lambda: "REFUSED" in wd.text("#stop-status"), 10)
+
+        # 5. With the token: STOP ALL -> every gateway in the safe state within 1 s.
+        wd.type("#token", token)
+        wd.click("#login")
+        wait_for("login", lambda: "logged in" in wd.text("#auth-status"), 10)
+        if a.screenshot:
+            wd.screenshot(a.screenshot)
+        t_click = time.time()
+        wd.click("#stop-all")
+        t_clicked = time.time()
+        last = wait_for("STOP results", lambda: wd.js(
+            "return window.view.lastStop && !window.view.lastStop.refused && window.view.lastStop.results"), 10)
+        check(len(last) == n and all(o["confirmed"] for o in last),
+              "page: every STOP confirmed: " + ", ".join(
+                  f"{o['key']} {o['latency_ms'] and round(o['latency_ms'])} ms" for o in last))
+        time.sleep(1.0)
+        for i in range(1, n + 1):
+            text = open(os.path.join(work, f"gateway{i}.log")).read()
+            m = re.findall(r"disengaged: stop command[^\n]*? t=([0-9.]+)", text)
+            if not m:
+                check(False, f"gateway{i}: no 'disengaged: stop command' in its log")
+                continue
+            t_safe = float(m[-1])
+            # The click happened between t_click and t_clicked (WebDriver round trip).
+            dt = t_safe - t_click
+            check(0 <= t_safe - t_click and t_safe - t_clicked < 1.0,
+                  f"gateway{i}: safe state {dt * 1e3:.0f} ms after the click (< 1000 ms)")
+        gates = wait_for("safe state on the page", lambda: (lambda g: g if all(
+            x == "disengaged" for x in g.values()) else None)(
+            {k: v["gate"] for k, v in wd.js(markers_js).items() if v["role"] == "slave"}), 5)
+        check(True, f"page shows every slave disengaged: {gates}")
+        if a.screenshot:
+            wd.screenshot(a.screenshot.replace(".png", "-stopped.png"))
+
+        # Stale after 1 s: stop one master-sim's publishing by killing it.
+        name, p = next((nm, pp) for nm, pp in procs if nm == "master1")
+        p.send_signal(signal.SIGTERM)
+        st = wait_for("master1 drawn stale", lambda: wd.js(
+            "return window.view.markers['fleet1/master1'].stale"), 10)
+        check(bool(st), "a vehicle not heard from for 1 s is drawn stale")
+    except Exception as e:  # noqa: BLE001 - any failure fails the test, with its reason
+        check(False, f"{type(e).__name__}: {e}")
+    finally:
+        if wd:
+            wd.quit()
+        for name, p in reversed(procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for name, p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        if fails or a.keep:
+            print(f"logs in {work}")
+            for name, _ in procs:
+                if fails:
+                    print(f"--- {name} (last lines)")
+                    print("".join(open(os.path.join(work, f"{name}.log")).readlines()[-15:]))
+        else:
+            shutil.rmtree(work, ignore_errors=True)
+    print(f"supervisor browser test: {'FAILED: ' + '; '.join(fails) if fails else 'all checks passed'}")
+    return 1 if fails else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
