@@ -134,12 +134,51 @@ def wait_for(what, fn, timeout_s):
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what} (last: {last!r})")
 
 
+def proc_cpu_s(pid):
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def proc_mem_kb(pid, field):
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    return 0
+
+
+def bench(wd, procs, seconds, n):
+    """Telemetry rate and publish->page latency as the page saw them; supervisor CPU and RSS."""
+    sup = next(p for name, p in procs if name == "supervisor")
+    time.sleep(3.0)  # past start-up
+    wd.js("window.view.latency = []; window.view.stateEvents = 0; window.view.events = 0;")
+    c0, t0 = proc_cpu_s(sup.pid), time.time()
+    time.sleep(seconds)
+    c1, t1 = proc_cpu_s(sup.pid), time.time()
+    v = wd.js("""const l = [...window.view.latency].sort((a, b) => a - b);
+        const q = (x) => l[Math.min(l.length - 1, Math.floor(x * l.length))];
+        return {n: l.length, p50: q(0.5), p99: q(0.99), max: l[l.length - 1],
+                states: window.view.stateEvents, events: window.view.events};""")
+    wall = t1 - t0
+    print(f"BENCH vehicles: {n} gateways + {n} master-sims ({2 * n} publishers)")
+    print(f"BENCH page: {v['states'] / wall / (2 * n):.2f} state samples/s per vehicle, "
+          f"{v['events'] / wall:.1f} events/s in all (state + signals)")
+    print(f"BENCH publish->page latency over {v['n']} samples: p50 {v['p50'] * 1e3:.1f} ms, "
+          f"p99 {v['p99'] * 1e3:.1f} ms, max {v['max'] * 1e3:.1f} ms")
+    print(f"BENCH supervisor CPU: {100 * (c1 - c0) / wall:.1f} % of one core over {wall:.0f} s; "
+          f"RSS {proc_mem_kb(sup.pid, 'VmRSS') / 1024:.1f} MB (peak {proc_mem_kb(sup.pid, 'VmHWM') / 1024:.1f} MB)")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="target/debug")
     ap.add_argument("--vehicles", type=int, default=3)
     ap.add_argument("--screenshot", default=None, help="also save a screenshot of the page here")
     ap.add_argument("--keep", action="store_true", help="keep the work directory")
+    ap.add_argument("--bench", type=float, default=0.0,
+                    help="measure for this many seconds (rates, publish->page latency, the "
+                         "supervisor's CPU and memory) instead of the STOP checks")
     a = ap.parse_args()
     n = a.vehicles
     work = tempfile.mkdtemp(prefix="supervisor-test-")
@@ -210,6 +249,9 @@ def main():
         check(set(m1) == keys, f"one marker per vehicle: {sorted(m1)}")
         cards = wd.js("return document.querySelectorAll('.card').length")
         check(cards == 2 * n, f"one card per vehicle ({cards})")
+        if a.bench > 0:
+            bench(wd, procs, a.bench, n)
+            return 0
         # Every slave engaged in FOLLOW before the rest of the test.
         wait_for("every slave engaged", lambda: all(
             v["gate"] == "engaged" for k, v in wd.js(markers_js).items() if v["role"] == "slave"), 60)

@@ -432,8 +432,15 @@ pub fn run(
             gw.set_receive_own(true);
             let profile =
                 dbc::profile::TractorProfile::default_profile().map_err(|e| e.to_string())?;
-            let plant = plant_vcan::PlantEcus::new(profile, plant_vcan::PlantConfig::default())
-                .map_err(|e| e.to_string())?;
+            // The simulated tractor stands at this gateway's field origin (a fleet of
+            // simulated tractors on different origins stands on different strips).
+            let origin = slave.config().origin;
+            let plant_cfg = plant_vcan::PlantConfig {
+                origin_lat_deg: origin.lat_deg,
+                origin_lon_deg: origin.lon_deg,
+                ..plant_vcan::PlantConfig::default()
+            };
+            let plant = plant_vcan::PlantEcus::new(profile, plant_cfg).map_err(|e| e.to_string())?;
             Io::Embedded(Box::new(EmbeddedSim {
                 gw,
                 plant_ep: bus.endpoint(),
