@@ -96,8 +96,12 @@ fn zenoh_link_rejects_forged_replayed_and_wrong_role_payloads() {
     let key = Key::from_file_contents(KEY_TEXT).unwrap();
     let mut master = Signer::new("master1", key.clone(), 1_000).unwrap();
     let mut sup = Signer::new("super1", key.clone(), 5_000).unwrap();
-    let mut forger = Signer::new("master1", Key::from_file_contents(OTHER_KEY).unwrap(), 9_000)
-        .unwrap();
+    let mut forger = Signer::new(
+        "master1",
+        Key::from_file_contents(OTHER_KEY).unwrap(),
+        9_000,
+    )
+    .unwrap();
     let mut reply_check = Verifier::with_allowed_senders(key, &["slave1"]).unwrap();
     let send = |d: &str| link.put(d.as_bytes().to_vec()).wait().unwrap();
     let expect_reply = |check: &mut Verifier, what: &str| -> LinkMessage {
@@ -128,7 +132,10 @@ fn zenoh_link_rejects_forged_replayed_and_wrong_role_payloads() {
         if let Ok(Some(s)) = replies.recv_timeout(Duration::from_millis(500)) {
             break s;
         }
-        assert!(start.elapsed() < Duration::from_secs(30), "no reply over zenoh");
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "no reply over zenoh"
+        );
     };
     let m = reply_check.verify(&first.payload().to_bytes()).unwrap();
     assert!(matches!(m.message, LinkMessage::Situation { .. }), "{m:?}");

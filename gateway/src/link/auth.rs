@@ -423,7 +423,10 @@ impl Verifier {
             check_sender(s)?;
         }
         if ids.len() > MAX_SUPERVISORS {
-            return Err(LinkError::BadSender(format!("{} supervisor ids", ids.len())));
+            return Err(LinkError::BadSender(format!(
+                "{} supervisor ids",
+                ids.len()
+            )));
         }
         if let Mode::Authenticated {
             allowed,
@@ -432,9 +435,10 @@ impl Verifier {
             ..
         } = &mut self.mode
         {
-            if let Some(id) = ids.iter().find(|id| {
-                slaves.contains(id) || allowed.as_ref().is_some_and(|a| a.contains(id))
-            }) {
+            if let Some(id) = ids
+                .iter()
+                .find(|id| slaves.contains(id) || allowed.as_ref().is_some_and(|a| a.contains(id)))
+            {
                 return Err(LinkError::BadSender(format!(
                     "{id:?} cannot be a supervisor and a master or slave"
                 )));
@@ -1099,7 +1103,10 @@ mod tests {
         let f = sign(&mut forger, &stop(14.0));
         assert_eq!(v.verify(f.as_bytes()), Err(LinkError::BadTag));
         let c = v.counts();
-        assert_eq!((c.accepted, c.wrong_role, c.replayed, c.bad_tag), (1, 4, 1, 1));
+        assert_eq!(
+            (c.accepted, c.wrong_role, c.replayed, c.bad_tag),
+            (1, 4, 1, 1)
+        );
         // The master keeps its full command set.
         let mut m = signer("master1", 1, 5);
         assert!(v.verify(sign(&mut m, &goto()).as_bytes()).is_ok());

@@ -88,7 +88,9 @@ pub enum LinkError {
     #[error("sender {0:?} is a slave, not a master: reflected reply rejected")]
     Reflected(String),
     /// A supervisor may only stop (CS); it sent something else.
-    #[error("sender {sender:?} is a supervisor: only a stop command (CS) is accepted, not {header}")]
+    #[error(
+        "sender {sender:?} is a supervisor: only a stop command (CS) is accepted, not {header}"
+    )]
     WrongRole {
         /// The supervisor id.
         sender: String,

@@ -440,7 +440,8 @@ pub fn run(
                 origin_lon_deg: origin.lon_deg,
                 ..plant_vcan::PlantConfig::default()
             };
-            let plant = plant_vcan::PlantEcus::new(profile, plant_cfg).map_err(|e| e.to_string())?;
+            let plant =
+                plant_vcan::PlantEcus::new(profile, plant_cfg).map_err(|e| e.to_string())?;
             Io::Embedded(Box::new(EmbeddedSim {
                 gw,
                 plant_ep: bus.endpoint(),

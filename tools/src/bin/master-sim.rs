@@ -126,7 +126,10 @@ struct Args {
 /// link's publisher and its replies.
 struct ZenohSide {
     telemetry: gateway::telemetry_zenoh::TelemetrySender,
-    link: Option<(zenoh::pubsub::Publisher<'static>, crossbeam_channel::Receiver<Vec<u8>>)>,
+    link: Option<(
+        zenoh::pubsub::Publisher<'static>,
+        crossbeam_channel::Receiver<Vec<u8>>,
+    )>,
     _replies: Option<zenoh::pubsub::Subscriber<()>>,
     seq: u64,
     next_state: f64,
@@ -168,8 +171,9 @@ fn open_zenoh(args: &Args) -> Result<Option<ZenohSide>, MasterSimError> {
     } else {
         (None, None)
     };
-    let telemetry = gateway::telemetry_zenoh::spawn_publisher(session, &args.fleet, &args.sender_id)
-        .map_err(MasterSimError::Setup)?;
+    let telemetry =
+        gateway::telemetry_zenoh::spawn_publisher(session, &args.fleet, &args.sender_id)
+            .map_err(MasterSimError::Setup)?;
     Ok(Some(ZenohSide {
         telemetry,
         link,

@@ -518,7 +518,11 @@ fn send_stops(
                     }
                 };
                 let res = match target {
-                    LinkTarget::Udp(a) => st.udp.send_to(d.as_bytes(), a).map(|_| ()).map_err(|e| e.to_string()),
+                    LinkTarget::Udp(a) => st
+                        .udp
+                        .send_to(d.as_bytes(), a)
+                        .map(|_| ())
+                        .map_err(|e| e.to_string()),
                     LinkTarget::Zenoh(k) => st
                         .session
                         .put(k.as_str(), d.into_bytes())
