@@ -162,7 +162,7 @@ def bench(wd, procs, seconds, n):
                 states: window.view.stateEvents, events: window.view.events};""")
     wall = t1 - t0
     print(f"BENCH vehicles: {n} gateways + {n} master-sims ({2 * n} publishers)")
-    print(f"BENCH page: {v['states'] / wall / (2 * n):.2f} state samples/s per vehicle, "
+    print(f"BENCH page: {v['n'] / wall / (2 * n):.2f} state samples/s per vehicle, "
           f"{v['events'] / wall:.1f} events/s in all (state + signals)")
     print(f"BENCH publish->page latency over {v['n']} samples: p50 {v['p50'] * 1e3:.1f} ms, "
           f"p99 {v['p99'] * 1e3:.1f} ms, max {v['max'] * 1e3:.1f} ms")
@@ -218,7 +218,7 @@ def main():
                 # Each pair on its own strip of the field: origins 40 m apart, east.
                 f.write(f'[link]\nmaster_ids = ["master{i}"]\nslave_id = "slave{i}"\n'
                         f'supervisor_ids = ["supervisor1"]\n\n[origin]\n'
-                        f'lat_deg = 43.0731\nlon_deg = {141.3456 + 0.00049 * (i - 1):.6f}\n'
+                        f'lat_deg = 43.0731\nlon_deg = {141.3375 + 0.00049 * (i - 1):.6f}\n'
                         # 2N+1 realtime processes share 2 busy cores: the embedded tractor
                         # is late now and then; looser plausibility keeps FOLLOW engaged
                         # (the check itself is tested elsewhere).
