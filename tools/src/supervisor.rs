@@ -165,9 +165,10 @@ impl FleetView {
 
     /// Whether the vehicle under `key` is stale at `now_unix` (unknown counts as stale).
     pub fn is_stale(&self, key: &str, now_unix: f64) -> bool {
-        self.vehicles
-            .get(key)
-            .is_none_or(|h| !(now_unix - h.rx_unix <= STALE_AFTER_S))
+        self.vehicles.get(key).is_none_or(|h| {
+            let age = now_unix - h.rx_unix;
+            age.is_nan() || age > STALE_AFTER_S
+        })
     }
 }
 

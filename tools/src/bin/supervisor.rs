@@ -417,6 +417,9 @@ struct StopOutcome {
     error: Option<String>,
 }
 
+/// A vehicle to stop: its key, its link id, where its link is.
+type StopTarget = (String, String, Result<LinkTarget, String>);
+
 /// Where a STOP goes.
 #[derive(Debug, Clone)]
 enum LinkTarget {
@@ -433,7 +436,7 @@ async fn stop(
         return (StatusCode::UNAUTHORIZED, "login token required").into_response();
     }
     // Only slaves have a link to stop; the master is driven by its own operator.
-    let targets: Vec<(String, String, Result<LinkTarget, String>)> = {
+    let targets: Vec<StopTarget> = {
         let f = lock(&shared.fleet);
         f.vehicles()
             .iter()
@@ -483,10 +486,7 @@ async fn stop(
 }
 
 /// Send CS to every target every [`STOP_RETRY`] until its SS is back or [`STOP_DEADLINE`].
-fn send_stops(
-    shared: &Shared,
-    targets: &[(String, String, Result<LinkTarget, String>)],
-) -> Vec<StopOutcome> {
+fn send_stops(shared: &Shared, targets: &[StopTarget]) -> Vec<StopOutcome> {
     let t0 = Instant::now();
     let mut out: Vec<StopOutcome> = targets
         .iter()
