@@ -60,10 +60,10 @@ impl TelemetryTap {
         match self.latest.iter().position(|g| g.id() == f.id()) {
             Some(i) => {
                 if let Some(slot) = self.latest.get_mut(i) {
-                    *slot = f.clone();
+                    *slot = *f;
                 }
             }
-            None if self.latest.len() < MAX_IDS => self.latest.push(f.clone()),
+            None if self.latest.len() < MAX_IDS => self.latest.push(*f),
             None => {}
         }
     }
