@@ -117,6 +117,9 @@ impl Default for SafetyConfig {
 pub struct LinkConfig {
     /// Sender ids allowed to command this gateway (1..=16 ids, never our own).
     pub master_ids: Vec<String>,
+    /// Supervisor ids (0..=8): their envelopes are accepted for STOP (CS) only; any other
+    /// message from them is rejected and counted (`wrong_role`). Never a master id.
+    pub supervisor_ids: Vec<String>,
     /// The master's status period, s, in [0.05, 2] (2 Hz in the paper).
     pub status_period_s: f64,
     /// Missed status periods before the link times out, in [1, 10].
@@ -127,8 +130,9 @@ pub struct LinkConfig {
     pub max_stamp_age_s: f64,
     /// UDP receive buffer (SO_RCVBUF) asked for, bytes, in [65536, 67108864].
     pub receive_buffer_bytes: u32,
-    /// This slave's id in a fleet: the recipient of addressed commands and the id of its own
-    /// state broadcast `V` (`[A-Za-z0-9_-]{1,16}`, never a master id).
+    /// This slave's id in a fleet: the recipient of addressed commands, the id of its own
+    /// state broadcast `V` and of its telemetry (`tractor/<fleet>/<slave_id>/state`)
+    /// (`[A-Za-z0-9_-]{1,16}`, never a master id).
     pub slave_id: String,
     /// The fleet's slave ids whose state broadcasts `V` are accepted (at most 64; our own id
     /// may be listed and is skipped). Empty: a pair, where unaddressed commands are ours.
@@ -147,6 +151,7 @@ impl Default for LinkConfig {
     fn default() -> Self {
         Self {
             master_ids: vec!["master1".to_owned()],
+            supervisor_ids: Vec::new(),
             status_period_s: 0.5,
             missed_updates: 3,
             max_stamp_ahead_s: 0.5,
@@ -437,6 +442,40 @@ impl GatewayConfig {
             0.0,
             1000.0,
         )?;
+        let sender_ok = |id: &str| {
+            !id.is_empty()
+                && id.len() <= 16
+                && id
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+        };
+        if !sender_ok(&l.slave_id) || l.master_ids.contains(&l.slave_id) {
+            return Err(GatewayError::Config {
+                field: "link.slave_id",
+                value: format!("{:?}", l.slave_id.chars().take(32).collect::<String>()),
+                why: "a sender id is 1 to 16 of [A-Za-z0-9_-], not a master id",
+            });
+        }
+        if l.supervisor_ids.len() > 8 {
+            return Err(GatewayError::Config {
+                field: "link.supervisor_ids",
+                value: l.supervisor_ids.len().to_string(),
+                why: "name at most 8 supervisor ids",
+            });
+        }
+        for id in &l.supervisor_ids {
+            if !sender_ok(id)
+                || l.master_ids.contains(id)
+                || l.fleet_slave_ids.contains(id)
+                || *id == l.slave_id
+            {
+                return Err(GatewayError::Config {
+                    field: "link.supervisor_ids",
+                    value: format!("{:?}", id.chars().take(32).collect::<String>()),
+                    why: "a supervisor id is 1 to 16 of [A-Za-z0-9_-], neither a master's, a fleet slave's nor our own",
+                });
+            }
+        }
         if self.identity.preferred_address > 253 {
             return Err(GatewayError::Config {
                 field: "identity.preferred_address",

@@ -167,6 +167,8 @@ pub struct LinkReport {
     pub not_for_us: u64,
     /// State broadcasts of the fleet's other slaves taken.
     pub neighbour_states: u64,
+    /// Stops (CS) taken from a supervisor id (`link.supervisor_ids`).
+    pub supervisor_stops: u64,
 }
 
 impl LinkReport {
@@ -199,6 +201,7 @@ impl LinkReport {
             ("bad_tag", v.bad_tag),
             ("unknown_sender", v.unknown_sender),
             ("reflected", v.reflected),
+            ("wrong_role", v.wrong_role),
             ("replayed", v.replayed),
             ("malformed", v.malformed),
             ("stamp_ahead", self.stamp_ahead),
@@ -229,6 +232,9 @@ impl LinkReport {
                 "; not for us {}; neighbour states {}",
                 self.not_for_us, self.neighbour_states
             );
+        }
+        if self.supervisor_stops > 0 {
+            let _ = write!(s, "; supervisor stops {}", self.supervisor_stops);
         }
         let _ = write!(s, "; re-engaged {}", self.reengaged);
         let total: u64 = self.disengaged.iter().sum();

@@ -15,4 +15,7 @@ pub mod recorder;
 pub mod request_nack;
 pub mod safety_gate;
 pub mod slave;
+pub mod telemetry;
+#[cfg(feature = "telemetry")]
+pub mod telemetry_zenoh;
 pub mod transmit_confirmation;

@@ -101,6 +101,16 @@ pub enum LinkError {
     /// A recipient in front of a message that is not a command (`M`, `V`, statuses).
     #[error("{0}: only commands (CG, CF, CS, R) take a recipient")]
     NotAddressable(&'static str),
+    /// A supervisor may only stop (CS); it sent something else.
+    #[error(
+        "sender {sender:?} is a supervisor: only a stop command (CS) is accepted, not {header}"
+    )]
+    WrongRole {
+        /// The supervisor id.
+        sender: String,
+        /// The message's header.
+        header: &'static str,
+    },
     /// A sequence number not above the last one accepted from the same sender.
     #[error("sender {sender:?}: seq {seq} replayed or reordered (last accepted {last})")]
     Replayed {

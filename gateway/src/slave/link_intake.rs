@@ -21,6 +21,9 @@ pub enum Admission {
     NotForUs(NodeId),
     /// Another slave's state broadcast: that neighbour is updated.
     Neighbour(NodeId),
+    /// A supervisor's stop (CS; the verifier takes nothing else from a supervisor id) for us
+    /// or for all: applied; it never keeps the master alive.
+    SupervisorStop,
     /// Refused for its sender's role or its address; nothing changes.
     Refused(Refusal),
 }
@@ -77,6 +80,15 @@ impl Slave {
             };
         }
         let header = v.message.header();
+        if !insecure && self.verifier.is_supervisor(&v.sender) {
+            return match v.to {
+                Some(to) if to != self.own_id => Admission::NotForUs(to),
+                _ if matches!(v.message, LinkMessage::StopCommand { .. }) => {
+                    Admission::SupervisorStop
+                }
+                _ => Admission::Refused(Refusal::SlaveNotMaster { header }),
+            };
+        }
         if !from_master {
             return Admission::Refused(Refusal::SlaveNotMaster { header });
         }
@@ -146,8 +158,20 @@ impl Slave {
             Admission::NotForUs(_) => {
                 self.counts.datagrams_ok += 1;
                 self.report.not_for_us += 1;
-                self.last_master_rx = Some(self.last_master_rx.map_or(t, |l| l.max(t)));
+                // A supervisor's stop for another slave says nothing of the master.
+                if !self.verifier.is_supervisor(&verified.sender) {
+                    self.last_master_rx = Some(self.last_master_rx.map_or(t, |l| l.max(t)));
+                }
                 return None;
+            }
+            Admission::SupervisorStop => {
+                self.counts.datagrams_ok += 1;
+                self.report.supervisor_stops += 1;
+                let reply = self.apply(verified.message, t)?;
+                return match &mut self.signer {
+                    ReplySigner::Signed(s) => s.sign(&reply).ok(),
+                    ReplySigner::Plain => reply.format().ok(),
+                };
             }
             Admission::ForUs => {}
         }
