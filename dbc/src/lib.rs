@@ -26,6 +26,7 @@ pub mod drivetrain;
 pub mod embedded_bus;
 pub mod geo;
 pub mod log_filter;
+pub mod name_codes;
 pub mod profile;
 pub mod realtime;
 pub mod socketcan_bus;
