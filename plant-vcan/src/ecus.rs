@@ -4,11 +4,19 @@
 //! its feedback at the standard rates, all through the dbc crate. As a real ECU would, it
 //! ignores (and counts) a TSC1 whose counter or checksum is wrong, and drops a command stream
 //! that goes stale (older than its timeout) to that actuator's safe state, logging it.
+//! With `tractor_ecu` set, a fifth ECU, the ISOBUS tractor ECU, takes Machine Selected Speed
+//! Commands and picks engine speed and gear itself ([`crate::tractor_ecu`]).
+//!
+//! NAMEs: industry group 2, device class and function from the ISO 11783-1 / J1939 tables
+//! (`dbc::name_codes`): Engine 0, Transmission 3, Steering Control 16, Vehicle Navigation 23,
+//! Tractor ECU 134 (device class 0).
 
 use crate::error::PlantError;
 use crate::faults::{EcuRole, FaultConfig, Faults};
 use crate::tractor::{PlantCommands, Tractor, TractorState};
-use dbc::address_claim::{AddressClaimer, Name, NameFields};
+use crate::tractor_ecu::TractorEcu;
+use dbc::address_claim::{AddressClaimer, Name};
+use dbc::name_codes::{ProjectEcu, ecu_name_fields};
 use dbc::geo::LocalTangentPlane;
 use dbc::j1939::{J1939Id, pgn_of};
 use dbc::messages::*;
@@ -37,9 +45,13 @@ pub struct PlantConfig {
     pub origin_lon_deg: f64,
     /// Injected faults.
     pub faults: FaultConfig,
-    /// Hold the initial state (pose and speed) until the first accepted speed-control TSC1:
-    /// lets a scenario start "already moving at 0.5 m/s" at the moment the gateway engages.
+    /// Hold the initial state (pose and speed) until the first accepted speed-control TSC1
+    /// (or MSSC): lets a scenario start "already moving at 0.5 m/s" at the moment the gateway
+    /// engages.
     pub hold_until_commanded: bool,
+    /// Address of the ISOBUS tractor ECU (0xF0 is its preferred address), when the plant plays
+    /// one (the `isobus-tecu` command profile); `None`: no tractor ECU on the bus.
+    pub tractor_ecu: Option<u8>,
 }
 
 impl Default for PlantConfig {
@@ -54,6 +66,7 @@ impl Default for PlantConfig {
             origin_lon_deg: 141.3375,
             faults: FaultConfig::default(),
             hold_until_commanded: false,
+            tractor_ecu: None,
         }
     }
 }
@@ -67,6 +80,8 @@ pub struct PlantCounts {
     pub tsc1_bad_checksum: u64,
     /// TSC1 ignored: counter not the next one.
     pub tsc1_bad_counter: u64,
+    /// Machine Selected Speed Commands accepted by the tractor ECU.
+    pub mssc_ok: u64,
     /// Command frames that did not decode.
     pub malformed: u64,
     /// Times a command stream went stale.
@@ -114,7 +129,7 @@ pub struct PlantEcus {
     curvature: Stream<f64>,
     last_counter: Option<u8>,
     last_seen_counter: Option<u8>,
-    next_due: [f64; 8],
+    next_due: [f64; 9],
     sid: u8,
     faults: Faults,
     delayed: VecDeque<(f64, Frame)>,
@@ -129,6 +144,10 @@ pub struct PlantEcus {
     /// Values an actuator holds while a fault makes it disobey.
     held_curvature: Option<f64>,
     held_rpm: Option<f64>,
+    /// The tractor ECU, when the plant plays one.
+    tecu: Option<TractorEcu>,
+    /// Whether the tractor ECU realises a fresh MSSC now (then it controls the engine).
+    tecu_controls: bool,
 }
 
 const MAX_LOG: usize = 256;
@@ -147,25 +166,23 @@ impl PlantEcus {
         cfg.faults.validate()?;
         let ltp = LocalTangentPlane::new(cfg.origin_lat_deg, cfg.origin_lon_deg, 0.0)
             .map_err(|e| PlantError::Config(e.to_string()))?;
-        let roles = [
-            (EcuRole::Engine, cfg.engine, 0u8),
-            (EcuRole::Transmission, cfg.transmission, 3),
-            (EcuRole::Steering, cfg.steering, 9),
-            (EcuRole::Gnss, cfg.gnss, 28),
+        let mut roles = vec![
+            (EcuRole::Engine, cfg.engine, ProjectEcu::Engine),
+            (EcuRole::Transmission, cfg.transmission, ProjectEcu::Transmission),
+            (EcuRole::Steering, cfg.steering, ProjectEcu::Steering),
+            (EcuRole::Gnss, cfg.gnss, ProjectEcu::Gnss),
         ];
+        if let Some(addr) = cfg.tractor_ecu {
+            roles.push((EcuRole::TractorEcu, addr, ProjectEcu::TractorEcu));
+        }
         let mut claimers = Vec::with_capacity(roles.len());
-        for (i, (role, addr, function)) in roles.iter().enumerate() {
-            let fields = NameFields {
-                identity_number: (cfg.identity_base.wrapping_add(i as u32)) & 0x1F_FFFF,
-                manufacturer_code: 0x7FE,
-                ecu_instance: 0,
-                function_instance: 0,
-                function: *function,
-                vehicle_system: 1,
-                vehicle_system_instance: 0,
-                industry_group: 2,
-                arbitrary_address_capable: false,
-            };
+        for (i, (role, addr, ecu)) in roles.iter().enumerate() {
+            let fields = ecu_name_fields(
+                *ecu,
+                cfg.identity_base.wrapping_add(i as u32),
+                0x7FE,
+                false,
+            );
             let bad = |e: dbc::DbcError| {
                 PlantError::Config(format!("{role:?} ECU at address 0x{addr:02X}: {e}"))
             };
@@ -182,7 +199,7 @@ impl PlantEcus {
             curvature: Stream::default(),
             last_counter: None,
             last_seen_counter: None,
-            next_due: [0.0; 8],
+            next_due: [0.0; 9],
             sid: 0,
             faults: Faults::new(cfg.faults),
             delayed: VecDeque::new(),
@@ -194,6 +211,8 @@ impl PlantEcus {
             speed_controlled: false,
             held_curvature: None,
             held_rpm: None,
+            tecu: cfg.tractor_ecu.map(|_| TractorEcu::new()),
+            tecu_controls: false,
         })
     }
 
@@ -235,7 +254,7 @@ impl PlantEcus {
         self.log.push((t, text));
     }
 
-    /// The address claims of all four ECUs.
+    /// The address claims of all ECUs.
     pub fn start(&mut self, t: f64) -> Vec<Frame> {
         self.claimers
             .iter_mut()
@@ -271,6 +290,7 @@ impl PlantEcus {
                     self.note(t, format!("transmission: dropped TC1: {e}"));
                 }
             },
+            Mssc::PGN if self.tecu.is_some() => self.on_mssc(frame, t),
             Agsc::PGN if to(self.cfg.steering) => match Agsc::from_frame(frame) {
                 Ok(m) => {
                     let k = match (m.curvature_cmd_status, m.commanded_curvature) {
@@ -289,6 +309,22 @@ impl PlantEcus {
             _ => {}
         }
         out
+    }
+
+    fn on_mssc(&mut self, frame: &Frame, t: f64) {
+        let Some(tecu) = self.tecu.as_mut() else {
+            return;
+        };
+        match tecu.on_mssc(frame, t) {
+            Ok(_) => {
+                self.counts.mssc_ok += 1;
+                self.holding = false;
+            }
+            Err(e) => {
+                self.counts.malformed += 1;
+                self.note(t, format!("tractor ECU: dropped MSSC: {e}"));
+            }
+        }
     }
 
     fn on_tsc1(&mut self, frame: &Frame, t: f64) {
@@ -363,8 +399,29 @@ impl PlantEcus {
                 self.note(t, what.to_string());
             }
         }
-        self.speed_controlled = rpm.is_some();
         let state = self.tractor.state();
+        // The tractor ECU realises a fresh MSSC through the drivetrain table; it takes over
+        // from the TSC1 / TC1 streams while it does (ISO 11783-9 class 3).
+        let (tecu_cmd, tecu_stale) = self
+            .tecu
+            .as_mut()
+            .map_or((None, false), |te| te.command(t));
+        if tecu_stale {
+            self.counts.stale_events += 1;
+            self.note(
+                t,
+                "tractor ECU: MSSC stale -> zero speed, neutral".to_string(),
+            );
+        }
+        self.tecu_controls = tecu_cmd.is_some();
+        let (rpm, gear) = match tecu_cmd {
+            Some(v) => {
+                let s = TractorEcu::realise(self.tractor.drivetrain(), v, state.gear_current);
+                (Some(s.rpm), Some(s.gear))
+            }
+            None => (rpm, gear),
+        };
+        self.speed_controlled = rpm.is_some();
         // Disobeying actuators (faults): each holds where it was when the fault began.
         let curv = if self.faults.steering_ignores_commands(t) {
             Some(
@@ -427,11 +484,12 @@ impl PlantEcus {
                 .filter(|(_, cl)| cl.may_transmit(t))
                 .and_then(|(_, cl)| cl.address())
         };
-        let (sa_engine, sa_trans, sa_steer, sa_gnss) = (
+        let (sa_engine, sa_trans, sa_steer, sa_gnss, sa_tecu) = (
             source(EcuRole::Engine),
             source(EcuRole::Transmission),
             source(EcuRole::Steering),
             source(EcuRole::Gnss),
+            source(EcuRole::TractorEcu),
         );
         if self.due(0, t, Eec1::CYCLE_MS)
             && let Some(sa) = sa_engine
@@ -439,6 +497,8 @@ impl PlantEcus {
             // SPN 1483: the device whose TSC1 controls the engine, else the engine itself.
             let controller = if self.faults.engine_held(t) {
                 crate::faults::ENGINE_HELD_BY
+            } else if self.tecu_controls {
+                self.cfg.tractor_ecu.unwrap_or(sa)
             } else if self.speed_controlled {
                 self.tsc1_source.unwrap_or(sa)
             } else {
@@ -584,6 +644,11 @@ impl PlantEcus {
             };
             frames.push((EcuRole::Gnss, m.to_frame(sa, 0xFF)));
             self.sid = (self.sid + 1) % 253;
+        }
+        if self.due(8, t, Mss::CYCLE_MS)
+            && let (Some(sa), Some(tecu)) = (sa_tecu, self.tecu.as_ref())
+        {
+            frames.push((EcuRole::TractorEcu, tecu.answer(&s).to_frame(sa, 0xFF)));
         }
         let mut out = Vec::new();
         for (role, f) in frames {

@@ -20,6 +20,9 @@ pub enum EcuRole {
     Steering,
     /// GNSS (position, COG/SOG, heading, ground-based speed).
     Gnss,
+    /// ISOBUS tractor ECU (Machine Selected Speed).
+    #[serde(rename = "tecu")]
+    TractorEcu,
 }
 
 impl std::str::FromStr for EcuRole {
@@ -30,8 +33,9 @@ impl std::str::FromStr for EcuRole {
             "transmission" => Ok(Self::Transmission),
             "steering" => Ok(Self::Steering),
             "gnss" => Ok(Self::Gnss),
+            "tecu" => Ok(Self::TractorEcu),
             other => Err(format!(
-                "unknown ECU {other:?} (engine, transmission, steering, gnss)"
+                "unknown ECU {other:?} (engine, transmission, steering, gnss, tecu)"
             )),
         }
     }

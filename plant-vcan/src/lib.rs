@@ -8,6 +8,7 @@ pub mod engine_governor;
 pub mod error;
 pub mod steering_actuator;
 pub mod tractor;
+pub mod tractor_ecu;
 pub mod transmission;
 pub mod vehicle;
 

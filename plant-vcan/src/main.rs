@@ -106,6 +106,13 @@ struct Cli {
     #[arg(long)]
     hold_until_commanded: bool,
 
+    /// Also play the ISOBUS tractor ECU (TECU class 3) at this address (default 240 = 0xF0,
+    /// its preferred address): it takes Machine Selected Speed Commands (PGN 64835), picks
+    /// engine speed and gear from the drivetrain table, and answers with Machine Selected
+    /// Speed (PGN 61474). For the gateway's `isobus-tecu` command profile.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "240")]
+    tecu: Option<u8>,
+
     /// Latitude of the field origin (X east / Y north plane), degrees. Default 43.0731.
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     origin_lat: Option<f64>,
@@ -256,6 +263,7 @@ fn build_plant(cli: &Cli) -> Result<PlantEcus, PlantError> {
         origin_lat_deg: cli.origin_lat.unwrap_or(defaults.origin_lat_deg),
         origin_lon_deg: cli.origin_lon.unwrap_or(defaults.origin_lon_deg),
         hold_until_commanded: cli.hold_until_commanded,
+        tractor_ecu: cli.tecu,
         faults: FaultConfig {
             drop_fraction: cli.drop_fraction,
             extra_delay_s: cli.extra_delay_s,
