@@ -12,7 +12,14 @@
 //! - Transmission: ETC2 current gear (SPN 523) must reach the TC1 requested gear (SPN 525)
 //!   within the profile's shift time plus a margin, counted from the last progress.
 //! - Engine controller: EEC1 SPN 1483 (source address of the controlling device) must name us
-//!   while engaged, after a grace period for the first EEC1 to reflect our TSC1.
+//!   while engaged, after a grace period for the first EEC1 to reflect our TSC1 (in the
+//!   `isobus-tecu` profile: must name the tractor ECU, which controls the engine for us).
+//! - Tractor ECU (`isobus-tecu` profile, where engine speed and gear are the TECU's choice and
+//!   not checked): Machine Selected Speed (PGN 61474, SPN 4305) must lie between the commanded
+//!   MSSC setpoint (SPN 4310) and a slow reference moving towards it at `min_accel_mps2`, over
+//!   the delay window, ± `speed_tolerance_mps`, sustained for the shift time + gear margin (a
+//!   gear change may dip the speed); and its exit/reason code (SPN 5818) must read "no reason /
+//!   all clear" (a TECU that refuses remote commands says so there).
 //!
 //! A violation must last `sustain_s` (steering, engine) before it counts. Pure logic, time
 //! passed in.
@@ -38,8 +45,13 @@ pub struct PlausibilityConfig {
     pub rpm_tolerance: f64,
     /// Added to the profile's shift time before a gear that was not reached counts, s.
     pub gear_margin_s: f64,
-    /// How long EEC1 may name another controlling device (SPN 1483) while engaged, s.
+    /// How long EEC1 may name another controlling device (SPN 1483) while engaged, s; also how
+    /// long the tractor ECU may report an exit/reason code other than "all clear".
     pub controller_grace_s: f64,
+    /// Tolerance around the tractor ECU's speed envelope (isobus-tecu), m/s.
+    pub speed_tolerance_mps: f64,
+    /// The slowest acceleration towards the MSSC setpoint the tractor ECU must manage, m/s^2.
+    pub min_accel_mps2: f64,
 }
 
 impl Default for PlausibilityConfig {
@@ -52,6 +64,8 @@ impl Default for PlausibilityConfig {
             rpm_tolerance: 150.0,
             gear_margin_s: 1.0,
             controller_grace_s: 0.3,
+            speed_tolerance_mps: 0.3,
+            min_accel_mps2: 0.1,
         }
     }
 }
@@ -67,6 +81,10 @@ pub enum Actuator {
     Transmission,
     /// The engine's controlling device (EEC1 SPN 1483 vs. our address).
     EngineController,
+    /// The tractor ECU's speed (MSS vs. the MSSC setpoint).
+    TractorEcuSpeed,
+    /// The tractor ECU refuses remote commands (MSS exit/reason code).
+    TractorEcuRefuses,
 }
 
 /// A sustained violation.
@@ -100,8 +118,16 @@ impl fmt::Display for Violation {
             ),
             Actuator::EngineController => write!(
                 f,
-                "engine controlled by another device: SPN 1483 = 0x{:02X}, not us (0x{:02X}) for {s:.2} s",
+                "engine controlled by another device: SPN 1483 = 0x{:02X}, not 0x{:02X} for {s:.2} s",
                 m as u8, c as u8
+            ),
+            Actuator::TractorEcuSpeed => write!(
+                f,
+                "tractor ECU does not follow MSSC: commanded {c:.3} m/s, machine selected speed {m:.3} m/s for {s:.2} s"
+            ),
+            Actuator::TractorEcuRefuses => write!(
+                f,
+                "tractor ECU refuses remote commands: MSS exit/reason code {m:.0} (SPN 5818) for {s:.2} s"
             ),
         }
     }
@@ -124,8 +150,20 @@ pub struct ReadBack {
     pub measured_gear: Option<i32>,
     /// EEC1 SPN 1483, when the engine reports it.
     pub engine_controller: Option<u8>,
-    /// Our claimed address.
+    /// The device SPN 1483 must name: our claimed address (j1939-direct) or the tractor
+    /// ECU's (isobus-tecu).
     pub our_address: Option<u8>,
+}
+
+/// The tractor ECU's part of the read-back (isobus-tecu profile).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TecuReadBack {
+    /// The MSSC speed setpoint on the bus, m/s.
+    pub commanded_speed_mps: f64,
+    /// MSS machine selected speed, m/s.
+    pub machine_speed_mps: Option<f64>,
+    /// MSS exit/reason code.
+    pub machine_speed_exit_code: Option<u8>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -133,6 +171,9 @@ struct Sample {
     t: f64,
     kappa: f64,
     rpm: f64,
+    /// Lowest and highest speed of the tractor-ECU envelope (setpoint, slow reference).
+    v_lo: f64,
+    v_hi: f64,
 }
 
 /// Most reference samples kept (a window of 0.3 s at 10 ms is 31).
@@ -158,6 +199,9 @@ pub struct ActuatorPlausibility {
     engine_since: Option<f64>,
     gear_since: Option<(f64, i32)>,
     controller_since: Option<f64>,
+    speed_ref: Option<f64>,
+    speed_since: Option<f64>,
+    refuses_since: Option<f64>,
 }
 
 impl ActuatorPlausibility {
@@ -181,6 +225,9 @@ impl ActuatorPlausibility {
             engine_since: None,
             gear_since: None,
             controller_since: None,
+            speed_ref: None,
+            speed_since: None,
+            refuses_since: None,
         }
     }
 
@@ -199,6 +246,9 @@ impl ActuatorPlausibility {
         self.engine_since = None;
         self.gear_since = None;
         self.controller_since = None;
+        self.speed_ref = None;
+        self.speed_since = None;
+        self.refuses_since = None;
     }
 
     fn quantise(&self, rpm: f64) -> f64 {
@@ -246,6 +296,22 @@ impl ActuatorPlausibility {
     /// One control period at `t` (`dt` since the last) while engaged; `Some` on a sustained
     /// violation.
     pub fn check(&mut self, t: f64, dt: f64, rb: &ReadBack) -> Option<Violation> {
+        self.check_with_tecu(t, dt, rb, None)
+    }
+
+    /// As [`Self::check`], plus the tractor ECU's speed and exit code when `tecu` is given
+    /// (isobus-tecu profile: pass `measured_rpm` / `measured_gear` as `None`, the engine speed
+    /// and gear being the TECU's choice, and the TECU's address as `our_address`).
+    pub fn check_with_tecu(
+        &mut self,
+        t: f64,
+        dt: f64,
+        rb: &ReadBack,
+        tecu: Option<&TecuReadBack>,
+    ) -> Option<Violation> {
+        let commanded_speed_mps = tecu.map(|x| x.commanded_speed_mps);
+        let machine_speed_mps = tecu.and_then(|x| x.machine_speed_mps);
+        let machine_speed_exit_code = tecu.and_then(|x| x.machine_speed_exit_code);
         if !self.cfg.enabled || !t.is_finite() {
             return None;
         }
@@ -261,10 +327,27 @@ impl ActuatorPlausibility {
         }
         let kappa = self.step_steering(rb.commanded_curvature_per_m, dt);
         let rpm = self.step_engine(rb.commanded_rpm, dt);
+        let (v_lo, v_hi) = match commanded_speed_mps.filter(|v| v.is_finite()) {
+            Some(cmd) => {
+                let start = machine_speed_mps.filter(|v| v.is_finite()).unwrap_or(cmd);
+                let r = *self.speed_ref.get_or_insert(start);
+                let step = self.cfg.min_accel_mps2 * dt;
+                let r = r + (cmd - r).clamp(-step, step);
+                self.speed_ref = Some(r);
+                (cmd.min(r), cmd.max(r))
+            }
+            None => (f64::NAN, f64::NAN),
+        };
         if self.window.len() >= MAX_SAMPLES {
             self.window.pop_front();
         }
-        self.window.push_back(Sample { t, kappa, rpm });
+        self.window.push_back(Sample {
+            t,
+            kappa,
+            rpm,
+            v_lo,
+            v_hi,
+        });
         while self
             .window
             .front()
@@ -273,11 +356,15 @@ impl ActuatorPlausibility {
             self.window.pop_front();
         }
         let (mut kmin, mut kmax, mut rmin, mut rmax) = (kappa, kappa, rpm, rpm);
+        let (mut vmin, mut vmax) = (v_lo, v_hi);
         for s in &self.window {
             kmin = kmin.min(s.kappa);
             kmax = kmax.max(s.kappa);
             rmin = rmin.min(s.rpm);
             rmax = rmax.max(s.rpm);
+            // f64::min/max ignore a NaN operand: samples without a setpoint do not widen.
+            vmin = vmin.min(s.v_lo);
+            vmax = vmax.max(s.v_hi);
         }
         let sustain = self.cfg.sustain_s;
         if let Some(m) = rb.measured_curvature_per_m {
@@ -324,6 +411,31 @@ impl ActuatorPlausibility {
                         for_s: t - since,
                     });
                 }
+            }
+        }
+        if let (Some(cmd), Some(m)) = (commanded_speed_mps, machine_speed_mps) {
+            let tol = self.cfg.speed_tolerance_mps;
+            let outside = m < vmin - tol || m > vmax + tol || !m.is_finite() || !cmd.is_finite();
+            let hold = sustain.max(self.shift_delay_s + self.cfg.gear_margin_s);
+            if let Some(v) = sustained(&mut self.speed_since, outside, t, hold) {
+                return Some(Violation {
+                    actuator: Actuator::TractorEcuSpeed,
+                    commanded: cmd,
+                    measured: m,
+                    for_s: v,
+                });
+            }
+        }
+        if let Some(code) = machine_speed_exit_code {
+            let refuses = code != 0;
+            let grace = self.cfg.controller_grace_s;
+            if let Some(v) = sustained(&mut self.refuses_since, refuses, t, grace) {
+                return Some(Violation {
+                    actuator: Actuator::TractorEcuRefuses,
+                    commanded: 0.0,
+                    measured: f64::from(code),
+                    for_s: v,
+                });
             }
         }
         if let (Some(c), Some(us)) = (rb.engine_controller, rb.our_address) {
@@ -540,5 +652,82 @@ mod tests {
                 self.a.tan() / self.l
             }
         }
+    }
+
+    /// A tractor ECU answer: MSSC setpoint `cmd`, MSS speed `m`, exit code `code`; engine and
+    /// gear not checked (the TECU's choice), SPN 1483 names the TECU.
+    fn tecu_rb(cmd: f64, m: f64, code: u8) -> (ReadBack, TecuReadBack) {
+        let r = ReadBack {
+            measured_rpm: None,
+            measured_gear: None,
+            engine_controller: Some(0xF0),
+            our_address: Some(0xF0),
+            ..rb(0.0, 0.0)
+        };
+        let x = TecuReadBack {
+            commanded_speed_mps: cmd,
+            machine_speed_mps: Some(m),
+            machine_speed_exit_code: Some(code),
+        };
+        (r, x)
+    }
+
+    fn run_tecu(
+        c: &mut ActuatorPlausibility,
+        steps: usize,
+        mut f: impl FnMut(f64) -> (ReadBack, TecuReadBack),
+    ) -> Option<(f64, Violation)> {
+        for k in 0..steps {
+            let t = k as f64 * DT;
+            let (r, x) = f(t);
+            if let Some(v) = c.check_with_tecu(t, DT, &r, Some(&x)) {
+                return Some((t, v));
+            }
+        }
+        None
+    }
+
+    #[test]
+    fn a_tractor_ecu_that_follows_mssc_with_lag_and_shift_dips_never_trips() {
+        let mut c = checker();
+        let mut v: f64 = 0.5;
+        let got = run_tecu(&mut c, 3000, |t| {
+            let cmd = if (5.0..15.0).contains(&t) { 1.2 } else { 0.6 };
+            // First-order lag 0.4 s, and a 0.5 s shift dip at 6 s into neutral.
+            let target = if (6.0..6.5).contains(&t) { 0.0 } else { cmd };
+            v += (target - v) * DT / 0.4;
+            tecu_rb(cmd, v, 0)
+        });
+        assert_eq!(got, None);
+    }
+
+    #[test]
+    fn a_stuck_or_refusing_tractor_ecu_trips_and_says_why() {
+        let mut c = checker();
+        // Stuck at 0.5 m/s while 1.2 m/s is commanded: the slow reference (0.1 m/s^2) leaves
+        // 0.5 + 0.3 after 3 s, the 0.3 s delay window later the envelope, then the 1.5 s hold
+        // (shift time + gear margin): 4.8 s.
+        let got = run_tecu(&mut c, 1000, |_| tecu_rb(1.2, 0.5, 0)).unwrap();
+        assert_eq!(got.1.actuator, Actuator::TractorEcuSpeed);
+        assert!((got.0 - 4.8).abs() < 0.03, "{got:?}");
+        assert!(got.1.to_string().contains("does not follow MSSC"), "{}", got.1);
+        // Remote command timeout (5) reported while engaged.
+        let mut c = checker();
+        let got = run_tecu(&mut c, 100, |_| tecu_rb(1.0, 1.0, 5)).unwrap();
+        assert_eq!(got.1.actuator, Actuator::TractorEcuRefuses);
+        assert!((got.0 - 0.31).abs() < 1e-9, "{got:?}");
+        // SPN 1483 naming someone other than the tractor ECU.
+        let mut c = checker();
+        let got = run_tecu(&mut c, 100, |_| {
+            let (r, x) = tecu_rb(1.0, 1.0, 0);
+            let r = ReadBack {
+                engine_controller: Some(0x80),
+                ..r
+            };
+            (r, x)
+        })
+        .unwrap();
+        assert_eq!(got.1.actuator, Actuator::EngineController);
+        assert!(got.1.to_string().contains("not 0xF0"), "{}", got.1);
     }
 }

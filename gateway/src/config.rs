@@ -28,6 +28,9 @@ pub struct EcuAddresses {
     pub steering: u8,
     /// GNSS receiver (position, COG/SOG, heading, ground-based speed).
     pub gnss: u8,
+    /// ISOBUS tractor ECU (Machine Selected Speed; the `isobus-tecu` command profile). 0xF0 is
+    /// its preferred address (ISO 11783-5).
+    pub tecu: u8,
 }
 
 impl Default for EcuAddresses {
@@ -37,6 +40,7 @@ impl Default for EcuAddresses {
             transmission: 0x03,
             steering: 0x13,
             gnss: 0x1C,
+            tecu: 0xF0,
         }
     }
 }
@@ -51,7 +55,10 @@ pub struct Identity {
     pub identity_number: u32,
     /// NAME manufacturer code (11 bits).
     pub manufacturer_code: u16,
-    /// NAME function (8 bits); 0x83 is not standardised here, 130 = "guidance" class in our bench.
+    /// NAME device class (J1939 vehicle system, 7 bits); 1 = Tractor in industry group 2.
+    pub device_class: u8,
+    /// NAME function (8 bits); 28 = Off-vehicle Gateway (common function table, ISO 11783-1 /
+    /// J1939, as AgIsoStack++ lists it): the gateway joins the tractor bus and the master link.
     pub function: u8,
     /// NAME arbitrary-address capable.
     pub arbitrary_address_capable: bool,
@@ -63,8 +70,27 @@ impl Default for Identity {
             preferred_address: 0x80,
             identity_number: 0x1_2345,
             manufacturer_code: 0x7FF,
-            function: 130,
+            device_class: dbc::name_codes::DEVICE_CLASS_TRACTOR,
+            function: dbc::name_codes::FUNCTION_OFF_VEHICLE_GATEWAY,
             arbitrary_address_capable: true,
+        }
+    }
+}
+
+impl Identity {
+    /// The NAME fields: industry group 2 (agriculture), instances 0, the configured device
+    /// class and function (`dbc::name_codes` names them).
+    pub fn name_fields(&self) -> dbc::address_claim::NameFields {
+        dbc::address_claim::NameFields {
+            identity_number: self.identity_number & 0x1F_FFFF,
+            manufacturer_code: self.manufacturer_code & 0x7FF,
+            ecu_instance: 0,
+            function_instance: 0,
+            function: self.function,
+            vehicle_system: self.device_class & 0x7F,
+            vehicle_system_instance: 0,
+            industry_group: dbc::name_codes::INDUSTRY_GROUP_AGRICULTURE,
+            arbitrary_address_capable: self.arbitrary_address_capable,
         }
     }
 }
@@ -190,6 +216,9 @@ pub struct FollowConfig {
 pub struct GatewayConfig {
     /// Own identity.
     pub identity: Identity,
+    /// Which messages carry the speed command: `j1939-direct` (TSC1 + TC1) or `isobus-tecu`
+    /// (Machine Selected Speed Command to the tractor ECU); AGSC steers in both.
+    pub command_profile: crate::command_profile::CommandProfile,
     /// Trusted ECU addresses.
     pub ecus: EcuAddresses,
     /// Safety limits.
@@ -220,6 +249,7 @@ impl Default for GatewayConfig {
     fn default() -> Self {
         Self {
             identity: Identity::default(),
+            command_profile: Default::default(),
             ecus: EcuAddresses::default(),
             safety: SafetyConfig::default(),
             origin: FieldOrigin::default(),
@@ -372,6 +402,13 @@ impl GatewayConfig {
                 why: "the NAME identity number has 21 bits (0..=2097151)",
             });
         }
+        if self.identity.device_class > 0x7F {
+            return Err(GatewayError::Config {
+                field: "identity.device_class",
+                value: self.identity.device_class.to_string(),
+                why: "the NAME device class has 7 bits (0..=127)",
+            });
+        }
         if self.identity.manufacturer_code > 0x7FF {
             return Err(GatewayError::Config {
                 field: "identity.manufacturer_code",
@@ -405,6 +442,8 @@ impl GatewayConfig {
             ("plausibility.gear_margin_s", p.gear_margin_s, 60.0),
             // Up to "never" (1e7 s): a test disables the SPN 1483 check this way.
             ("plausibility.controller_grace_s", p.controller_grace_s, 1e7),
+            ("plausibility.speed_tolerance_mps", p.speed_tolerance_mps, 10.0),
+            ("plausibility.min_accel_mps2", p.min_accel_mps2, 10.0),
         ] {
             if v.is_nan() || v <= 0.0 {
                 return Err(GatewayError::Range {

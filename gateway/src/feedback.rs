@@ -3,6 +3,8 @@
 //! A frame is applied only when it decodes whole (length, PGN) and comes from the address of
 //! the ECU configured for it; a frame from any other source address is reported to the safety
 //! gate, never applied. Staleness is 3x the message's period (ISO 11783 practice).
+//! The tractor ECU's Machine Selected Speed (PGN 61474) is feedback only in the `isobus-tecu`
+//! command profile ([`Feedback::new`]); otherwise it is other traffic.
 
 use crate::config::EcuAddresses;
 use dbc::geo::LocalTangentPlane;
@@ -29,10 +31,12 @@ pub enum FeedbackKind {
     CogSog,
     /// GNSS heading.
     Heading,
+    /// Machine Selected Speed from the tractor ECU (isobus-tecu profile only).
+    MachineSpeed,
 }
 
 impl FeedbackKind {
-    /// Every kind.
+    /// Every kind every command profile needs.
     pub const ALL: [FeedbackKind; 8] = [
         FeedbackKind::EngineSpeed,
         FeedbackKind::Gear,
@@ -55,12 +59,16 @@ impl FeedbackKind {
             FeedbackKind::Position => PositionRapid::DEF,
             FeedbackKind::CogSog => CogSogRapid::DEF,
             FeedbackKind::Heading => VesselHeading::DEF,
+            FeedbackKind::MachineSpeed => Mss::DEF,
         }
     }
 
     /// The kind carried by a PGN.
     pub fn of_pgn(pgn: u32) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.def().pgn == pgn)
+        Self::ALL
+            .into_iter()
+            .chain([FeedbackKind::MachineSpeed])
+            .find(|k| k.def().pgn == pgn)
     }
 
     /// The ECU address expected to send it.
@@ -73,6 +81,7 @@ impl FeedbackKind {
             | FeedbackKind::Position
             | FeedbackKind::CogSog
             | FeedbackKind::Heading => ecus.gnss,
+            FeedbackKind::MachineSpeed => ecus.tecu,
         }
     }
 
@@ -109,7 +118,13 @@ pub enum Intake {
 /// The slave's view of its own tractor.
 #[derive(Debug, Clone, Default)]
 pub struct Feedback {
-    last_seen: [Option<f64>; 8],
+    last_seen: [Option<f64>; 9],
+    /// Whether Machine Selected Speed is feedback (isobus-tecu profile).
+    uses_tecu: bool,
+    /// MSS SPN 4305: machine selected speed, m/s, signed by SPN 4309 direction.
+    pub machine_speed_mps: Option<f64>,
+    /// MSS SPN 5818: exit/reason code (0 = all clear), when reported.
+    pub machine_speed_exit_code: Option<u8>,
     /// Engine speed, rpm.
     pub engine_rpm: Option<f64>,
     /// Current gear (0 neutral).
@@ -149,6 +164,21 @@ pub struct Feedback {
 }
 
 impl Feedback {
+    /// Feedback for a command profile: with `uses_tecu`, Machine Selected Speed from the
+    /// tractor ECU is feedback (and must stay fresh) too.
+    pub fn new(uses_tecu: bool) -> Self {
+        Self {
+            uses_tecu,
+            ..Self::default()
+        }
+    }
+
+    /// The kinds this feedback requires.
+    pub fn kinds(&self) -> impl Iterator<Item = FeedbackKind> + use<> {
+        let tecu = self.uses_tecu.then_some(FeedbackKind::MachineSpeed);
+        FeedbackKind::ALL.into_iter().chain(tecu)
+    }
+
     /// When `kind` last arrived.
     pub fn last_seen(&self, kind: FeedbackKind) -> Option<f64> {
         self.last_seen[kind.index()]
@@ -156,9 +186,7 @@ impl Feedback {
 
     /// The first kind that is missing or older than `periods` x its period at time `t`.
     pub fn first_stale(&self, t: f64, periods: f64) -> Option<FeedbackKind> {
-        FeedbackKind::ALL
-            .into_iter()
-            .find(|k| self.is_stale(*k, t, periods))
+        self.kinds().find(|k| self.is_stale(*k, t, periods))
     }
 
     /// Whether `kind` is missing or older than `periods` x its period at time `t`.
@@ -184,6 +212,9 @@ impl Feedback {
         let Some(kind) = FeedbackKind::of_pgn(pgn_of(frame.id())) else {
             return Intake::NotFeedback;
         };
+        if kind == FeedbackKind::MachineSpeed && !self.uses_tecu {
+            return Intake::NotFeedback;
+        }
         let expected = kind.expected_source(ecus);
         if id.source != expected {
             self.wrong_source += 1;
@@ -275,6 +306,16 @@ impl Feedback {
                 let m = CogSogRapid::from_frame(frame)?;
                 self.cog = m.cog.value();
                 self.sog = m.sog.value();
+            }
+            FeedbackKind::MachineSpeed => {
+                let m = Mss::from_frame(frame)?;
+                let sign = if m.direction == Mss::DIRECTION_REVERSE {
+                    -1.0
+                } else {
+                    1.0
+                };
+                self.machine_speed_mps = m.machine_selected_speed.value().map(|v| sign * v);
+                self.machine_speed_exit_code = m.exit_reason_code.value().map(|c| c as u8);
             }
             FeedbackKind::Heading => {
                 let m = VesselHeading::from_frame(frame)?;

@@ -1,5 +1,7 @@
 //! Gateway library.
 pub mod actuator_plausibility;
+pub mod claim_log;
+pub mod command_profile;
 pub mod config;
 pub mod control;
 pub mod counters;
