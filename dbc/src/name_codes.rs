@@ -344,7 +344,10 @@ mod tests {
         assert_eq!(function_name(2, 0, 91), None);
         assert_eq!(function_name(2, 0, 255), None);
         assert_eq!(function_name(1, 0, 134), None);
-        assert_eq!(industry_group_name(2), Some("Agricultural and Forestry Equipment"));
+        assert_eq!(
+            industry_group_name(2),
+            Some("Agricultural and Forestry Equipment")
+        );
         assert_eq!(industry_group_name(7), None);
         assert_eq!(device_class_name(3, 0), Some("Non-specific System"));
         assert_eq!(device_class_name(3, 1), None);

@@ -710,7 +710,11 @@ mod tests {
         let got = run_tecu(&mut c, 1000, |_| tecu_rb(1.2, 0.5, 0)).unwrap();
         assert_eq!(got.1.actuator, Actuator::TractorEcuSpeed);
         assert!((got.0 - 4.8).abs() < 0.03, "{got:?}");
-        assert!(got.1.to_string().contains("does not follow MSSC"), "{}", got.1);
+        assert!(
+            got.1.to_string().contains("does not follow MSSC"),
+            "{}",
+            got.1
+        );
         // Remote command timeout (5) reported while engaged.
         let mut c = checker();
         let got = run_tecu(&mut c, 100, |_| tecu_rb(1.0, 1.0, 5)).unwrap();

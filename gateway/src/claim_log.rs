@@ -72,7 +72,11 @@ impl std::fmt::Display for ClaimEvent {
             ClaimEvent::Claimed { address } => {
                 write!(f, "address claim: claimed 0x{address:02X}")
             }
-            ClaimEvent::Moved { from, to, winner: w } => write!(
+            ClaimEvent::Moved {
+                from,
+                to,
+                winner: w,
+            } => write!(
                 f,
                 "address claim: lost 0x{from:02X}{}, claiming 0x{to:02X}",
                 winner(w)
@@ -233,8 +237,14 @@ mod tests {
         );
         assert!(r.events.iter().all(|e| e.level() == tracing::Level::INFO));
         let moved = r.events[2].to_string();
-        assert!(moved.contains("lost 0x80") && moved.contains("claiming 0x81"), "{moved}");
-        assert!(moved.contains("Global / Non-specific System / Engine"), "{moved}");
+        assert!(
+            moved.contains("lost 0x80") && moved.contains("claiming 0x81"),
+            "{moved}"
+        );
+        assert!(
+            moved.contains("Global / Non-specific System / Engine"),
+            "{moved}"
+        );
     }
 
     #[test]
@@ -261,7 +271,10 @@ mod tests {
         );
         assert_eq!(r.events[1].level(), tracing::Level::ERROR);
         let text = r.events[1].to_string();
-        assert!(text.contains("cannot claim") && text.contains("Off-vehicle Gateway"), "{text}");
+        assert!(
+            text.contains("cannot claim") && text.contains("Off-vehicle Gateway"),
+            "{text}"
+        );
         // Logging does not panic without a subscriber.
         r.events[1].log(&me, 0.1);
     }

@@ -346,8 +346,8 @@ mod tests {
     fn release_is_zero_speed_neutral_and_straight_in_both_profiles() {
         for p in CommandProfile::ALL {
             let f = run(p, Command::Release, 0.2);
-            let agsc = Agsc::from_frame(f.iter().find(|f| pgn_of(f.id()) == Agsc::PGN).unwrap())
-                .unwrap();
+            let agsc =
+                Agsc::from_frame(f.iter().find(|f| pgn_of(f.id()) == Agsc::PGN).unwrap()).unwrap();
             assert_eq!(agsc.commanded_curvature, Sig::Value(0.0), "{p}");
             assert_eq!(
                 agsc.curvature_cmd_status,
@@ -355,9 +355,13 @@ mod tests {
             );
             match p {
                 CommandProfile::J1939Direct => {
-                    let t = Tsc1::from_frame(f.iter().find(|f| pgn_of(f.id()) == Tsc1::PGN).unwrap())
-                        .unwrap();
-                    assert_eq!(t.override_ctrl_mode, Tsc1::OVERRIDE_CTRL_MODE_OVERRIDE_DISABLED);
+                    let t =
+                        Tsc1::from_frame(f.iter().find(|f| pgn_of(f.id()) == Tsc1::PGN).unwrap())
+                            .unwrap();
+                    assert_eq!(
+                        t.override_ctrl_mode,
+                        Tsc1::OVERRIDE_CTRL_MODE_OVERRIDE_DISABLED
+                    );
                     let c = Tc1::from_frame(f.iter().find(|f| pgn_of(f.id()) == Tc1::PGN).unwrap())
                         .unwrap();
                     assert_eq!(c.req_gear, Sig::Value(0.0));
@@ -367,8 +371,9 @@ mod tests {
                     );
                 }
                 CommandProfile::IsobusTecu => {
-                    let m = Mssc::from_frame(f.iter().find(|f| pgn_of(f.id()) == Mssc::PGN).unwrap())
-                        .unwrap();
+                    let m =
+                        Mssc::from_frame(f.iter().find(|f| pgn_of(f.id()) == Mssc::PGN).unwrap())
+                            .unwrap();
                     assert_eq!(m.speed_setpoint_cmd, Sig::Value(0.0));
                     assert_eq!(m.speed_setpoint_limit, Sig::Value(0.0));
                 }

@@ -442,7 +442,11 @@ impl GatewayConfig {
             ("plausibility.gear_margin_s", p.gear_margin_s, 60.0),
             // Up to "never" (1e7 s): a test disables the SPN 1483 check this way.
             ("plausibility.controller_grace_s", p.controller_grace_s, 1e7),
-            ("plausibility.speed_tolerance_mps", p.speed_tolerance_mps, 10.0),
+            (
+                "plausibility.speed_tolerance_mps",
+                p.speed_tolerance_mps,
+                10.0,
+            ),
             ("plausibility.min_accel_mps2", p.min_accel_mps2, 10.0),
         ] {
             if v.is_nan() || v <= 0.0 {

@@ -16,10 +16,10 @@ use crate::faults::{EcuRole, FaultConfig, Faults};
 use crate::tractor::{PlantCommands, Tractor, TractorState};
 use crate::tractor_ecu::TractorEcu;
 use dbc::address_claim::{AddressClaimer, Name};
-use dbc::name_codes::{ProjectEcu, ecu_name_fields};
 use dbc::geo::LocalTangentPlane;
 use dbc::j1939::{J1939Id, pgn_of};
 use dbc::messages::*;
+use dbc::name_codes::{ProjectEcu, ecu_name_fields};
 use dbc::profile::TractorProfile;
 use dbc::{Frame, Sig, tsc1_checksum};
 use serde::{Deserialize, Serialize};
@@ -168,7 +168,11 @@ impl PlantEcus {
             .map_err(|e| PlantError::Config(e.to_string()))?;
         let mut roles = vec![
             (EcuRole::Engine, cfg.engine, ProjectEcu::Engine),
-            (EcuRole::Transmission, cfg.transmission, ProjectEcu::Transmission),
+            (
+                EcuRole::Transmission,
+                cfg.transmission,
+                ProjectEcu::Transmission,
+            ),
             (EcuRole::Steering, cfg.steering, ProjectEcu::Steering),
             (EcuRole::Gnss, cfg.gnss, ProjectEcu::Gnss),
         ];
@@ -177,12 +181,8 @@ impl PlantEcus {
         }
         let mut claimers = Vec::with_capacity(roles.len());
         for (i, (role, addr, ecu)) in roles.iter().enumerate() {
-            let fields = ecu_name_fields(
-                *ecu,
-                cfg.identity_base.wrapping_add(i as u32),
-                0x7FE,
-                false,
-            );
+            let fields =
+                ecu_name_fields(*ecu, cfg.identity_base.wrapping_add(i as u32), 0x7FE, false);
             let bad = |e: dbc::DbcError| {
                 PlantError::Config(format!("{role:?} ECU at address 0x{addr:02X}: {e}"))
             };
@@ -402,10 +402,7 @@ impl PlantEcus {
         let state = self.tractor.state();
         // The tractor ECU realises a fresh MSSC through the drivetrain table; it takes over
         // from the TSC1 / TC1 streams while it does (ISO 11783-9 class 3).
-        let (tecu_cmd, tecu_stale) = self
-            .tecu
-            .as_mut()
-            .map_or((None, false), |te| te.command(t));
+        let (tecu_cmd, tecu_stale) = self.tecu.as_mut().map_or((None, false), |te| te.command(t));
         if tecu_stale {
             self.counts.stale_events += 1;
             self.note(

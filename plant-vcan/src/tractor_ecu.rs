@@ -156,7 +156,12 @@ mod tests {
             Mss::EXIT_REASON_CODE_REMOTE_COMMAND_TIMEOUT
         );
         // Reverse: zero speed, out of range.
-        let r = mssc(Sig::Value(1.0), Sig::NotAvailable, Mssc::DIRECTION_CMD_REVERSE, 0x81);
+        let r = mssc(
+            Sig::Value(1.0),
+            Sig::NotAvailable,
+            Mssc::DIRECTION_CMD_REVERSE,
+            0x81,
+        );
         assert_eq!(te.on_mssc(&r, 2.0).unwrap(), 0.0);
         assert_eq!(
             te.answer(&st).exit_reason_code,

@@ -92,15 +92,14 @@ impl Bench {
 fn every_plant_ecu_claims_a_name_with_its_table_function() {
     let mut b = Bench::new();
     b.run(0.6, None);
-    let mut seen: Vec<(u8, String)> = b
-        .rx
-        .iter()
-        .filter(|(_, f)| pgn_of(f.id()) == AddressClaimed::PGN)
-        .map(|(_, f)| {
-            let (n, sa): (Name, u8) = Name::from_claim_frame(f).unwrap();
-            (sa, NameLabels::of(&n).to_string())
-        })
-        .collect();
+    let mut seen: Vec<(u8, String)> =
+        b.rx.iter()
+            .filter(|(_, f)| pgn_of(f.id()) == AddressClaimed::PGN)
+            .map(|(_, f)| {
+                let (n, sa): (Name, u8) = Name::from_claim_frame(f).unwrap();
+                (sa, NameLabels::of(&n).to_string())
+            })
+            .collect();
     seen.sort();
     seen.dedup();
     let ag = "Agricultural and Forestry Equipment";
@@ -144,14 +143,20 @@ fn mssc_is_realised_through_the_lookup_table_and_answered() {
     assert_eq!(sa, TECU_ADDRESS);
     let v = mss.machine_selected_speed.value().unwrap();
     assert!((v - target).abs() < 0.01, "MSS {v}");
-    assert_eq!(mss.exit_reason_code, Mss::EXIT_REASON_CODE_NO_REASON_ALL_CLEAR);
+    assert_eq!(
+        mss.exit_reason_code,
+        Mss::EXIT_REASON_CODE_NO_REASON_ALL_CLEAR
+    );
     assert_eq!(mss.direction, Mss::DIRECTION_FORWARD);
     // SPN 1483: the tractor ECU controls the engine.
     let (_, e) = b.last(Eec1::PGN, Eec1::from_frame);
     assert_eq!(e.src_addr_ctrl_device, Sig::Value(f64::from(TECU_ADDRESS)));
     assert_eq!(b.plant.counts().mssc_ok, 200);
     // MSS comes every 100 ms.
-    let n = b.rx.iter().filter(|(_, f)| pgn_of(f.id()) == Mss::PGN).count();
+    let n =
+        b.rx.iter()
+            .filter(|(_, f)| pgn_of(f.id()) == Mss::PGN)
+            .count();
     assert!((195..=200).contains(&n), "{n} MSS in 20 s");
 }
 

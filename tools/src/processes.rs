@@ -285,7 +285,7 @@ pub fn law_arg(law: FollowLaw) -> &'static str {
 /// origin, hold until commanded, as `run_embedded` sets the plant up.
 pub fn plant_args(sc: &Scenario, iface: &str, clock: &str, truth: &Path) -> Vec<String> {
     let cfg = GatewayConfig::default();
-    vec![
+    let mut args: Vec<String> = vec![
         "--iface".into(),
         iface.into(),
         "--clock".into(),
@@ -300,7 +300,12 @@ pub fn plant_args(sc: &Scenario, iface: &str, clock: &str, truth: &Path) -> Vec<
         format!("--period={}", sc.dt_s),
         "--truth".into(),
         truth.display().to_string(),
-    ]
+    ];
+    if sc.command_profile.uses_tecu() {
+        // The isobus-tecu profile needs the tractor ECU on the bus.
+        args.push(format!("--tecu={}", cfg.ecus.tecu));
+    }
+    args
 }
 
 /// Start arguments of the gateway in lockstep.

@@ -98,6 +98,7 @@ pub fn gateway_config(sc: &Scenario, base: &GatewayConfig, law: FollowLaw) -> Ga
     let mut cfg = base.clone();
     cfg.control_period_s = sc.dt_s;
     cfg.link_latency_s = sc.link_delay_s;
+    cfg.command_profile = sc.command_profile;
     cfg.follow.law = law;
     if let Command::Goto { .. } = sc.command {
         cfg.goto.cruise_speed_mps = sc.goto.cruise_mps;
@@ -133,6 +134,8 @@ pub fn plant_for(
         origin_lon_deg: cfg.origin.lon_deg,
         faults,
         hold_until_commanded: true,
+        // The isobus-tecu profile needs the tractor ECU on the bus.
+        tractor_ecu: cfg.command_profile.uses_tecu().then_some(cfg.ecus.tecu),
         ..PlantConfig::default()
     };
     let mut plant =

@@ -148,6 +148,11 @@ pub struct Scenario {
     /// GOTO settings.
     #[serde(default)]
     pub goto: GotoSpec,
+    /// How the gateway commands speed: `j1939-direct` (TSC1 + TC1, the default) or
+    /// `isobus-tecu` (Machine Selected Speed Command to the plant's tractor ECU). Every
+    /// scenario runs in both (`scenario --command-profile`).
+    #[serde(default)]
+    pub command_profile: gateway::command_profile::CommandProfile,
 }
 
 /// The built-in scenarios, by name.

@@ -3,7 +3,8 @@
 //!
 //! Each control period `tick(t)` reads the freshest feedback, checks the safety triggers, runs
 //! GOTO or FOLLOW, passes the wish through the safety gate, and returns the TSC1 / TC1 /
-//! guidance frames that are due (10 / 50 / 100 ms). Frames and datagrams go in through
+//! guidance frames that are due (10 / 50 / 100 ms), or in the `isobus-tecu` command profile
+//! the Machine Selected Speed Command and guidance frames (100 ms). Frames and datagrams go in through
 //! `on_frame` and `on_datagram`; nothing here reads a clock or touches a socket.
 //!
 //! One concept per file: [`neighbours`] (the vehicles around us), [`link_intake`] (what the
@@ -20,6 +21,8 @@ pub use control_mode::{Mode, ModeOutcome};
 pub use neighbours::Neighbours;
 
 use crate::actuator_plausibility::ActuatorPlausibility;
+use crate::claim_log::{ClaimEvent, ClaimLog};
+use crate::command_profile::CommandEmitter;
 use crate::config::GatewayConfig;
 use crate::control::{FollowController, Pose};
 use crate::counters::{LinkReport, LogKind, LogLimits};
@@ -29,7 +32,7 @@ use crate::link::{Signer, Verifier};
 use crate::safety_gate::{Command, GateState, Limits, Reason, SafetyGate};
 use crate::transmit_confirmation::TransmitConfirmation;
 use dbc::Frame;
-use dbc::address_claim::{AddressClaimer, Name, NameFields};
+use dbc::address_claim::{AddressClaimer, Name};
 use dbc::bus::BusError;
 use dbc::geo::LocalTangentPlane;
 use dbc::profile::TractorProfile;
@@ -96,10 +99,9 @@ pub struct Slave {
     mode: Mode,
     verifier: Verifier,
     signer: ReplySigner,
-    tsc1_counter: u8,
-    next_tsc1: f64,
-    next_tc1: f64,
-    next_agsc: f64,
+    emitter: CommandEmitter,
+    claim_log: ClaimLog,
+    claim_events: Vec<ClaimEvent>,
     last_tick: Option<f64>,
     last_cmd: Command,
     frozen_ref: Option<(f64, f64, f64)>,
@@ -130,17 +132,9 @@ impl Slave {
         cfg.validate()?;
         let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)?;
         let id = &cfg.identity;
-        let name = Name::from_fields(&NameFields {
-            identity_number: id.identity_number & 0x1F_FFFF,
-            manufacturer_code: id.manufacturer_code & 0x7FF,
-            ecu_instance: 0,
-            function_instance: 0,
-            function: id.function,
-            vehicle_system: 1,
-            vehicle_system_instance: 0,
-            industry_group: 2,
-            arbitrary_address_capable: id.arbitrary_address_capable,
-        })?;
+        // Industry group 2, device class and function from the configuration (defaults: 1
+        // Tractor, 28 Off-vehicle Gateway; dbc::name_codes names them).
+        let name = Name::from_fields(&id.name_fields())?;
         let claimer = AddressClaimer::new(name, id.preferred_address)?;
         let wheelbase = profile.wheelbase_m();
         let limits = Limits {
@@ -159,21 +153,21 @@ impl Slave {
         let mut verifier = verifier;
         let own: Vec<String> = signer.iter().map(|s| s.sender().to_owned()).collect();
         verifier.bind_roles(&cfg.link.master_ids, &own)?;
+        let command_profile = cfg.command_profile;
         let mut s = Self {
             cfg,
             profile,
             ltp,
             claimer,
-            feedback: Feedback::default(),
+            feedback: Feedback::new(command_profile.uses_tecu()),
+            emitter: CommandEmitter::new(command_profile),
+            claim_log: ClaimLog::new(),
+            claim_events: Vec::new(),
             gate,
             neighbours,
             mode: Mode::Idle,
             verifier,
             signer: signer.map_or(ReplySigner::Plain, ReplySigner::Signed),
-            tsc1_counter: 0,
-            next_tsc1: 0.0,
-            next_tc1: 0.0,
-            next_agsc: 0.0,
             last_tick: None,
             last_cmd: Command::Silent,
             frozen_ref: None,
@@ -187,6 +181,12 @@ impl Slave {
         };
         s.refresh_whitelist();
         Ok(s)
+    }
+
+    /// Every change of our address so far (also logged: info, cannot-claim as an error),
+    /// bounded to the last 64.
+    pub fn claim_events(&self) -> &[ClaimEvent] {
+        &self.claim_events
     }
 
     /// Transmit confirmation (echo matching, write-to-echo latency).
@@ -334,6 +334,7 @@ impl Slave {
                 self.disengage(t, Reason::NoAddress);
             }
         }
+        self.observe_claim(t);
         let ecus = self.cfg.ecus;
         match self
             .feedback
@@ -386,6 +387,7 @@ impl Slave {
             .map_or(self.cfg.control_period_s, |l| (t - l).max(0.0));
         self.last_tick = Some(t);
         let mut out = self.claimer.poll(t);
+        self.observe_claim(t);
         if self.claimer.address().is_some() {
             self.refresh_whitelist();
         }
@@ -430,9 +432,7 @@ impl Slave {
         let changed = std::mem::discriminant(&cmd) != std::mem::discriminant(&self.last_cmd);
         self.last_cmd = cmd;
         if changed {
-            self.next_tsc1 = t;
-            self.next_tc1 = t;
-            self.next_agsc = t;
+            self.emitter.all_due_at(t);
         }
         if cmd != Command::Silent && self.claimer.may_transmit(t) {
             self.emit(cmd, t, &mut out);
@@ -448,8 +448,8 @@ impl Slave {
 
     /// Which feedback kinds are stale now (for status displays).
     pub fn stale_feedback(&self, t: f64) -> Vec<FeedbackKind> {
-        FeedbackKind::ALL
-            .into_iter()
+        self.feedback
+            .kinds()
             .filter(|k| {
                 self.feedback
                     .is_stale(*k, t, self.cfg.safety.feedback_periods)

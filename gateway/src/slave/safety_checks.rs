@@ -3,7 +3,7 @@
 //! actuators obeying the command, GNSS moving with the wheels.
 
 use super::Slave;
-use crate::actuator_plausibility::{ActuatorPlausibility, ReadBack};
+use crate::actuator_plausibility::{ActuatorPlausibility, ReadBack, TecuReadBack};
 use crate::safety_gate::{Command, Reason};
 impl Slave {
     /// The first safety precondition that fails at `t`.
@@ -75,8 +75,31 @@ impl Slave {
             engine_controller: self.feedback.engine_controller,
             our_address: self.claimer.address(),
         };
+        if !self.cfg.command_profile.uses_tecu() {
+            return self
+                .plausibility
+                .check(t, dt, &rb)
+                .map(Reason::ActuatorImplausible);
+        }
+        // isobus-tecu: the tractor ECU picks engine speed and gear (not checked); it must
+        // follow the MSSC setpoint (MSS speed), accept remote commands (MSS exit code) and
+        // be the device controlling the engine (SPN 1483).
+        let rb = ReadBack {
+            measured_rpm: None,
+            measured_gear: None,
+            our_address: Some(self.cfg.ecus.tecu),
+            ..rb
+        };
+        let tecu = TecuReadBack {
+            commanded_speed_mps: crate::command_profile::speed_setpoint_mps(
+                &self.profile.drivetrain,
+                self.last_cmd,
+            ),
+            machine_speed_mps: self.feedback.machine_speed_mps,
+            machine_speed_exit_code: self.feedback.machine_speed_exit_code,
+        };
         self.plausibility
-            .check(t, dt, &rb)
+            .check_with_tecu(t, dt, &rb, Some(&tecu))
             .map(Reason::ActuatorImplausible)
     }
 

@@ -77,6 +77,12 @@ struct Args {
     /// Do not write plots.
     #[arg(long)]
     no_plots: bool,
+    /// Command profile of the gateway: j1939-direct (TSC1 + TC1 + AGSC) or isobus-tecu
+    /// (Machine Selected Speed Command to the plant's tractor ECU + AGSC). Default: the
+    /// scenario's (j1939-direct). Output files of isobus-tecu runs carry the suffix
+    /// `-isobus-tecu`.
+    #[arg(long, value_name = "PROFILE")]
+    command_profile: Option<gateway::command_profile::CommandProfile>,
 }
 
 fn main() {
@@ -252,7 +258,14 @@ fn run(args: &Args) -> Result<(), String> {
         }
         return monte_carlo(args);
     }
-    let sc = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
+    let mut sc = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
+    if let Some(p) = args.command_profile {
+        sc.command_profile = p;
+    }
+    let suffix = match sc.command_profile {
+        gateway::command_profile::CommandProfile::J1939Direct => String::new(),
+        p => format!("-{p}"),
+    };
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let key = if args.insecure {
         None
@@ -270,8 +283,8 @@ fn run(args: &Args) -> Result<(), String> {
     let mut differ = Vec::new();
     for (name, law) in laws {
         let stem = match sc.command {
-            Command::Follow { .. } => format!("{}-{name}", sc.name),
-            Command::Goto { .. } => sc.name.clone(),
+            Command::Follow { .. } => format!("{}-{name}{suffix}", sc.name),
+            Command::Goto { .. } => format!("{}{suffix}", sc.name),
         };
         let started = std::time::Instant::now();
         let out = match &args.iface {
@@ -308,10 +321,11 @@ fn run(args: &Args) -> Result<(), String> {
         series.push(s);
     }
     if !args.no_plots {
+        let plot_name = format!("{}{suffix}", sc.name);
         let written = match (sc.command, series.as_slice()) {
-            (Command::Follow { .. }, [smc, pd]) => follow_plots(&args.out, &sc.name, smc, pd),
-            (Command::Follow { .. }, [one]) => follow_plots(&args.out, &sc.name, one, &[]),
-            (_, [one, ..]) => goto_plots(&args.out, &sc.name, &sc.figure, one),
+            (Command::Follow { .. }, [smc, pd]) => follow_plots(&args.out, &plot_name, smc, pd),
+            (Command::Follow { .. }, [one]) => follow_plots(&args.out, &plot_name, one, &[]),
+            (_, [one, ..]) => goto_plots(&args.out, &plot_name, &sc.figure, one),
             _ => Ok(Vec::new()),
         }
         .map_err(|e| e.to_string())?;
@@ -322,7 +336,10 @@ fn run(args: &Args) -> Result<(), String> {
     println!(
         "{}",
         table(
-            &format!("{} ({}), ours beside the paper's", sc.name, sc.figure),
+            &format!(
+                "{} ({}, {}), ours beside the paper's",
+                sc.name, sc.figure, sc.command_profile
+            ),
             &borrow(&rows)
         )
     );
