@@ -8,6 +8,7 @@ use common::{Rig, RigOptions, is_network_management, source};
 use dbc::address_claim::{AddressClaimer, DYNAMIC_FIRST, DYNAMIC_LAST, Name};
 use dbc::j1939::{NULL_ADDRESS, PGN_ADDRESS_CLAIMED, pgn_of};
 use dbc::messages::{Agsc, Tc1, Tsc1};
+use gateway::claim_log::ClaimEvent;
 use gateway::safety_gate::{GateState, Reason};
 
 /// The slave's NAME, read off its claim on the bus.
@@ -103,6 +104,20 @@ fn address_claim_lost_to_a_lower_name_moves_to_a_dynamic_address() {
     assert!(cmds.iter().all(|s| source(&s.frame) == sa));
     assert!(rig.slave.gate().is_engaged());
     assert_eq!(rig.slave.gate().counts().blocked, 0);
+    // The operator is told (info level): claiming 0x80, lost it to the lower NAME, the new
+    // address, and that the claim of it stands.
+    let events = rig.slave.claim_events();
+    assert_eq!(events[0], ClaimEvent::Claiming { address: 0x80 });
+    assert!(
+        events.contains(&ClaimEvent::Moved {
+            from: 0x80,
+            to: sa,
+            winner: Some(Name::from_u64(ours.to_u64() - 1))
+        }),
+        "{events:?}"
+    );
+    assert_eq!(events.last(), Some(&ClaimEvent::Claimed { address: sa }));
+    assert!(events.iter().all(|e| e.level() == tracing::Level::INFO));
 }
 
 #[test]
@@ -174,6 +189,20 @@ fn not_arbitrary_capable_sends_cannot_claim_and_stays_silent() {
         .filter(|s| pgn_of(s.frame.id()) == PGN_ADDRESS_CLAIMED && source(&s.frame) == NULL_ADDRESS)
         .count();
     assert!(cannot >= 1, "no cannot-claim sent");
+    // Logged once, as an error.
+    let errors: Vec<_> = rig
+        .slave
+        .claim_events()
+        .iter()
+        .filter(|e| e.level() == tracing::Level::ERROR)
+        .collect();
+    assert_eq!(
+        errors,
+        [&ClaimEvent::CannotClaim {
+            lost: Some(0x80),
+            winner: Some(Name::from_u64(1))
+        }]
+    );
     assert!(rig.slave_frames().all(|s| is_network_management(&s.frame)));
     assert_eq!(rig.slave.gate_state(), &GateState::Silent);
     assert!(rig.slave.gate().counts().refused >= 50);
