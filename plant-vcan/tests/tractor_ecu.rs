@@ -54,7 +54,7 @@ impl Bench {
             self.k += 1;
             let t = f64::from(self.k) * DT;
             if let Some(v) = speed
-                && self.k % 10 == 0
+                && self.k.is_multiple_of(10)
             {
                 let m = Mssc {
                     speed_setpoint_cmd: Sig::Value(v),
