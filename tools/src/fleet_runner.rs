@@ -117,6 +117,7 @@ impl FleetScenario {
             slave: s.start,
             command: s.command,
             goto: self.goto,
+            command_profile: Default::default(),
         }
     }
 }
