@@ -244,11 +244,8 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
             let first_seq = gateway::link::first_seq_now();
             let signer =
                 Signer::new(&cfg.link.slave_id, key.clone(), first_seq).map_err(|e| e.to_string())?;
-            let mut verifier = Verifier::new(key);
-            verifier
-                .allow_supervisors(&cfg.link.supervisor_ids)
-                .map_err(|e| e.to_string())?;
-            (verifier, Some(signer))
+            // Roles (masters, fleet, supervisors) are bound from the configuration by Slave::new.
+            (Verifier::new(key), Some(signer))
         }
         (None, true) => {
             tracing::warn!("master link is UNAUTHENTICATED (--insecure): any host on the network can command this tractor");

@@ -17,7 +17,13 @@ pub const GATEWAY_NODE: &str = "Gateway";
 /// management the claimer sees), every node's Address Claimed and Request, and the bench
 /// clock of lockstep runs.
 pub fn read_pgns() -> Vec<u32> {
-    let mut pgns: Vec<u32> = FeedbackKind::ALL.iter().map(|k| k.def().pgn).collect();
+    // Both command profiles' feedback: Machine Selected Speed (PGN 61474) too, so that one
+    // filter set serves `j1939-direct` and `isobus-tecu`.
+    let mut pgns: Vec<u32> = FeedbackKind::ALL
+        .iter()
+        .chain(&[FeedbackKind::MachineSpeed])
+        .map(|k| k.def().pgn)
+        .collect();
     pgns.extend(
         MESSAGES
             .iter()
@@ -55,13 +61,14 @@ mod tests {
         let mut got = read_pgns();
         got.sort_unstable();
         // TSC1 0, TC1 256, AGMI 44032, AGSC 44288, Acknowledgment 59392, Request 59904,
-        // Address Claimed 60928, EEC1 61444, ETC2 61445, WBSD 65096, GBSD 65097,
-        // BenchSync 65520, Vessel Heading 127250, Position Rapid 129025, COG & SOG 129026.
+        // Address Claimed 60928, EEC1 61444, ETC2 61445, MSS 61474, MSSC 64835 (echo),
+        // WBSD 65096, GBSD 65097, BenchSync 65520, Vessel Heading 127250, Position Rapid
+        // 129025, COG & SOG 129026.
         assert_eq!(
             got,
             vec![
-                0, 256, 44032, 44288, 59392, 59904, 60928, 61444, 61445, 65096, 65097, 65520,
-                127_250, 129_025, 129_026
+                0, 256, 44032, 44288, 59392, 59904, 60928, 61444, 61445, 61474, 64835, 65096,
+                65097, 65520, 127_250, 129_025, 129_026
             ]
         );
     }

@@ -310,3 +310,49 @@ fn a_fleet_configuration_is_checked() {
     cfg.link.fleet_slave_ids = (0..65).map(|i| format!("s{i}")).collect();
     assert!(build(cfg, "slave1").is_err());
 }
+
+/// A supervisor (issue 14): its CS stops us and is answered, addressed to us or to all; a CS
+/// for another slave does not; nothing a supervisor sends keeps the master alive, and any other
+/// message from it is refused by the verifier (`wrong_role`).
+#[test]
+fn a_supervisors_stop_stops_us_but_never_keeps_the_master_alive() {
+    let mut cfg = fleet_cfg();
+    cfg.link.supervisor_ids = vec!["super1".into()];
+    let mut rig = Rig::new(RigOptions {
+        cfg,
+        ..RigOptions::default()
+    });
+    rig.run_until(1.0);
+    let mut sup = Signer::new("super1", test_key(), 1).unwrap();
+    let t = rig.t();
+    assert!(master_to(&mut rig, Some("slave1"), follow(t)).is_some());
+    assert!(rig.slave.gate().is_engaged());
+    // The supervisor cannot command.
+    let d = sup.sign_to(Some(id("slave1")), &follow(t)).unwrap();
+    assert_eq!(rig.datagram(d.as_bytes()), None);
+    assert_eq!(rig.slave.link_report().verifier.wrong_role, 1);
+    // A stop for slave2 is not ours.
+    rig.run_until(1.2);
+    let t = rig.t();
+    let d = sup
+        .sign_to(Some(id("slave2")), &LinkMessage::StopCommand { t })
+        .unwrap();
+    let master_rx = rig.slave.last_master_rx();
+    assert_eq!(rig.datagram(d.as_bytes()), None);
+    assert!(rig.slave.gate().is_engaged());
+    assert_eq!(rig.slave.last_master_rx(), master_rx);
+    // A stop for us: released and answered with a signed SS.
+    let d = sup
+        .sign_to(Some(id("slave1")), &LinkMessage::StopCommand { t })
+        .unwrap();
+    let reply = rig.datagram(d.as_bytes()).unwrap();
+    assert!(reply.contains(" SS,"), "{reply}");
+    assert!(!rig.slave.gate().is_engaged());
+    assert_eq!(rig.slave.link_report().supervisor_stops, 1);
+    assert_eq!(rig.slave.last_master_rx(), master_rx);
+    // A stop to all (unaddressed) is taken as well.
+    let t = rig.t();
+    let d = sup.sign_to(None, &LinkMessage::StopCommand { t }).unwrap();
+    assert!(rig.datagram(d.as_bytes()).is_some());
+    assert_eq!(rig.slave.link_report().supervisor_stops, 2);
+}

@@ -172,6 +172,7 @@ impl Slave {
         verifier.bind_roles(&cfg.link.master_ids, &own)?;
         let peers = cfg.link.fleet_peers();
         verifier.bind_fleet(&peers)?;
+        verifier.allow_supervisors(&cfg.link.supervisor_ids)?;
         let own_id = NodeId::new(&cfg.link.slave_id)?;
         let fleet_peers = peers
             .iter()
