@@ -255,11 +255,23 @@ def main():
         # Every slave engaged in FOLLOW before the rest of the test.
         wait_for("every slave engaged", lambda: all(
             v["gate"] == "engaged" for k, v in wd.js(markers_js).items() if v["role"] == "slave"), 60)
+        # Every marker moves on the page: each one leaves its first position by > 0.3 m (the
+        # slaves start at their slot and move as their master speeds up; up to 30 s).
         m1 = wd.js(markers_js)
-        time.sleep(2.0)
-        m2 = wd.js(markers_js)
-        moved = [k for k in keys if abs(m2[k]["x"] - m1[k]["x"]) + abs(m2[k]["y"] - m1[k]["y"]) > 0.3]
-        check(sorted(moved) == sorted(keys), f"every marker moved over 2 s: {sorted(moved)}")
+        moved = set()
+
+        def all_moved():
+            m2 = wd.js(markers_js)
+            for k in keys:
+                if k in m2 and abs(m2[k]["x"] - m1[k]["x"]) + abs(m2[k]["y"] - m1[k]["y"]) > 0.3:
+                    moved.add(k)
+            return moved == keys
+
+        try:
+            wait_for("every marker to move", all_moved, 30)
+        except AssertionError:
+            pass
+        check(moved == keys, f"every marker moved: {sorted(moved)} of {sorted(keys)}")
 
         # 2. A chosen signal's chart updates.
         wd.js("""const v = document.getElementById('chart-vehicle'); v.value = 'fleet1/slave1';
