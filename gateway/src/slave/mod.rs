@@ -7,10 +7,10 @@
 //! the Machine Selected Speed Command and guidance frames (100 ms). Frames and datagrams go in through
 //! `on_frame` and `on_datagram`; nothing here reads a clock or touches a socket.
 //!
-//! One concept per file: [`neighbours`] (the vehicles around us), [`link_intake`] (what the
-//! link accepts), [`state_broadcast`] (what we tell the fleet), [`control_mode`] (what the
-//! control mode wants), [`safety_checks`] (the preconditions of an engagement) and
-//! [`bus_output`] (what goes on the bus).
+//! One concept per file: `neighbours.rs` (the vehicles around us), `link_intake.rs` (what the
+//! link accepts), `state_broadcast.rs` (what we tell the fleet), `control_mode.rs` (what the
+//! control mode wants), `safety_checks.rs` (the preconditions of an engagement) and
+//! `bus_output.rs` (what goes on the bus).
 
 mod bus_output;
 mod control_mode;
