@@ -19,6 +19,7 @@ but python3 and the two Debian packages. Exit status 0 only when every check pas
 """
 import argparse
 import json
+import math
 import os
 import re
 import shutil
@@ -272,6 +273,14 @@ def main():
         except AssertionError:
             pass
         check(moved == keys, f"every marker moved: {sorted(moved)} of {sorted(keys)}")
+        # Each FOLLOW slave's target point is drawn, a few metres from it (the slaves hold
+        # their slot within a metre or two; the target sits d behind / beside the master).
+        m3 = wd.js(markers_js)
+        gaps = {k: (None if v.get("target") is None else
+                    round(math.hypot(v["target"][0] - v["x"], v["target"][1] - v["y"]), 2))
+                for k, v in m3.items() if v["role"] == "slave"}
+        check(all(g is not None and g < 10.0 for g in gaps.values()),
+              f"every FOLLOW slave's target drawn near it (m): {gaps}")
 
         # 2. A chosen signal's chart updates.
         wd.js("""const v = document.getElementById('chart-vehicle'); v.value = 'fleet1/slave1';

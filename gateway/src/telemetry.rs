@@ -30,6 +30,9 @@ pub const TELEMETRY_VERSION: u32 = 1;
 pub const MAX_PAYLOAD: usize = 16 * 1024;
 /// Most gate transitions a state carries.
 pub const MAX_TRANSITIONS: usize = 4;
+
+/// Most points of [`VehicleState::path`] (a 60 m spline at 1.5 m spacing, ~1 kB of JSON).
+pub const MAX_PATH_POINTS: usize = 40;
 /// Longest fleet or vehicle name in a key expression.
 pub const MAX_NAME_LEN: usize = 32;
 
@@ -154,8 +157,14 @@ pub struct VehicleState {
     pub risk: Option<f64>,
     /// The master's risk ellipse (published by the master).
     pub risk_ellipse: Option<RiskEllipse>,
-    /// The FOLLOW target or GOTO goal on the field plane, when there is one.
+    /// The FOLLOW target point (behind the predicted master, Eq. 5's d and gamma) or the GOTO
+    /// goal on the field plane, when there is one.
     pub target: Option<PlanePose>,
+    /// The rest of the GOTO path (after a pathway change: the new one) on the field plane, `[x, y]`
+    /// in m, at most [`MAX_PATH_POINTS`] points from the path's projection cursor to its end;
+    /// empty (and left out) in FOLLOW and idle. Added within version 1: older readers ignore it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub path: Vec<[f64; 2]>,
     /// Lateral error, m, and spacing error, m, of the last control period.
     pub lateral_error_m: Option<f64>,
     /// Spacing error, m (FOLLOW).
@@ -266,7 +275,12 @@ mod tests {
                 sigma_x_m: 10.0,
                 sigma_y_m: 20.0,
             }),
-            target: None,
+            target: Some(PlanePose {
+                x_m: 3.5,
+                y_m: -2.0,
+                heading_deg: 90.0,
+            }),
+            path: vec![[0.0, 0.0], [1.5, 0.25]],
             lateral_error_m: Some(0.1),
             spacing_error_m: None,
             link: Some("udp/127.0.0.1:47801".into()),

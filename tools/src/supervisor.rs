@@ -197,6 +197,7 @@ mod tests {
             risk: None,
             risk_ellipse: None,
             target: None,
+            path: Vec::new(),
             lateral_error_m: None,
             spacing_error_m: None,
             link: None,

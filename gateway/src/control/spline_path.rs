@@ -218,6 +218,24 @@ impl SplinePath {
         self.cursor_s
     }
 
+    /// The samples still ahead (arc length from the cursor on), thinned evenly to at most
+    /// `max_points` (`max_points >= 2`), always ending with the path's last sample: what a
+    /// supervisor draws as the path left to drive.
+    #[must_use]
+    pub fn remaining_points(&self, max_points: usize) -> Vec<Vector2<f64>> {
+        let first = self.arc.partition_point(|&s| s < self.cursor_s);
+        let ahead = self.points.get(first..).unwrap_or_default();
+        let Some(last) = ahead.last() else {
+            return Vec::new();
+        };
+        let stride = ahead.len().div_ceil(max_points.max(2) - 1).max(1);
+        let mut out: Vec<Vector2<f64>> = ahead.iter().step_by(stride).copied().collect();
+        if out.last() != Some(last) {
+            out.push(*last);
+        }
+        out
+    }
+
     /// Moves the projection cursor back to the start.
     pub fn reset_projection(&mut self) {
         self.cursor_s = 0.0;
@@ -318,6 +336,30 @@ impl SplinePath {
 mod tests {
     use super::*;
     use std::f64::consts::FRAC_PI_2;
+
+    #[test]
+    fn remaining_points_start_at_the_cursor_end_at_the_target_and_are_bounded() {
+        let mut path =
+            SplinePath::new(Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 60.0, 0.0)).unwrap();
+        let all = path.remaining_points(10_000);
+        assert_eq!(all.len(), path.points().len());
+        let few = path.remaining_points(10);
+        assert!(few.len() <= 10, "{} points", few.len());
+        assert_eq!(few.first(), path.points().first());
+        assert_eq!(few.last(), path.points().last());
+        // The cursor moves forward within its search window: drive along to 30 m.
+        for y in 0..=30 {
+            path.project(0.0, f64::from(y)).unwrap();
+        }
+        let rest = path.remaining_points(10);
+        assert!(rest.len() <= 10);
+        assert!(rest.iter().all(|p| p.y >= 29.0), "{rest:?}");
+        assert_eq!(rest.last(), path.points().last());
+        for y in 31..=60 {
+            path.project(0.0, f64::from(y)).unwrap();
+        }
+        assert_eq!(path.remaining_points(10).last(), path.points().last());
+    }
 
     #[test]
     fn endpoints_and_end_headings_match() {

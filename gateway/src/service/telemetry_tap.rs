@@ -4,11 +4,13 @@
 //! [`SignalSample`] over. Handing over never blocks (see `gateway::telemetry_zenoh`).
 
 use dbc::Frame;
+use gateway::control::Pose;
+use gateway::control::point_follower::target_point;
 use gateway::safety_gate::GateState;
 use gateway::slave::{Mode, Slave};
 use gateway::telemetry::{
-    Gate, MAX_TRANSITIONS, PlanePose, Role, SignalSample, SignalValue, TELEMETRY_VERSION,
-    TelemetryCounters, VehicleState,
+    Gate, MAX_PATH_POINTS, MAX_TRANSITIONS, PlanePose, Role, SignalSample, SignalValue,
+    TELEMETRY_VERSION, TelemetryCounters, VehicleState,
 };
 use gateway::telemetry_zenoh::{Outgoing, TelemetrySender};
 
@@ -102,6 +104,7 @@ impl TelemetryTap {
         let follow = matches!(slave.mode(), Mode::Follow { .. });
         let engaged = gate == Gate::Engaged;
         let wgs = slave.pose().map(|p| slave.plane().to_wgs84(p.x, p.y));
+        let (target, path) = mode_geometry(slave, t);
         VehicleState {
             v: TELEMETRY_VERSION,
             fleet: self.opts.fleet.clone(),
@@ -109,11 +112,7 @@ impl TelemetryTap {
             role: Role::Slave,
             seq: self.seq,
             t_unix: t,
-            pose: slave.pose().map(|p| PlanePose {
-                x_m: p.x,
-                y_m: p.y,
-                heading_deg: p.heading.to_degrees().rem_euclid(360.0),
-            }),
+            pose: slave.pose().map(|p| plane_pose(&p)),
             lat_deg: wgs.map(|w| w.0),
             lon_deg: wgs.map(|w| w.1),
             speed_mps: fb.ground_speed_mps.or(fb.sog).or(fb.wheel_speed_mps),
@@ -128,7 +127,8 @@ impl TelemetryTap {
                 .collect(),
             risk: (engaged && !follow).then_some(trace.risk),
             risk_ellipse: None,
-            target: None,
+            target,
+            path,
             lateral_error_m: engaged.then_some(trace.lateral_error),
             spacing_error_m: (engaged && follow).then_some(trace.spacing_error),
             link: Some(self.opts.link.clone()),
@@ -170,6 +170,38 @@ impl TelemetryTap {
             vehicle: self.opts.vehicle.clone(),
             t_unix: t,
             signals,
+        }
+    }
+}
+
+fn plane_pose(p: &Pose) -> PlanePose {
+    PlanePose {
+        x_m: p.x,
+        y_m: p.y,
+        heading_deg: p.heading.to_degrees().rem_euclid(360.0),
+    }
+}
+
+/// What the mode steers to, on the field plane: the FOLLOW target point behind the predicted
+/// master (Eq. 5's d and gamma) or the GOTO goal, and the GOTO path left to drive.
+fn mode_geometry(slave: &Slave, t: f64) -> (Option<PlanePose>, Vec<[f64; 2]>) {
+    match slave.mode() {
+        Mode::Idle => (None, Vec::new()),
+        Mode::Goto(g) => {
+            let path = g.path();
+            let ahead = path.remaining_points(MAX_PATH_POINTS);
+            (
+                Some(plane_pose(&path.target())),
+                ahead.iter().map(|p| [p.x, p.y]).collect(),
+            )
+        }
+        Mode::Follow { d_m, gamma_rad, .. } => {
+            let latency = slave.config().link_latency_s;
+            let target = slave.neighbours().master_at(t, latency).map(|m| {
+                let xy = target_point(&m.pose, *d_m, *gamma_rad);
+                plane_pose(&Pose::new(xy.x, xy.y, m.pose.heading))
+            });
+            (target, Vec::new())
         }
     }
 }

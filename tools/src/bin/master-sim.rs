@@ -226,6 +226,7 @@ impl ZenohSide {
                 sigma_y_m: risk.sigma_y_m,
             }),
             target: None,
+            path: Vec::new(),
             lateral_error_m: None,
             spacing_error_m: None,
             link: None,
