@@ -63,19 +63,87 @@ impl CommandProfile {
 
     /// The identifiers the gateway may send from `sa` in this profile (the gate's whitelist).
     pub fn whitelist(self, sa: u8, ecus: &EcuAddresses) -> Vec<u32> {
+        self.whitelist_ids(sa, ecus).as_slice().to_vec()
+    }
+
+    /// [`Self::whitelist`] without a heap allocation (the slave compares it every period).
+    pub fn whitelist_ids(self, sa: u8, ecus: &EcuAddresses) -> WhitelistIds {
         use dbc::j1939::with_addresses;
         match self {
-            CommandProfile::J1939Direct => vec![
-                with_addresses(Tsc1::ID, sa, ecus.engine),
-                with_addresses(Tc1::ID, sa, ecus.transmission),
-                with_addresses(Agsc::ID, sa, ecus.steering),
-            ],
-            CommandProfile::IsobusTecu => vec![
-                // PDU2: the destination byte is the group extension, kept as in the DBC.
-                with_addresses(Mssc::ID, sa, dbc::j1939::GLOBAL),
-                with_addresses(Agsc::ID, sa, ecus.steering),
-            ],
+            CommandProfile::J1939Direct => WhitelistIds {
+                ids: [
+                    with_addresses(Tsc1::ID, sa, ecus.engine),
+                    with_addresses(Tc1::ID, sa, ecus.transmission),
+                    with_addresses(Agsc::ID, sa, ecus.steering),
+                ],
+                len: 3,
+            },
+            CommandProfile::IsobusTecu => WhitelistIds {
+                ids: [
+                    // PDU2: the destination byte is the group extension, kept as in the DBC.
+                    with_addresses(Mssc::ID, sa, dbc::j1939::GLOBAL),
+                    with_addresses(Agsc::ID, sa, ecus.steering),
+                    0,
+                ],
+                len: 2,
+            },
         }
+    }
+}
+
+/// A profile's whitelist in place (at most three identifiers).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WhitelistIds {
+    ids: [u32; 3],
+    len: usize,
+}
+
+impl WhitelistIds {
+    /// The identifiers.
+    pub fn as_slice(&self) -> &[u32] {
+        &self.ids[..self.len.min(self.ids.len())]
+    }
+}
+
+/// The frames one control period emits, in place (at most three: TSC1, TC1, AGSC), so that a
+/// period allocates nothing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommandFrames {
+    items: [Option<Result<Frame, DbcError>>; 3],
+    len: usize,
+}
+
+impl CommandFrames {
+    fn new() -> Self {
+        Self {
+            items: [None, None, None],
+            len: 0,
+        }
+    }
+
+    fn push(&mut self, f: Result<Frame, DbcError>) {
+        if let Some(slot) = self.items.get_mut(self.len) {
+            *slot = Some(f);
+            self.len += 1;
+        }
+    }
+
+    /// How many frames.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// No frame due?
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+impl IntoIterator for CommandFrames {
+    type Item = Result<Frame, DbcError>;
+    type IntoIter = std::iter::Flatten<std::array::IntoIter<Option<Result<Frame, DbcError>>, 3>>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.items.into_iter().flatten()
     }
 }
 
@@ -164,7 +232,7 @@ impl CommandEmitter {
         sa: u8,
         ecus: &EcuAddresses,
         table: &DrivetrainTable,
-    ) -> Vec<Result<Frame, DbcError>> {
+    ) -> CommandFrames {
         let (rpm, gear, kappa, control) = match cmd {
             Command::Control {
                 rpm,
@@ -173,7 +241,7 @@ impl CommandEmitter {
             } => (rpm, gear, curvature_per_m, true),
             _ => (table.idle_rpm(), 0, 0.0, false),
         };
-        let mut frames = Vec::new();
+        let mut frames = CommandFrames::new();
         match self.profile {
             CommandProfile::J1939Direct => {
                 if due(&mut self.next_tsc1, t, f64::from(Tsc1::CYCLE_MS) / 1000.0) {

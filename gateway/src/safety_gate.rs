@@ -254,6 +254,11 @@ impl SafetyGate {
         &self.transitions
     }
 
+    /// The identifiers we may send.
+    pub fn whitelist(&self) -> &[u32] {
+        &self.whitelist
+    }
+
     /// Replace the whitelist (after the address claim changes our source address).
     pub fn set_whitelist(&mut self, ids: Vec<u32>) {
         self.whitelist = ids;

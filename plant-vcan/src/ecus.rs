@@ -148,6 +148,9 @@ pub struct PlantEcus {
     tecu: Option<TractorEcu>,
     /// Whether the tractor ECU realises a fresh MSSC now (then it controls the engine).
     tecu_controls: bool,
+    /// The feedback frames of one step before the faults filter them (reused: a step
+    /// allocates nothing).
+    encoded: Vec<(EcuRole, Result<Frame, dbc::DbcError>)>,
 }
 
 const MAX_LOG: usize = 256;
@@ -213,6 +216,7 @@ impl PlantEcus {
             held_rpm: None,
             tecu: cfg.tractor_ecu.map(|_| TractorEcu::new()),
             tecu_controls: false,
+            encoded: Vec::new(),
         })
     }
 
@@ -386,6 +390,14 @@ impl PlantEcus {
 
     /// Advance the tractor by `dt` to time `t` and return the feedback frames due at `t`.
     pub fn step(&mut self, t: f64, dt: f64) -> Result<Vec<Frame>, PlantError> {
+        let mut out = Vec::new();
+        self.step_into(t, dt, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Self::step`] appending the feedback frames to `out` (a lockstep step reuses one
+    /// buffer and allocates nothing).
+    pub fn step_into(&mut self, t: f64, dt: f64, out: &mut Vec<Frame>) -> Result<(), PlantError> {
         let (rpm, s1) = self.rpm.get(t, f64::from(Tsc1::STALE_MS) / 1000.0);
         let (gear, s2) = self.gear.get(t, f64::from(Tc1::STALE_MS) / 1000.0);
         let (curv, s3) = self.curvature.get(t, f64::from(Agsc::STALE_MS) / 1000.0);
@@ -448,13 +460,11 @@ impl PlantEcus {
         if !self.holding {
             self.tractor.step(&cmds, dt)?;
         }
-        let mut out: Vec<Frame> = self
-            .claimers
-            .iter_mut()
-            .flat_map(|(_, c)| c.poll(t))
-            .collect();
-        out.extend(self.feedback(t));
-        Ok(out)
+        for (_, c) in &mut self.claimers {
+            out.extend(c.poll(t));
+        }
+        self.feedback(t, out);
+        Ok(())
     }
 
     fn due(&mut self, i: usize, t: f64, cycle_ms: u32) -> bool {
@@ -470,9 +480,10 @@ impl PlantEcus {
         }
     }
 
-    fn feedback(&mut self, t: f64) -> Vec<Frame> {
+    fn feedback(&mut self, t: f64, out: &mut Vec<Frame>) {
         let s = self.tractor.state();
-        let mut frames: Vec<(EcuRole, Result<Frame, dbc::DbcError>)> = Vec::new();
+        let mut frames = std::mem::take(&mut self.encoded);
+        frames.clear();
         // An ECU sends only from the address it holds, once it may (ISO 11783-5 4.5.2 d).
         let source = |role: EcuRole| {
             self.claimers
@@ -647,8 +658,8 @@ impl PlantEcus {
         {
             frames.push((EcuRole::TractorEcu, tecu.answer(&s).to_frame(sa, 0xFF)));
         }
-        let mut out = Vec::new();
-        for (role, f) in frames {
+        let first = out.len();
+        for (role, f) in frames.drain(..) {
             let frame = match f {
                 Ok(f) => f,
                 Err(e) => {
@@ -677,7 +688,7 @@ impl PlantEcus {
                 break;
             }
         }
-        self.counts.frames_out += out.len() as u64;
-        out
+        self.encoded = frames;
+        self.counts.frames_out += (out.len() - first) as u64;
     }
 }

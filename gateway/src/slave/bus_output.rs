@@ -8,18 +8,17 @@ use crate::counters::LogKind;
 use crate::safety_gate::{Command, GateState, Reason, StopCause};
 use dbc::Frame;
 impl Slave {
-    /// The identifiers we may send from `sa`: the command profile's messages to their ECUs.
-    pub(super) fn whitelist_for(&self, sa: u8) -> Vec<u32> {
-        self.cfg.command_profile.whitelist(sa, &self.cfg.ecus)
-    }
-
+    /// Make the gate's whitelist that of our current address (none without one); replaced
+    /// only when it changes, so the per-period call allocates nothing.
     pub(super) fn refresh_whitelist(&mut self) {
         let ids = self
             .claimer
             .address()
-            .map(|sa| self.whitelist_for(sa))
-            .unwrap_or_default();
-        self.gate.set_whitelist(ids);
+            .map(|sa| self.cfg.command_profile.whitelist_ids(sa, &self.cfg.ecus));
+        let wanted = ids.as_ref().map_or(&[][..], |w| w.as_slice());
+        if self.gate.whitelist() != wanted {
+            self.gate.set_whitelist(wanted.to_vec());
+        }
     }
 
     /// Start the address claim (J1939-81): the first frames to send.

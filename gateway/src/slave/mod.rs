@@ -360,13 +360,22 @@ impl Slave {
 
     /// A received CAN frame. Returns frames to send at once (address-claim answers).
     pub fn on_frame(&mut self, frame: &Frame, t: f64) -> Vec<Frame> {
+        let mut out = Vec::new();
+        self.on_frame_into(frame, t, &mut out);
+        out
+    }
+
+    /// [`Self::on_frame`] appending the frames to send to `out` (no allocation of its own
+    /// for a feedback frame: the lockstep step reuses one buffer).
+    pub fn on_frame_into(&mut self, frame: &Frame, t: f64, out: &mut Vec<Frame>) {
         // Our own frame back from the bus: the confirmation, not another node's frame.
         if self.confirmation.on_received(frame, t) {
-            return Vec::new();
+            return;
         }
         self.counts.frames_in += 1;
         let before = self.claimer.address();
-        let mut out = self.claimer.on_frame(frame, t);
+        let first = out.len();
+        out.extend(self.claimer.on_frame(frame, t));
         out.extend(crate::request_nack::nack_for(frame, self.claimer.address()));
         if self.claimer.address() != before {
             self.refresh_whitelist();
@@ -406,8 +415,7 @@ impl Slave {
                 &format!("rejected GNSS fix jumping {jump_m:.1} m"),
             ),
         }
-        self.sent(&out, t);
-        out
+        self.sent(out.get(first..).unwrap_or_default(), t);
     }
 
     /// A bus error from the interface.
@@ -422,11 +430,20 @@ impl Slave {
 
     /// One control period at time `t`: safety checks, control, and the frames that are due.
     pub fn tick(&mut self, t: f64) -> Vec<Frame> {
+        let mut out = Vec::new();
+        self.tick_into(t, &mut out);
+        out
+    }
+
+    /// [`Self::tick`] appending the frames that are due to `out` (the control period itself
+    /// allocates nothing: the lockstep step reuses one buffer).
+    pub fn tick_into(&mut self, t: f64, out: &mut Vec<Frame>) {
         let dt = self
             .last_tick
             .map_or(self.cfg.control_period_s, |l| (t - l).max(0.0));
         self.last_tick = Some(t);
-        let mut out = self.claimer.poll(t);
+        let first = out.len();
+        out.extend(self.claimer.poll(t));
         self.observe_claim(t);
         if self.claimer.address().is_some() {
             self.refresh_whitelist();
@@ -475,10 +492,9 @@ impl Slave {
             self.emitter.all_due_at(t);
         }
         if cmd != Command::Silent && self.claimer.may_transmit(t) {
-            self.emit(cmd, t, &mut out);
+            self.emit(cmd, t, out);
         }
-        self.sent(&out, t);
-        out
+        self.sent(out.get(first..).unwrap_or_default(), t);
     }
 
     /// The control period of the configuration, s.
