@@ -31,6 +31,8 @@ pub struct GatewayNode {
     tick: Option<(u32, u16)>,
     plant_done: Option<u32>,
     datagrams: VecDeque<Vec<u8>>,
+    /// Buffers of datagrams already applied, reused for the next ones.
+    spare: Vec<Vec<u8>>,
     applied: u64,
     source: u8,
     finished: bool,
@@ -38,6 +40,10 @@ pub struct GatewayNode {
     record: bool,
     replies: Vec<String>,
     deferred: Vec<Frame>,
+    /// Send `GatewayDone` as a frame (false: an in-process run asks [`Self::done_step`]).
+    sync_frames: bool,
+    /// The last step whose control period ran.
+    done: Option<u32>,
 }
 
 /// Most answer frames held for the next control period.
@@ -53,6 +59,7 @@ impl GatewayNode {
             tick: None,
             plant_done: None,
             datagrams: VecDeque::new(),
+            spare: Vec::new(),
             applied: 0,
             source,
             finished: false,
@@ -60,6 +67,29 @@ impl GatewayNode {
             record,
             replies: Vec::new(),
             deferred: Vec::new(),
+            sync_frames: true,
+            done: None,
+        }
+    }
+
+    /// Whether the node sends `GatewayDone` on the bus (the default, as on vcan0). An
+    /// in-process run turns it off and passes the sync as events ([`Self::on_tick_into`],
+    /// [`Self::on_plant_done_into`], [`Self::done_step`]): nothing is encoded that never goes
+    /// on a real bus.
+    pub fn set_sync_frames(&mut self, on: bool) {
+        self.sync_frames = on;
+    }
+
+    /// The last step whose control period has run.
+    pub fn done_step(&self) -> Option<u32> {
+        self.done
+    }
+
+    /// Room for `steps` more trace rows (a run of known length then allocates nothing per
+    /// step).
+    pub fn reserve(&mut self, steps: usize) {
+        if self.record {
+            self.trace.reserve(steps);
         }
     }
 
@@ -103,46 +133,67 @@ impl GatewayNode {
 
     /// A datagram from the master link (buffered until its step runs).
     pub fn on_datagram(&mut self, bytes: &[u8]) -> Vec<Frame> {
+        let mut out = Vec::new();
+        self.on_datagram_into(bytes, &mut out);
+        out
+    }
+
+    /// [`Self::on_datagram`] appending the frames to send to `out`.
+    pub fn on_datagram_into(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
         if self.datagrams.len() < MAX_PENDING_DATAGRAMS {
-            self.datagrams.push_back(bytes.to_vec());
+            let mut b = self.spare.pop().unwrap_or_default();
+            b.clear();
+            b.extend_from_slice(bytes);
+            self.datagrams.push_back(b);
         }
-        self.try_run()
+        self.try_run(out);
     }
 
     /// A frame from the bus; returns frames to send.
     pub fn on_frame(&mut self, frame: &Frame) -> Vec<Frame> {
+        let mut out = Vec::new();
+        self.on_frame_into(frame, &mut out);
+        out
+    }
+
+    /// [`Self::on_frame`] appending the frames to send to `out` (a lockstep step reuses one
+    /// buffer and allocates nothing).
+    pub fn on_frame_into(&mut self, frame: &Frame, out: &mut Vec<Frame>) {
         match Sync::from_frame(frame) {
-            Some(Sync::Tick { step, datagrams }) => {
-                self.t = f64::from(step) * self.dt;
-                self.tick = Some((step, datagrams));
-                self.try_run()
-            }
-            Some(Sync::PlantDone(step)) => {
-                self.plant_done = Some(step);
-                self.try_run()
-            }
-            Some(Sync::End(_)) => {
-                self.finished = true;
-                Vec::new()
-            }
-            Some(Sync::GatewayDone(_)) => Vec::new(),
+            Some(Sync::Tick { step, datagrams }) => self.on_tick_into(step, datagrams, out),
+            Some(Sync::PlantDone(step)) => self.on_plant_done_into(step, out),
+            Some(Sync::End(_)) => self.finished = true,
+            Some(Sync::GatewayDone(_)) => {}
             None => {
-                let answers = self.slave.on_frame(frame, self.t);
-                let room = MAX_DEFERRED.saturating_sub(self.deferred.len());
-                self.deferred.extend(answers.into_iter().take(room));
-                Vec::new()
+                // Answers wait for the next control period, at most MAX_DEFERRED of them.
+                let held = self.deferred.len();
+                self.slave.on_frame_into(frame, self.t, &mut self.deferred);
+                self.deferred.truncate(held.max(MAX_DEFERRED));
             }
         }
     }
 
-    fn try_run(&mut self) -> Vec<Frame> {
+    /// The clock's `Tick(step, datagrams sent)` (as a frame or an in-process event).
+    pub fn on_tick_into(&mut self, step: u32, datagrams: u16, out: &mut Vec<Frame>) {
+        self.t = f64::from(step) * self.dt;
+        self.tick = Some((step, datagrams));
+        self.try_run(out);
+    }
+
+    /// The plant's `PlantDone(step)` (as a frame or an in-process event).
+    pub fn on_plant_done_into(&mut self, step: u32, out: &mut Vec<Frame>) {
+        self.plant_done = Some(step);
+        self.try_run(out);
+    }
+
+    fn try_run(&mut self, out: &mut Vec<Frame>) {
         let Some((step, n)) = self.tick else {
-            return Vec::new();
+            return;
         };
         if self.plant_done != Some(step)
             || self.applied + (self.datagrams.len() as u64) < u64::from(n)
         {
-            return Vec::new();
+            return;
         }
         while self.applied < u64::from(n) {
             let Some(d) = self.datagrams.pop_front() else {
@@ -152,13 +203,16 @@ impl GatewayNode {
             if let Some(r) = self.slave.on_datagram(&d, self.t) {
                 self.replies.push(r);
             }
+            if self.spare.len() < MAX_PENDING_DATAGRAMS {
+                self.spare.push(d);
+            }
         }
         // Answers first, then (at step 0) the address claim, then the control period.
-        let mut out = std::mem::take(&mut self.deferred);
+        out.append(&mut self.deferred);
         if step == 0 {
             out.extend(self.slave.start(self.t));
         }
-        out.extend(self.slave.tick(self.t));
+        self.slave.tick_into(self.t, out);
         if self.record {
             self.trace.push(TraceRow {
                 step,
@@ -166,11 +220,13 @@ impl GatewayNode {
                 trace: self.slave.trace(),
             });
         }
-        if let Ok(f) = Sync::GatewayDone(step).to_frame(self.source) {
+        if self.sync_frames
+            && let Ok(f) = Sync::GatewayDone(step).to_frame(self.source)
+        {
             out.push(f);
         }
+        self.done = Some(step);
         self.tick = None;
-        out
     }
 }
 

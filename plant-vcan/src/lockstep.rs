@@ -28,6 +28,9 @@ pub struct PlantNode {
     truth: Vec<TruthRow>,
     record: bool,
     deferred: Vec<Frame>,
+    /// Send `PlantDone` as a frame (false: an in-process run knows the step is done when
+    /// [`PlantNode::on_tick_into`] returns).
+    sync_frames: bool,
 }
 
 /// Most answer frames held for the next step.
@@ -45,7 +48,15 @@ impl PlantNode {
             truth: Vec::new(),
             record,
             deferred: Vec::new(),
+            sync_frames: true,
         }
+    }
+
+    /// Whether the node sends `PlantDone` on the bus (the default, as on vcan0); an in-process
+    /// run turns it off and passes the sync as events, encoding nothing that never goes on a
+    /// real bus.
+    pub fn set_sync_frames(&mut self, on: bool) {
+        self.sync_frames = on;
     }
 
     /// The ECUs.
@@ -63,45 +74,59 @@ impl PlantNode {
         &self.truth
     }
 
+    /// Room for `steps` more truth rows (a run of known length then allocates nothing per
+    /// step).
+    pub fn reserve(&mut self, steps: usize) {
+        if self.record {
+            self.truth.reserve(steps);
+        }
+    }
+
     /// Take one frame from the bus; returns the frames to send.
     pub fn on_frame(&mut self, frame: &Frame) -> Vec<Frame> {
+        let mut out = Vec::new();
+        self.on_frame_into(frame, &mut out);
+        out
+    }
+
+    /// [`Self::on_frame`] appending the frames to send to `out` (a lockstep step reuses one
+    /// buffer and allocates nothing).
+    pub fn on_frame_into(&mut self, frame: &Frame, out: &mut Vec<Frame>) {
         match Sync::from_frame(frame) {
-            Some(Sync::Tick { step, .. }) => {
-                self.t = f64::from(step) * self.dt;
-                // Answers to frames of the last step go first, so every frame is sent in
-                // response to a sync frame and the bus order is the same on every run.
-                let mut out = std::mem::take(&mut self.deferred);
-                if step == 0 {
-                    out.extend(self.ecus.start(self.t));
-                } else {
-                    match self.ecus.step(self.t, self.dt) {
-                        Ok(f) => out.extend(f),
-                        Err(e) => tracing::error!("plant step failed: {e}"),
-                    }
-                }
-                if self.record {
-                    self.truth.push(TruthRow {
-                        step,
-                        t: self.t,
-                        state: self.ecus.state(),
-                    });
-                }
-                if let Ok(f) = Sync::PlantDone(step).to_frame(self.source) {
-                    out.push(f);
-                }
-                out
-            }
-            Some(Sync::End(_)) => {
-                self.finished = true;
-                Vec::new()
-            }
-            Some(_) => Vec::new(),
+            Some(Sync::Tick { step, .. }) => self.on_tick_into(step, out),
+            Some(Sync::End(_)) => self.finished = true,
+            Some(_) => {}
             None => {
                 let answers = self.ecus.on_frame(frame, self.t);
                 let room = MAX_DEFERRED.saturating_sub(self.deferred.len());
                 self.deferred.extend(answers.into_iter().take(room));
-                Vec::new()
             }
+        }
+    }
+
+    /// The clock's `Tick(step)` (as a frame or an in-process event): step the model, append
+    /// the answers of the last step, the feedback due and (with sync frames) `PlantDone`.
+    pub fn on_tick_into(&mut self, step: u32, out: &mut Vec<Frame>) {
+        self.t = f64::from(step) * self.dt;
+        // Answers to frames of the last step go first, so every frame is sent in
+        // response to a sync frame and the bus order is the same on every run.
+        out.append(&mut self.deferred);
+        if step == 0 {
+            out.extend(self.ecus.start(self.t));
+        } else if let Err(e) = self.ecus.step_into(self.t, self.dt, out) {
+            tracing::error!("plant step failed: {e}");
+        }
+        if self.record {
+            self.truth.push(TruthRow {
+                step,
+                t: self.t,
+                state: self.ecus.state(),
+            });
+        }
+        if self.sync_frames
+            && let Ok(f) = Sync::PlantDone(step).to_frame(self.source)
+        {
+            out.push(f);
         }
     }
 }

@@ -356,6 +356,14 @@ impl MasterNode {
         }
     }
 
+    /// Room for `steps` more truth rows (a run of known length then allocates nothing per
+    /// step for them).
+    pub fn reserve(&mut self, steps: usize) {
+        if self.keep_truth {
+            self.truth.reserve(steps);
+        }
+    }
+
     /// Address every command to the fleet's slave `to` (`None`: the pair's datagrams).
     pub fn set_recipient(&mut self, to: Option<NodeId>) {
         self.recipient = to;
@@ -405,12 +413,26 @@ impl MasterNode {
 
     /// A frame from the bus; true when it completes the step being awaited.
     pub fn on_frame(&mut self, f: &Frame) -> bool {
-        match (Sync::from_frame(f), self.awaiting) {
-            (Some(Sync::GatewayDone(s)), Some(k)) if s == k => {
-                self.awaiting = None;
-                true
-            }
+        match Sync::from_frame(f) {
+            Some(Sync::GatewayDone(s)) => self.on_gateway_done(s),
             _ => false,
+        }
+    }
+
+    /// The step being awaited and the datagrams sent so far: what the tick frame of
+    /// [`Self::begin_step`] carries (for an in-process run that passes the sync as events).
+    pub fn awaited_tick(&self) -> Option<(u32, u16)> {
+        self.awaiting.map(|k| (k, self.sent))
+    }
+
+    /// The gateway finished `step` (a `GatewayDone` frame or an in-process event); true when
+    /// it completes the step being awaited.
+    pub fn on_gateway_done(&mut self, step: u32) -> bool {
+        if self.awaiting == Some(step) {
+            self.awaiting = None;
+            true
+        } else {
+            false
         }
     }
 

@@ -6,7 +6,7 @@ use crate::master::{LinkEvent, LinkModel, MasterLink, MasterNode, MasterRow, Mas
 use crate::scenario::{Avoid, Command, Scenario};
 use dbc::Frame;
 use dbc::bus::Bus;
-use dbc::embedded_bus::LocalBus;
+use dbc::embedded_bus::{LocalBus, LocalEndpoint};
 use dbc::geo::LocalTangentPlane;
 use dbc::profile::TractorProfile;
 use gateway::config::{FollowLaw, GatewayConfig};
@@ -164,114 +164,277 @@ pub fn bench_key() -> Result<Key, RunError> {
 
 /// Run `sc` in lockstep over the embedded bus.
 pub fn run_embedded(sc: &Scenario, opts: &RunOptions) -> Result<RunOutput, RunError> {
-    let profile = TractorProfile::default_profile().map_err(|e| RunError::Setup(e.to_string()))?;
-    let cfg = gateway_config(sc, &opts.config, opts.law);
-    let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)
-        .map_err(|e| RunError::Setup(e.to_string()))?;
-    let (verifier, slave_signer, master_link) = match &opts.key {
-        Some(k) => (
-            Verifier::new(k.clone()),
-            Some(Signer::new("slave1", k.clone(), 1).map_err(|e| RunError::Setup(e.to_string()))?),
-            MasterLink::Signed(
-                Signer::new("master1", k.clone(), 1).map_err(|e| RunError::Setup(e.to_string()))?,
+    let mut run = EmbeddedRun::new(sc, opts)?;
+    for k in 0..=run.steps() {
+        run.step(k)?;
+    }
+    run.finish()
+}
+
+/// One lockstep run over the embedded bus, step by step (what [`run_embedded`] drives; a
+/// benchmark or an allocation count can drive it one step at a time). Frames pass through one
+/// reused buffer: after warm-up a step allocates nothing.
+///
+/// The lockstep sync (`dbc::bench_sync`) never goes on a real bus here, so it is passed as
+/// in-process events in the order the frames would have arrived, and never encoded — except
+/// with [`RunOptions::capture`], where the bus capture is to hold every frame the three
+/// processes would exchange on vcan0: then the sync frames go on the bus as there. Both ways
+/// give the same run (a test compares them).
+pub struct EmbeddedRun {
+    bus: LocalBus,
+    m_ep: LocalEndpoint,
+    p_ep: LocalEndpoint,
+    g_ep: LocalEndpoint,
+    master: MasterNode,
+    plant: PlantNode,
+    gw: GatewayNode,
+    steps: u32,
+    dt: f64,
+    master_silent_from_s: Option<f64>,
+    gateway_tx_vanish_from_s: Option<f64>,
+    /// Sync as frames on the bus (with a capture) or as in-process events.
+    sync_frames: bool,
+    /// Datagrams the master sent in the last step.
+    last_datagrams: usize,
+    /// The frames one node hands to the bus (reused).
+    out: Vec<Frame>,
+}
+
+impl std::fmt::Debug for EmbeddedRun {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EmbeddedRun")
+            .field("steps", &self.steps)
+            .finish_non_exhaustive()
+    }
+}
+
+fn bus_error(e: dbc::bus::BusError) -> RunError {
+    RunError::Setup(e.to_string())
+}
+
+impl EmbeddedRun {
+    /// Master, plant and gateway of `sc` on a new in-process bus, before step 0.
+    pub fn new(sc: &Scenario, opts: &RunOptions) -> Result<Self, RunError> {
+        let profile =
+            TractorProfile::default_profile().map_err(|e| RunError::Setup(e.to_string()))?;
+        let cfg = gateway_config(sc, &opts.config, opts.law);
+        let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)
+            .map_err(|e| RunError::Setup(e.to_string()))?;
+        let (verifier, slave_signer, master_link) = match &opts.key {
+            Some(k) => (
+                Verifier::new(k.clone()),
+                Some(
+                    Signer::new("slave1", k.clone(), 1)
+                        .map_err(|e| RunError::Setup(e.to_string()))?,
+                ),
+                MasterLink::Signed(
+                    Signer::new("master1", k.clone(), 1)
+                        .map_err(|e| RunError::Setup(e.to_string()))?,
+                ),
             ),
-        ),
-        None => (Verifier::insecure(), None, MasterLink::Plain),
-    };
-    let slave = Slave::new(cfg.clone(), profile.clone(), verifier, slave_signer)
-        .map_err(|e| RunError::Setup(e.to_string()))?;
-    let plant = plant_for(sc, &profile, &cfg, opts.faults)?;
-    let bus = LocalBus::new();
-    if opts.capture {
-        bus.start_capture();
+            None => (Verifier::insecure(), None, MasterLink::Plain),
+        };
+        let slave = Slave::new(cfg.clone(), profile.clone(), verifier, slave_signer)
+            .map_err(|e| RunError::Setup(e.to_string()))?;
+        let plant = plant_for(sc, &profile, &cfg, opts.faults)?;
+        let bus = LocalBus::new();
+        if opts.capture {
+            bus.start_capture();
+        }
+        let m_ep = bus.endpoint();
+        let p_ep = bus.endpoint();
+        let mut g_ep = bus.endpoint();
+        // The gateway reads its own frames back (CAN_RAW_RECV_OWN_MSGS on vcan0).
+        g_ep.set_receive_own(true);
+        let mut sim = MasterSim::new(sc, ltp);
+        match &opts.key {
+            Some(k) => sim.set_reply_verifier(
+                Verifier::with_allowed_senders(k.clone(), &["slave1"])
+                    .map_err(|e| RunError::Setup(e.to_string()))?,
+            ),
+            None => sim.accept_plain_replies(),
+        }
+        if let Some(m) = opts.link_model {
+            sim.set_link_model(m);
+        }
+        let steps = sc.steps();
+        let rows = usize::try_from(steps).unwrap_or(0).saturating_add(1);
+        let mut master = MasterNode::new(sim, master_link, sc.dt_s);
+        master.reserve(rows);
+        let sync_frames = opts.capture;
+        let mut plant = PlantNode::new(plant, sc.dt_s, PLANT_SYNC_SA, true);
+        plant.reserve(rows);
+        plant.set_sync_frames(sync_frames);
+        let mut gw = GatewayNode::new(slave, sc.dt_s, GATEWAY_SYNC_SA, true);
+        gw.reserve(rows);
+        gw.set_sync_frames(sync_frames);
+        Ok(Self {
+            bus,
+            m_ep,
+            p_ep,
+            g_ep,
+            master,
+            plant,
+            gw,
+            steps,
+            dt: sc.dt_s,
+            master_silent_from_s: opts.master_silent_from_s,
+            gateway_tx_vanish_from_s: opts.gateway_tx_vanish_from_s,
+            sync_frames,
+            last_datagrams: 0,
+            out: Vec::with_capacity(64),
+        })
     }
-    let mut m_ep = bus.endpoint();
-    let mut p_ep = bus.endpoint();
-    let mut g_ep = bus.endpoint();
-    // The gateway reads its own frames back (CAN_RAW_RECV_OWN_MSGS on vcan0).
-    g_ep.set_receive_own(true);
-    let mut sim = MasterSim::new(sc, ltp);
-    match &opts.key {
-        Some(k) => sim.set_reply_verifier(
-            Verifier::with_allowed_senders(k.clone(), &["slave1"])
-                .map_err(|e| RunError::Setup(e.to_string()))?,
-        ),
-        None => sim.accept_plain_replies(),
+
+    /// Datagrams the master sent in the last step (status, commands, requests).
+    pub fn last_step_datagrams(&self) -> usize {
+        self.last_datagrams
     }
-    if let Some(m) = opts.link_model {
-        sim.set_link_model(m);
+
+    /// The last step (a run is steps `0..=steps()`).
+    pub fn steps(&self) -> u32 {
+        self.steps
     }
-    let mut master = MasterNode::new(sim, master_link, sc.dt_s);
-    let mut plant = PlantNode::new(plant, sc.dt_s, PLANT_SYNC_SA, true);
-    let mut gw = GatewayNode::new(slave, sc.dt_s, GATEWAY_SYNC_SA, true);
-    let steps = sc.steps();
-    let io = |e: dbc::bus::BusError| RunError::Setup(e.to_string());
-    for k in 0..=steps {
-        if opts
-            .gateway_tx_vanish_from_s
-            .is_some_and(|s| f64::from(k) * sc.dt_s >= s - 1e-9)
-        {
-            g_ep.set_vanish(Some(|f: &Frame| {
+
+    /// Step `k`: the master's datagrams and tick, then every node drains its queue until the
+    /// gateway has finished the step.
+    pub fn step(&mut self, k: u32) -> Result<(), RunError> {
+        let io = bus_error;
+        let t = f64::from(k) * self.dt;
+        if self.gateway_tx_vanish_from_s.is_some_and(|s| t >= s - 1e-9) {
+            self.g_ep.set_vanish(Some(|f: &Frame| {
                 dbc::bench_sync::Sync::from_frame(f).is_none()
             }));
         }
-        let (dgs, tick) = master.begin_step(k);
-        let silent = opts
-            .master_silent_from_s
-            .is_some_and(|s| f64::from(k) * sc.dt_s >= s);
+        let (dgs, tick) = self.master.begin_step(k);
+        let silent = self.master_silent_from_s.is_some_and(|s| t >= s);
+        self.last_datagrams = dgs.len();
         for d in dgs {
             if !silent {
-                for f in gw.on_datagram(d.as_bytes()) {
-                    g_ep.transmit(&f).map_err(io)?;
+                self.out.clear();
+                self.gw.on_datagram_into(d.as_bytes(), &mut self.out);
+                for f in &self.out {
+                    self.g_ep.transmit(f).map_err(io)?;
                 }
             }
         }
+        if !self.sync_frames {
+            return self.sync_as_events(k);
+        }
         if let Some(t) = tick {
-            m_ep.transmit(&t).map_err(io)?;
+            self.m_ep.transmit(&t).map_err(io)?;
         }
         // Each node drains its queue; repeat until quiet so every answer is delivered.
         let mut done = false;
         for _round in 0..8 {
             let mut moved = false;
-            while let Some(f) = p_ep.receive().map_err(io)? {
+            while let Some(f) = self.p_ep.receive().map_err(io)? {
                 moved = true;
-                for o in plant.on_frame(&f) {
-                    p_ep.transmit(&o).map_err(io)?;
+                self.out.clear();
+                self.plant.on_frame_into(&f, &mut self.out);
+                for o in &self.out {
+                    self.p_ep.transmit(o).map_err(io)?;
                 }
             }
-            while let Some(f) = g_ep.receive().map_err(io)? {
+            while let Some(f) = self.g_ep.receive().map_err(io)? {
                 moved = true;
-                for o in gw.on_frame(&f) {
-                    g_ep.transmit(&o).map_err(io)?;
+                self.out.clear();
+                self.gw.on_frame_into(&f, &mut self.out);
+                for o in &self.out {
+                    self.g_ep.transmit(o).map_err(io)?;
                 }
             }
-            while let Some(f) = m_ep.receive().map_err(io)? {
+            while let Some(f) = self.m_ep.receive().map_err(io)? {
                 moved = true;
-                done |= master.on_frame(&f);
+                done |= self.master.on_frame(&f);
             }
             if done || !moved {
                 break;
             }
         }
-        for r in gw.take_replies() {
-            master.on_reply(r.as_bytes());
+        for r in self.gw.take_replies() {
+            self.master.on_reply(r.as_bytes());
         }
-        if !done {
-            return Err(RunError::Stalled(k));
+        if done {
+            Ok(())
+        } else {
+            Err(RunError::Stalled(k))
         }
     }
-    if let Some(e) = master.end_frame(steps) {
-        m_ep.transmit(&e).map_err(io)?;
+
+    /// The rest of step `k` with the sync as events, in the order its frames would arrive:
+    /// the plant takes last step's commands, then the tick (its model step and feedback); the
+    /// gateway takes its own echoes, the tick, the feedback, then the plant's done (its
+    /// control period); the master's step is complete when the gateway's is.
+    fn sync_as_events(&mut self, k: u32) -> Result<(), RunError> {
+        let io = bus_error;
+        let (step, datagrams) = self.master.awaited_tick().ok_or(RunError::Stalled(k))?;
+        self.drain_gateway()?;
+        self.out.clear();
+        self.gw.on_tick_into(step, datagrams, &mut self.out);
+        for o in &self.out {
+            self.g_ep.transmit(o).map_err(io)?;
+        }
+        while let Some(f) = self.p_ep.receive().map_err(io)? {
+            self.out.clear();
+            self.plant.on_frame_into(&f, &mut self.out);
+            for o in &self.out {
+                self.p_ep.transmit(o).map_err(io)?;
+            }
+        }
+        self.out.clear();
+        self.plant.on_tick_into(step, &mut self.out);
+        for o in &self.out {
+            self.p_ep.transmit(o).map_err(io)?;
+        }
+        self.drain_gateway()?;
+        self.out.clear();
+        self.gw.on_plant_done_into(step, &mut self.out);
+        for o in &self.out {
+            self.g_ep.transmit(o).map_err(io)?;
+        }
+        // Its own frames back (CAN_RAW_RECV_OWN_MSGS), in the same step as on vcan0.
+        self.drain_gateway()?;
+        // The master reads nothing but the sync from the bus: its queue only needs emptying.
+        while self.m_ep.receive().map_err(io)?.is_some() {}
+        for r in self.gw.take_replies() {
+            self.master.on_reply(r.as_bytes());
+        }
+        if self.gw.done_step() == Some(step) && self.master.on_gateway_done(step) {
+            Ok(())
+        } else {
+            Err(RunError::Stalled(k))
+        }
     }
-    Ok(RunOutput {
-        master: master.truth().to_vec(),
-        plant: plant.truth().to_vec(),
-        gateway: gw.trace().to_vec(),
-        frames: bus.take_capture(),
-        transitions: gw.slave().gate().transitions().to_vec(),
-        replies: master.replies(),
-        link_events: master.sim.link_events().to_vec(),
-        reissued: master.sim.reissued(),
-        report: gw.slave().link_report(),
-    })
+
+    /// The gateway takes every frame in its queue.
+    fn drain_gateway(&mut self) -> Result<(), RunError> {
+        while let Some(f) = self.g_ep.receive().map_err(bus_error)? {
+            self.out.clear();
+            self.gw.on_frame_into(&f, &mut self.out);
+            for o in &self.out {
+                self.g_ep.transmit(o).map_err(bus_error)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The End frame and everything the run produced.
+    pub fn finish(mut self) -> Result<RunOutput, RunError> {
+        if let Some(e) = self.master.end_frame(self.steps) {
+            self.m_ep.transmit(&e).map_err(bus_error)?;
+        }
+        let gw = &self.gw;
+        Ok(RunOutput {
+            master: self.master.truth().to_vec(),
+            plant: self.plant.truth().to_vec(),
+            gateway: gw.trace().to_vec(),
+            frames: self.bus.take_capture(),
+            transitions: gw.slave().gate().transitions().to_vec(),
+            replies: self.master.replies(),
+            link_events: self.master.sim.link_events().to_vec(),
+            reissued: self.master.sim.reissued(),
+            report: gw.slave().link_report(),
+        })
+    }
 }
