@@ -217,6 +217,37 @@ impl DumpRecord {
     }
 }
 
+/// One line of a candump log as [`parse_line_ref`] reads it: the interface borrowed from the
+/// line (a data frame's line is read without a heap allocation).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DumpLine<'a> {
+    /// Time stamp, microseconds (candump writes exactly six fractional digits).
+    pub t_us: u64,
+    /// Interface name.
+    pub iface: &'a str,
+    /// The frame.
+    pub frame: DumpFrame,
+    /// The `-x` direction mark, where the line has one.
+    pub direction: Option<Direction>,
+}
+
+impl DumpLine<'_> {
+    /// The time stamp in seconds.
+    pub fn time_s(&self) -> f64 {
+        self.t_us as f64 / 1e6
+    }
+
+    /// The record owning its interface name.
+    pub fn into_record(self) -> DumpRecord {
+        DumpRecord {
+            t_us: self.t_us,
+            iface: self.iface.to_string(),
+            frame: self.frame,
+            direction: self.direction,
+        }
+    }
+}
+
 /// Format any record as candump -L (-x with a direction) writes it.
 pub fn format_dump_record(rec: &DumpRecord) -> String {
     let mut s = format!(
@@ -289,12 +320,32 @@ fn from_hex(text: &str) -> Option<Vec<u8>> {
         .collect()
 }
 
+/// `text` as hex bytes into `buf` (None: odd length, not hex, or longer than `buf`); the
+/// bytes written.
+fn hex_bytes_into<'b>(text: &str, buf: &'b mut [u8]) -> Option<&'b [u8]> {
+    let b = text.as_bytes();
+    if !b.len().is_multiple_of(2) || b.len() / 2 > buf.len() {
+        return None;
+    }
+    let nibble = |c: u8| (c as char).to_digit(16).map(|d| d as u8);
+    let out = buf.get_mut(..b.len() / 2)?;
+    for (o, p) in out.iter_mut().zip(b.chunks_exact(2)) {
+        *o = (nibble(p[0])? << 4) | nibble(p[1])?;
+    }
+    Some(out)
+}
+
 /// Parse one line of a candump log, any frame kind (line number for errors).
 ///
 /// The grammar of socketcan's `dump::Reader` (see the module text): the line is trimmed and
 /// split at single spaces; `(sec.usec)` with exactly six digits; the interface; the frame; an
 /// optional `R`/`T` (either case). A fifth field is refused.
 pub fn parse_line(line_no: usize, line: &str) -> Result<DumpRecord, LogError> {
+    parse_line_ref(line_no, line).map(DumpLine::into_record)
+}
+
+/// [`parse_line`] borrowing the interface name from `line`.
+pub fn parse_line_ref(line_no: usize, line: &str) -> Result<DumpLine<'_>, LogError> {
     let line = line.trim();
     let shape = || LogError::Shape {
         line: line_no,
@@ -378,7 +429,8 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<DumpRecord, LogError> {
                 .ok_or_else(ferr)?,
         }
     } else {
-        let data = from_hex(data_txt).ok_or_else(ferr)?;
+        let mut buf = [0u8; 8];
+        let data = hex_bytes_into(data_txt, &mut buf).ok_or_else(ferr)?;
         let f = if extended {
             Frame::extended(raw_id, &data)
         } else {
@@ -395,9 +447,9 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<DumpRecord, LogError> {
     if fields.next().is_some() {
         return Err(shape());
     }
-    Ok(DumpRecord {
+    Ok(DumpLine {
         t_us,
-        iface: iface.to_string(),
+        iface,
         frame,
         direction,
     })

@@ -65,6 +65,84 @@ pub fn decode(frame: &Frame) -> Result<Decoded, DbcError> {
     })
 }
 
+/// Most signals of one message of tractor.dbc (a [`DecodedInPlace`] holds that many).
+pub const MAX_SIGNALS: usize = 16;
+
+/// A decoded frame without a heap allocation: the specialised decoder's values in place.
+/// Prints exactly as [`Decoded`] does (what `decode` writes per line).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecodedInPlace {
+    /// The message definition matched by PGN.
+    pub message: &'static MessageDef,
+    /// The identifier's fields.
+    pub id: J1939Id,
+    values: [Sig; MAX_SIGNALS],
+}
+
+impl DecodedInPlace {
+    /// The signals in DBC order.
+    pub fn signals(&self) -> impl Iterator<Item = DecodedSignal> + '_ {
+        self.message
+            .signals
+            .iter()
+            .zip(self.values.iter())
+            .map(|(def, value)| DecodedSignal { def, value: *value })
+    }
+}
+
+/// [`decode`] through the specialised decoders (`dbc/build.rs`), into a value on the stack:
+/// the same message, identifier and signal values (the specialised decoders are proven equal
+/// to the generic one in `tests/specialised.rs`).
+pub fn decode_in_place(frame: &Frame) -> Result<DecodedInPlace, DbcError> {
+    if !frame.is_extended() {
+        return Err(DbcError::NotExtended(frame.id()));
+    }
+    let pgn = pgn_of(frame.id());
+    let message = message_by_pgn(pgn).ok_or(DbcError::UnknownPgn {
+        pgn,
+        id: frame.id(),
+    })?;
+    check_frame(message, frame.id(), true, frame.len())?;
+    let mut values = [Sig::NotAvailable; MAX_SIGNALS];
+    match crate::messages::specialised_decode(message, frame.data(), &mut values) {
+        Some(r) => r?,
+        // A message without a specialised decoder, or more signals than MAX_SIGNALS: the
+        // generic one (never for tractor.dbc, whose messages all have one).
+        None => {
+            for (def, v) in message.signals.iter().zip(values.iter_mut()) {
+                *v = decode_signal(message, def, frame.data());
+            }
+        }
+    }
+    Ok(DecodedInPlace {
+        message,
+        id: J1939Id::from_raw(frame.id()),
+        values,
+    })
+}
+
+fn write_decoded(
+    f: &mut fmt::Formatter<'_>,
+    message: &MessageDef,
+    id: &J1939Id,
+    signals: impl Iterator<Item = DecodedSignal>,
+) -> fmt::Result {
+    write!(f, "{} SA=0x{:02X}", message.name, id.source)?;
+    if let Some(da) = id.destination {
+        write!(f, " DA=0x{da:02X}")?;
+    }
+    for s in signals {
+        write!(f, " {s}")?;
+    }
+    Ok(())
+}
+
+impl fmt::Display for DecodedInPlace {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write_decoded(f, self.message, &self.id, self.signals())
+    }
+}
+
 impl Decoded {
     /// The value of the named signal.
     pub fn get(&self, name: &str) -> Option<Sig> {
@@ -99,13 +177,6 @@ impl fmt::Display for DecodedSignal {
 
 impl fmt::Display for Decoded {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} SA=0x{:02X}", self.message.name, self.id.source)?;
-        if let Some(da) = self.id.destination {
-            write!(f, " DA=0x{da:02X}")?;
-        }
-        for s in &self.signals {
-            write!(f, " {s}")?;
-        }
-        Ok(())
+        write_decoded(f, self.message, &self.id, self.signals.iter().copied())
     }
 }

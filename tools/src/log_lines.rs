@@ -18,12 +18,26 @@ pub enum Line {
     TooLong(usize),
 }
 
+/// One line of the input, borrowed from the reader's line buffer ([`Lines::next_line_ref`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LineRef<'a> {
+    /// A UTF-8 line (without its newline).
+    Text(&'a str),
+    /// A line that is not UTF-8.
+    NotUtf8,
+    /// A line longer than [`MAX_LINE`] bytes; its length.
+    TooLong(usize),
+}
+
 /// Reads [`Line`]s from any `BufRead`, never holding more than [`MAX_LINE`] bytes of one line.
 #[derive(Debug)]
 pub struct Lines<R> {
     input: R,
     line_no: usize,
     buf: Vec<u8>,
+    /// Whether the reader still held bytes after the last line (the next line will not wait
+    /// for input).
+    more_buffered: bool,
 }
 
 impl<R: BufRead> Lines<R> {
@@ -33,12 +47,34 @@ impl<R: BufRead> Lines<R> {
             input,
             line_no: 0,
             buf: Vec::with_capacity(MAX_LINE),
+            more_buffered: false,
         }
+    }
+
+    /// Whether the next line is already in the reader's buffer (false: reading it may wait,
+    /// so a live consumer flushes its output first).
+    pub fn more_buffered(&self) -> bool {
+        self.more_buffered
     }
 
     /// The next line and its number; `Ok(None)` at the end.
     pub fn next_line(&mut self) -> io::Result<Option<(usize, Line)>> {
+        Ok(self.next_line_ref()?.map(|(no, l)| {
+            (
+                no,
+                match l {
+                    LineRef::Text(t) => Line::Text(t.to_owned()),
+                    LineRef::NotUtf8 => Line::NotUtf8,
+                    LineRef::TooLong(n) => Line::TooLong(n),
+                },
+            )
+        }))
+    }
+
+    /// [`Self::next_line`] borrowing the line (no allocation per line).
+    pub fn next_line_ref(&mut self) -> io::Result<Option<(usize, LineRef<'_>)>> {
         self.buf.clear();
+        self.more_buffered = false;
         let mut len = 0usize;
         let mut any = false;
         loop {
@@ -64,6 +100,7 @@ impl<R: BufRead> Lines<R> {
                 self.buf.extend_from_slice(&part[..part.len().min(room)]);
             }
             let used = done.unwrap_or(chunk.len());
+            self.more_buffered = used < chunk.len();
             self.input.consume(used);
             if done.is_some() {
                 break;
@@ -75,11 +112,11 @@ impl<R: BufRead> Lines<R> {
             len -= 1;
         }
         let line = if len > MAX_LINE {
-            Line::TooLong(len)
+            LineRef::TooLong(len)
         } else {
-            match String::from_utf8(std::mem::take(&mut self.buf)) {
-                Ok(s) => Line::Text(s),
-                Err(_) => Line::NotUtf8,
+            match std::str::from_utf8(&self.buf) {
+                Ok(s) => LineRef::Text(s),
+                Err(_) => LineRef::NotUtf8,
             }
         };
         Ok(Some((self.line_no, line)))

@@ -4,11 +4,12 @@
 //! out as soon as it is decoded.
 
 use clap::Parser;
-use dbc::candump::{DumpFrame, parse_line};
-use dbc::decoder::decode;
+use dbc::candump::{DumpFrame, parse_line_ref};
+use dbc::decoder::decode_in_place;
+use std::fmt::Write as _;
 use std::io::{BufRead, BufReader, Write};
 use tools::dbc_file::DbcFile;
-use tools::log_lines::{Line, Lines, MAX_LINE};
+use tools::log_lines::{LineRef, Lines, MAX_LINE};
 
 /// Malformed lines reported one by one; the rest are counted.
 const MAX_LINE_MESSAGES: u64 = 20;
@@ -132,7 +133,7 @@ fn main() {
         }
     };
     let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut out = std::io::BufWriter::with_capacity(1 << 16, stdout.lock());
     match run(&args, &dbcs, reader, &mut out) {
         Ok(skipped) if args.strict && skipped.strict_failure().is_some() => {
             eprintln!("decode: {}", skipped.strict_failure().unwrap_or_default());
@@ -170,8 +171,9 @@ fn error_words(class: u32, data: &[u8; 8]) -> String {
     }
 }
 
-/// Decode every line of `reader` to `out`; each output line is flushed before the next input
-/// line is read, so that `decode -` behind candump is live on a pipe.
+/// Decode every line of `reader` to `out`; the output is flushed whenever the next input line
+/// is not yet in the reader's buffer (before a read that may wait), so that `decode -` behind
+/// candump is live on a pipe while a file decodes in large writes.
 fn run<R: BufRead, W: Write>(
     args: &Args,
     dbcs: &[DbcFile],
@@ -192,15 +194,23 @@ fn run<R: BufRead, W: Write>(
         (0.0, 0.0, f64::INFINITY, f64::NEG_INFINITY);
     let wanted = |name: &str| args.only.is_empty() || args.only.iter().any(|n| n == name);
     let write_err = |e: std::io::Error| format!("writing the output: {e}");
-    while let Some((no, line)) = lines.next_line().map_err(|e| e.to_string())? {
+    // One output line, reused.
+    let mut text = String::with_capacity(256);
+    loop {
+        if !lines.more_buffered() {
+            out.flush().map_err(write_err)?;
+        }
+        let Some((no, line)) = lines.next_line_ref().map_err(|e| e.to_string())? else {
+            break;
+        };
         let line = match line {
-            Line::Text(l) => l,
-            Line::NotUtf8 => {
+            LineRef::Text(l) => l,
+            LineRef::NotUtf8 => {
                 skipped.not_utf8 += 1;
                 tell(&mut told, format!("line {no}: not UTF-8"));
                 continue;
             }
-            Line::TooLong(n) => {
+            LineRef::TooLong(n) => {
                 skipped.too_long += 1;
                 tell(
                     &mut told,
@@ -212,7 +222,7 @@ fn run<R: BufRead, W: Write>(
         if line.trim().is_empty() {
             continue;
         }
-        let rec = match parse_line(no, &line) {
+        let rec = match parse_line_ref(no, line) {
             Ok(r) => r,
             Err(e) => {
                 skipped.bad_record += 1;
@@ -223,40 +233,48 @@ fn run<R: BufRead, W: Write>(
         let t = rec.time_s();
         t_first = t_first.min(t);
         t_last = t_last.max(t);
-        let head = |id: u32, ext: bool| {
-            if ext {
-                format!("{t:>17.6} {} {id:08X}", rec.iface)
+        text.clear();
+        let head = |text: &mut String, id: u32, ext: bool| {
+            // Writing to a String cannot fail.
+            let _ = if ext {
+                write!(text, "{t:>17.6} {} {id:08X}", rec.iface)
             } else {
-                format!("{t:>17.6} {} {id:>8X}", rec.iface)
-            }
+                write!(text, "{t:>17.6} {} {id:>8X}", rec.iface)
+            };
         };
-        let text = match &rec.frame {
+        match &rec.frame {
             DumpFrame::Data(frame) => {
                 let (b, bw) = frame_bits(frame.is_extended(), frame.len());
                 bits += b;
                 bits_worst += bw;
-                let decoded = match decode(frame) {
-                    Ok(d) => Ok((d.message.name.to_string(), d.to_string())),
+                match decode_in_place(frame) {
+                    Ok(d) => {
+                        let name = d.message.name;
+                        if !wanted(name) {
+                            continue;
+                        }
+                        stats.count(name, t);
+                        head(&mut text, frame.id(), frame.is_extended());
+                        let _ = write!(text, " {d}");
+                    }
                     Err(e) => match dbcs.iter().find_map(|f| f.find(frame)) {
-                        Some(m) => Ok((m.name.clone(), m.render(frame))),
-                        None => Err(e),
+                        Some(m) => {
+                            if !wanted(&m.name) {
+                                continue;
+                            }
+                            stats.count(&m.name, t);
+                            head(&mut text, frame.id(), frame.is_extended());
+                            let _ = write!(text, " {}", m.render(frame));
+                        }
+                        None => {
+                            skipped.unknown += 1;
+                            if !args.only.is_empty() {
+                                continue;
+                            }
+                            head(&mut text, frame.id(), frame.is_extended());
+                            let _ = write!(text, " ? ({e})");
+                        }
                     },
-                };
-                match decoded {
-                    Ok((name, text)) => {
-                        if !wanted(&name) {
-                            continue;
-                        }
-                        stats.count(&name, t);
-                        format!("{} {text}", head(frame.id(), frame.is_extended()))
-                    }
-                    Err(e) => {
-                        skipped.unknown += 1;
-                        if !args.only.is_empty() {
-                            continue;
-                        }
-                        format!("{} ? ({e})", head(frame.id(), frame.is_extended()))
-                    }
                 }
             }
             DumpFrame::Error { class, data } => {
@@ -264,11 +282,8 @@ fn run<R: BufRead, W: Write>(
                 if !args.only.is_empty() {
                     continue;
                 }
-                format!(
-                    "{} ERROR FRAME {}",
-                    head(class | dbc::candump::CAN_ERR_FLAG, true),
-                    error_words(*class, data)
-                )
+                head(&mut text, class | dbc::candump::CAN_ERR_FLAG, true);
+                let _ = write!(text, " ERROR FRAME {}", error_words(*class, data));
             }
             DumpFrame::Remote { id, extended, dlc } => {
                 skipped.remote_frames += 1;
@@ -278,7 +293,8 @@ fn run<R: BufRead, W: Write>(
                 if !args.only.is_empty() {
                     continue;
                 }
-                format!("{} REMOTE dlc={dlc}", head(*id, *extended))
+                head(&mut text, *id, *extended);
+                let _ = write!(text, " REMOTE dlc={dlc}");
             }
             DumpFrame::Fd {
                 id,
@@ -290,19 +306,15 @@ fn run<R: BufRead, W: Write>(
                 if !args.only.is_empty() {
                     continue;
                 }
-                let mut hex = String::with_capacity(2 * data.len());
+                head(&mut text, *id, *extended);
+                let _ = write!(text, " CAN FD flags=0x{flags:X} len={} ", data.len());
                 for b in data {
-                    hex.push_str(&format!("{b:02X}"));
+                    let _ = write!(text, "{b:02X}");
                 }
-                format!(
-                    "{} CAN FD flags=0x{flags:X} len={} {hex}",
-                    head(*id, *extended),
-                    data.len()
-                )
             }
-        };
-        writeln!(out, "{text}").map_err(write_err)?;
-        out.flush().map_err(write_err)?;
+        }
+        text.push('\n');
+        out.write_all(text.as_bytes()).map_err(write_err)?;
     }
     if told > MAX_LINE_MESSAGES {
         eprintln!(
