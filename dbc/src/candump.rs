@@ -432,9 +432,9 @@ pub fn parse_line_ref(line_no: usize, line: &str) -> Result<DumpLine<'_>, LogErr
         let mut buf = [0u8; 8];
         let data = hex_bytes_into(data_txt, &mut buf).ok_or_else(ferr)?;
         let f = if extended {
-            Frame::extended(raw_id, &data)
+            Frame::extended(raw_id, data)
         } else {
-            Frame::standard(raw_id, &data)
+            Frame::standard(raw_id, data)
         };
         DumpFrame::Data(f.map_err(|_| ferr())?)
     };
