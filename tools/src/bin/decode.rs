@@ -171,6 +171,44 @@ fn error_words(class: u32, data: &[u8; 8]) -> String {
     }
 }
 
+/// Write the time stamp `t` (= `t_us` / 1e6) as `{t:>17.6}` does, from the integer
+/// microseconds where that is exact: below 2^32 s the double `t` lies within half an ulp
+/// (at most 2.4e-7 s) of `t_us` / 1e6, which has six decimals, so rounding `t` to six decimals
+/// gives exactly those digits. Larger stamps go through `core::fmt`.
+fn write_time(text: &mut String, t_us: u64, t: f64) {
+    const LIMIT_US: u64 = (1 << 32) * 1_000_000;
+    if t_us >= LIMIT_US {
+        let _ = write!(text, "{t:>17.6}");
+        return;
+    }
+    let (secs, micros) = (t_us / 1_000_000, t_us % 1_000_000);
+    let mut digits = [b'0'; 17];
+    let mut i = digits.len();
+    let mut m = micros;
+    for _ in 0..6 {
+        i -= 1;
+        digits[i] = b'0' + (m % 10) as u8;
+        m /= 10;
+    }
+    i -= 1;
+    digits[i] = b'.';
+    let mut s = secs;
+    loop {
+        i -= 1;
+        digits[i] = b'0' + (s % 10) as u8;
+        s /= 10;
+        if s == 0 {
+            break;
+        }
+    }
+    for _ in 0..i {
+        text.push(' ');
+    }
+    for &d in &digits[i..] {
+        text.push(char::from(d));
+    }
+}
+
 /// Decode every line of `reader` to `out`; the output is flushed whenever the next input line
 /// is not yet in the reader's buffer (before a read that may wait), so that `decode -` behind
 /// candump is live on a pipe while a file decodes in large writes.
@@ -234,12 +272,14 @@ fn run<R: BufRead, W: Write>(
         t_first = t_first.min(t);
         t_last = t_last.max(t);
         text.clear();
+        let t_us = rec.t_us;
         let head = |text: &mut String, id: u32, ext: bool| {
+            write_time(text, t_us, t);
             // Writing to a String cannot fail.
             let _ = if ext {
-                write!(text, "{t:>17.6} {} {id:08X}", rec.iface)
+                write!(text, " {} {id:08X}", rec.iface)
             } else {
-                write!(text, "{t:>17.6} {} {id:>8X}", rec.iface)
+                write!(text, " {} {id:>8X}", rec.iface)
             };
         };
         match &rec.frame {
@@ -367,7 +407,34 @@ fn run<R: BufRead, W: Write>(
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
-    use super::{Args, frame_bits, run};
+    use super::{Args, frame_bits, run, write_time};
+
+    #[test]
+    fn time_stamps_print_as_core_fmt_does() {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut stamps = vec![
+            0,
+            1,
+            999_999,
+            1_000_000,
+            4_294_967_295_999_999,
+            4_294_967_296_000_000,
+            u64::MAX,
+        ];
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            // Every magnitude: shift a random value down by a random amount.
+            stamps.push(x >> (x % 64));
+        }
+        for t_us in stamps {
+            let t = t_us as f64 / 1e6;
+            let mut got = String::new();
+            write_time(&mut got, t_us, t);
+            assert_eq!(got, format!("{t:>17.6}"), "{t_us}");
+        }
+    }
     use clap::Parser;
     use std::cell::RefCell;
     use std::io::{BufReader, Read, Write};
