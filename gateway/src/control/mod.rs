@@ -6,7 +6,8 @@
 //! gives the errors to the target point (Eq. 5), [`sliding_mode`] (Eqs. 6-13) and [`pd_follow`]
 //! (Eqs. 29-30) the control laws, [`follow_controller`] the common trait.
 //! [`master_predictor`] dead-reckons the master between its 2 Hz statuses; [`fleet_risk`] picks
-//! the most dangerous of the master and the other slaves of a fleet.
+//! the most dangerous of the master and the other slaves of a fleet, [`right_of_way`] says
+//! which of two slaves yields.
 //!
 //! Conventions: X east, Y north, heading from north clockwise (rad); steering > 0 turns right;
 //! lateral errors > 0 = right of the reference line.
@@ -21,6 +22,7 @@ pub mod pd_follow;
 pub mod pd_steering;
 pub mod point_follower;
 pub mod pose;
+pub mod right_of_way;
 pub mod risk_index;
 pub mod sliding_mode;
 pub mod spline_path;

@@ -3,6 +3,7 @@
 
 use super::{ControlTrace, Slave};
 use crate::config::FollowLaw;
+use crate::control::right_of_way::Corridor;
 use crate::control::{
     ControlError, FollowController, FollowInput, GotoController, PdFollow, Pose, SlidingModeFollow,
     Threat, Vehicle, VehicleGeometry, VehicleMotion, most_dangerous,
@@ -111,6 +112,7 @@ impl Slave {
         // dangerous one avoided; a stale one within range stops us (control::fleet_risk).
         let lk = &self.cfg.link;
         let masters = self.neighbours.vehicles_into(
+            self.own_id,
             t,
             self.cfg.link_latency_s,
             lk.master_timeout_s(),
@@ -119,7 +121,9 @@ impl Slave {
         );
         let range = lk.stale_neighbour_range_m;
         let risk_params = self.cfg.goto.risk;
-        let threat = |vehicles: &[Vehicle]| most_dangerous(&risk_params, &pose, vehicles, range);
+        let corridor = Corridor::default();
+        let threat =
+            |vehicles: &[Vehicle]| most_dangerous(&risk_params, &pose, vehicles, range, &corridor);
         let (steer, v_wish, risk, lat, spacing) = match &mut self.mode {
             Mode::Idle => return ModeOutcome::NoWish,
             Mode::Goto(g) => {
@@ -128,7 +132,9 @@ impl Slave {
                     Ok(Threat::Vehicle { index, .. }) => {
                         (self.vehicles.get(index).map(|v| v.estimate), false)
                     }
-                    Ok(Threat::StaleInRange { .. }) => (None, true),
+                    // A stale vehicle in range, or a slave we have the right of way over
+                    // standing in our corridor: stop on the path (control::right_of_way).
+                    Ok(Threat::StaleInRange { .. } | Threat::Blocked { .. }) => (None, true),
                     Err(e) => return ModeOutcome::Fault(e),
                 };
                 let out = match g.step_holding(&pose, speed, chosen.as_ref(), hold, t) {

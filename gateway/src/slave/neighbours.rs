@@ -3,6 +3,7 @@
 //! states each is dead-reckoned from its last two (paper section 2.2). Liveness of a state is
 //! on our own clock (the time it was accepted), never its stamp.
 
+use crate::control::right_of_way::{Priority, of_slave};
 use crate::control::{
     ControlError, MasterEstimate, MasterPredictor, MasterPredictorConfig, MasterStatus, Vehicle,
 };
@@ -138,10 +139,11 @@ impl Neighbours {
     }
 
     /// As [`Neighbours::obstacles`], into `out` (cleared first; no allocation once it has
-    /// grown to the fleet's size): the master first, if any. Returns how many masters lead
-    /// (0 or 1).
+    /// grown to the fleet's size): the master first, if any, each with its right of way over
+    /// the slave `me` (`control::right_of_way`). Returns how many masters lead (0 or 1).
     pub fn vehicles_into(
         &self,
+        me: NodeId,
         t: f64,
         latency_s: f64,
         master_timeout_s: f64,
@@ -155,6 +157,7 @@ impl Neighbours {
                 out.push(Vehicle {
                     estimate,
                     stale: !fresh_master,
+                    priority: Priority::Master,
                 });
                 1
             }
@@ -166,6 +169,11 @@ impl Neighbours {
                 out.push(Vehicle {
                     estimate,
                     stale: !fresh,
+                    priority: of_slave(
+                        me,
+                        s.id,
+                        s.mode != VehicleMode::Idle && s.gate == GateWord::Engaged,
+                    ),
                 });
             }
         }
