@@ -33,6 +33,9 @@ pub struct FleetSlave {
     pub start: SlaveSpec,
     /// Its command.
     pub command: Command,
+    /// Its GOTO cruise speed, m/s (default: the scenario's `goto.cruise_mps`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cruise_mps: Option<f64>,
 }
 
 /// A fleet scenario: the pair's scenario fields, one master, several slaves.
@@ -88,18 +91,26 @@ impl FleetScenario {
         };
         let sc: Self =
             toml::from_str(&text).map_err(|e| RunError::Setup(format!("{name_or_path}: {e}")))?;
-        if sc.slaves.is_empty() || sc.slaves.len() > 64 {
-            return Err(RunError::Setup(format!(
-                "{name_or_path}: 1 to 64 slaves, not {}",
-                sc.slaves.len()
-            )));
-        }
-        for s in &sc.slaves {
-            sc.lane(s)
-                .validate()
-                .map_err(|e| RunError::Setup(e.to_string()))?;
-        }
+        sc.validate()
+            .map_err(|e| RunError::Setup(format!("{name_or_path}: {e}")))?;
         Ok(sc)
+    }
+
+    /// Errors unless it has 1 to 64 slaves of distinct ids and every lane is a valid scenario.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.slaves.is_empty() || self.slaves.len() > 64 {
+            return Err(format!("1 to 64 slaves, not {}", self.slaves.len()));
+        }
+        for (i, s) in self.slaves.iter().enumerate() {
+            if self.slaves[..i].iter().any(|o| o.id == s.id) {
+                return Err(format!("slave id {:?} twice", s.id));
+            }
+            if let Some(v) = s.cruise_mps {
+                gateway::config::within("cruise_mps", v, 0.0, 10.0).map_err(|e| e.to_string())?;
+            }
+            self.lane(s).validate().map_err(|e| e.to_string())?;
+        }
+        Ok(())
     }
 
     /// The pair's scenario of one slave (same master, its start and command).
@@ -116,7 +127,10 @@ impl FleetScenario {
             master: self.master,
             slave: s.start,
             command: s.command,
-            goto: self.goto,
+            goto: GotoSpec {
+                cruise_mps: s.cruise_mps.unwrap_or(self.goto.cruise_mps),
+                ..self.goto
+            },
             command_profile: Default::default(),
         }
     }

@@ -3,7 +3,10 @@
 //! embedded bus; `metrics` turns the ground truth into the paper's figures.
 
 pub mod dbc_file;
+pub mod fleet_files;
+pub mod fleet_monte_carlo;
 pub mod fleet_runner;
+pub mod fleet_scale;
 pub mod flood;
 pub mod log_lines;
 pub mod master;

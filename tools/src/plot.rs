@@ -279,3 +279,70 @@ pub fn follow_plots(
     ];
     write_both(dir, name, &panels)
 }
+
+/// Line colours of the fleet's plots, cycled.
+const PALETTE: [RGBColor; 10] = [
+    BLUE,
+    RED,
+    RGBColor(0, 150, 0),
+    MAGENTA,
+    RGBColor(0, 160, 200),
+    BLACK,
+    RGBColor(255, 140, 0),
+    RGBColor(128, 0, 128),
+    RGBColor(139, 69, 19),
+    RGBColor(128, 128, 128),
+];
+
+/// A fleet run (issue 13): every vehicle's trajectory, and every pair's centre distance over
+/// time with the contact distance as a line. `vehicles`: (name, (x, y) points); `pairs`:
+/// (name, (t, distance) points).
+pub fn fleet_plots(
+    dir: &Path,
+    name: &str,
+    vehicles: &[(String, Vec<(f64, f64)>)],
+    pairs: &[(String, Vec<(f64, f64)>)],
+    contact_m: f64,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let colour = |i: usize| PALETTE[i % PALETTE.len()];
+    let trajectories: Vec<Series<'_>> = vehicles
+        .iter()
+        .enumerate()
+        .map(|(i, (n, p))| (n.as_str(), colour(i), p.clone()))
+        .collect();
+    let mut distances: Vec<Series<'_>> = pairs
+        .iter()
+        .enumerate()
+        .map(|(i, (n, p))| (n.as_str(), colour(i), p.clone()))
+        .collect();
+    let t_end = pairs
+        .iter()
+        .filter_map(|(_, p)| p.last().map(|x| x.0))
+        .fold(0.0, f64::max);
+    let t0 = pairs
+        .iter()
+        .filter_map(|(_, p)| p.first().map(|x| x.0))
+        .fold(t_end, f64::min);
+    distances.push((
+        "contact",
+        RGBColor(200, 0, 0),
+        vec![(t0, contact_m), (t_end, contact_m)],
+    ));
+    let panels: Panels<'_> = vec![
+        (
+            format!("{name}: trajectories"),
+            "east x (m)",
+            "north y (m)",
+            trajectories,
+            true,
+        ),
+        (
+            format!("{name}: distance of every pair"),
+            "time (s)",
+            "centre distance (m)",
+            distances,
+            false,
+        ),
+    ];
+    write_both(dir, name, &panels)
+}

@@ -35,8 +35,9 @@ use crate::link::NodeId;
 pub const CORRIDOR_LENGTH_M: f64 = 12.0;
 
 /// Half width of that corridor, m: above the 4.1 m contact distance, so a vehicle that has
-/// left it is passed without contact.
-pub const CORRIDOR_HALF_WIDTH_M: f64 = 5.0;
+/// left it is passed without contact (the fleet-crossing scenario parks slave1 4.9 m beside
+/// slave3's path).
+pub const CORRIDOR_HALF_WIDTH_M: f64 = 4.5;
 
 /// Who of two vehicles has the right of way, seen from the slave deciding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -144,8 +145,9 @@ mod tests {
         let c = Corridor::default();
         let north = Pose::new(0.0, 0.0, 0.0);
         assert_eq!(c.ahead(&north, &Pose::new(0.0, 8.0, 1.0)), Some(8.0));
-        assert_eq!(c.ahead(&north, &Pose::new(4.9, 12.0, 0.0)), Some(12.0));
-        assert_eq!(c.ahead(&north, &Pose::new(5.0, 6.0, 0.0)), None, "beside");
+        assert_eq!(c.ahead(&north, &Pose::new(4.4, 12.0, 0.0)), Some(12.0));
+        assert_eq!(c.ahead(&north, &Pose::new(-4.4, 1.0, 0.0)), Some(1.0));
+        assert_eq!(c.ahead(&north, &Pose::new(4.5, 6.0, 0.0)), None, "beside");
         assert_eq!(c.ahead(&north, &Pose::new(0.0, 12.1, 0.0)), None, "too far");
         assert_eq!(c.ahead(&north, &Pose::new(0.0, -3.0, 0.0)), None, "behind");
         // Facing east (heading 90 deg): ahead is +x.

@@ -10,6 +10,10 @@ use gateway::link::Key;
 use gateway::lockstep::trace_csv;
 use plant_vcan::lockstep::truth_csv;
 use std::path::{Path, PathBuf};
+use tools::fleet_files::write_fleet_files;
+use tools::fleet_monte_carlo::{self as fleet_mc, arrivals};
+use tools::fleet_runner::{BUILTIN_FLEET, FleetScenario, min_pairwise, run_fleet};
+use tools::fleet_scale;
 use tools::master::master_csv;
 use tools::metrics::{follow_metrics, goto_metrics, samples};
 use tools::monte_carlo::{randomised, run_many, summarise};
@@ -35,7 +39,10 @@ enum Law {
 /// Run a scenario of the seed paper closed-loop and compare with the paper's figures.
 ///
 /// Scenarios: follow (Fig. 13), goto-static (Fig. 8), goto-slowdown (Fig. 10),
-/// goto-pathchange (Fig. 12), or a scenario TOML file.
+/// goto-pathchange (Fig. 12), or a scenario TOML file; `monte-carlo` (the pair's crossings).
+/// The fleet (issue 13): formation, fleet-crossing (or a fleet TOML file with [[slaves]]),
+/// `fleet-monte-carlo` (randomised runs of 3-5 vehicles), `fleet-scale` (wall time per
+/// simulated second for N slaves).
 #[derive(Debug, Parser)]
 #[command(name = "scenario", version, about, long_about)]
 struct Args {
@@ -77,6 +84,18 @@ struct Args {
     /// Do not write plots.
     #[arg(long)]
     no_plots: bool,
+    /// fleet-scale: the numbers of slaves to time.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
+    slaves: Vec<usize>,
+    /// fleet-scale: simulated seconds per run (after the 1 s before the command).
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// fleet-scale: rounds per N (the fastest is reported).
+    #[arg(long, default_value_t = 1)]
+    rounds: usize,
+    /// Monte Carlo: worker threads (0 = one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
     /// Command profile of the gateway: j1939-direct (TSC1 + TC1 + AGSC) or isobus-tecu
     /// (Machine Selected Speed Command to the plant's tractor ECU + AGSC). Default: the
     /// scenario's (j1939-direct). Output files of isobus-tecu runs carry the suffix
@@ -93,6 +112,130 @@ fn main() {
     }
 }
 
+fn progress_bar(runs: u64) -> Result<indicatif::ProgressBar, String> {
+    let bar = indicatif::ProgressBar::new(runs);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}",
+        )
+        .map_err(|e| e.to_string())?,
+    );
+    Ok(bar)
+}
+
+/// A fleet scenario: its figures, one CSV per vehicle, the pairs' distances, plots.
+fn fleet(args: &Args) -> Result<(), String> {
+    let sc = FleetScenario::load(&args.scenario).map_err(|e| e.to_string())?;
+    let started = std::time::Instant::now();
+    let out = run_fleet(&sc, &RunOptions::default()).map_err(|e| e.to_string())?;
+    let wall = started.elapsed().as_secs_f64();
+    eprintln!(
+        "{}: {} slaves, {:.0} simulated s in {wall:.2} s wall",
+        sc.name,
+        sc.slaves.len(),
+        sc.duration_s + sc.command_at_s
+    );
+    for p in write_fleet_files(&args.out, &sc, &out, !args.no_plots)? {
+        eprintln!("wrote {}", p.display());
+    }
+    for (s, lane) in sc.slaves.iter().zip(&out.lanes) {
+        let m_sc = sc.lane(s);
+        let smp = samples(&m_sc, lane);
+        match s.command {
+            Command::Follow { .. } => {
+                let m = follow_metrics(&smp);
+                println!(
+                    "{}: RMS lateral {:.3} m, RMS spacing {:.3} m",
+                    s.id, m.rms_lateral_m, m.rms_spacing_m
+                );
+            }
+            Command::Goto { .. } => {
+                let arrived = lane
+                    .transitions
+                    .iter()
+                    .find(|(_, t)| t == "disengaged: GOTO target reached")
+                    .map_or("not arrived".to_owned(), |(t, _)| {
+                        format!("arrived at {:.1} s", t - sc.command_at_s)
+                    });
+                println!("{}: {arrived}", s.id);
+            }
+        }
+    }
+    let (engaged, arrived) = arrivals(&sc, &out);
+    if let Some((d, t, a, b)) = min_pairwise(&out, 0.0) {
+        println!(
+            "closest approach of any two vehicles: {d:.2} m at {:.1} s ({a} - {b}); contact {} m",
+            t - sc.command_at_s,
+            sc.contact_m
+        );
+        if d < sc.contact_m {
+            return Err(format!("{a} and {b} touched ({d:.2} m)"));
+        }
+    }
+    println!(
+        "slaves engaged {engaged} of {n}, arrived (GOTO) {arrived}",
+        n = sc.slaves.len()
+    );
+    Ok(())
+}
+
+fn fleet_monte_carlo(args: &Args) -> Result<(), String> {
+    let runs = args.runs.unwrap_or(1000);
+    let bar = progress_bar(runs)?;
+    let started = std::time::Instant::now();
+    let all = fleet_mc::run_many_on(args.threads, args.seed, runs, None, |i| bar.set_position(i))
+        .map_err(|e| e.to_string())?;
+    bar.finish();
+    let wall = started.elapsed().as_secs_f64();
+    std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    let csv = args.out.join("fleet-monte-carlo.csv");
+    std::fs::write(&csv, fleet_mc::runs_csv(&all))
+        .map_err(|e| format!("{}: {e}", csv.display()))?;
+    if let [one] = all.as_slice() {
+        // A single run (`--seed N --runs 1`): its CSVs and plots, to look into it.
+        let sc = fleet_mc::randomised(one.seed).map_err(|e| e.to_string())?;
+        let out = run_fleet(&sc, &RunOptions::default()).map_err(|e| e.to_string())?;
+        for p in write_fleet_files(&args.out, &sc, &out, !args.no_plots)? {
+            eprintln!("wrote {}", p.display());
+        }
+    }
+    let summary = fleet_mc::summarise(&all);
+    eprintln!(
+        "{runs} runs in {wall:.1} s wall on {} threads; per-run results in {}",
+        if args.threads == 0 {
+            rayon::current_num_threads()
+        } else {
+            args.threads
+        },
+        csv.display()
+    );
+    println!("{summary}");
+    if args.assert_no_contact && summary.contacts > 0 {
+        return Err(format!(
+            "{} of {} runs with a contact",
+            summary.contacts, summary.runs
+        ));
+    }
+    Ok(())
+}
+
+fn fleet_scale(args: &Args) -> Result<(), String> {
+    println!("| slaves | simulated s | wall s | wall ms per simulated s | per slave |");
+    println!("|---:|---:|---:|---:|---:|");
+    for &n in &args.slaves {
+        let r = fleet_scale::measure(n, args.seconds, args.rounds).map_err(|e| e.to_string())?;
+        println!(
+            "| {} | {:.0} | {:.2} | {:.1} | {:.2} |",
+            r.slaves,
+            r.simulated_s,
+            r.wall_s,
+            r.ms_per_simulated_s(),
+            r.ms_per_simulated_s_per_slave()
+        );
+    }
+    Ok(())
+}
+
 fn monte_carlo(args: &Args) -> Result<(), String> {
     let base_name = if args.scenario == "monte-carlo" {
         "goto-slowdown"
@@ -101,13 +244,7 @@ fn monte_carlo(args: &Args) -> Result<(), String> {
     };
     let base = Scenario::load(base_name).map_err(|e| e.to_string())?;
     let runs = args.runs.unwrap_or(1000);
-    let bar = indicatif::ProgressBar::new(runs);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}",
-        )
-        .map_err(|e| e.to_string())?,
-    );
+    let bar = progress_bar(runs)?;
     let started = std::time::Instant::now();
     let all = run_many(&base, args.seed, runs, None, |i| bar.set_position(i))
         .map_err(|e| e.to_string())?;
@@ -251,7 +388,24 @@ fn compare(
     Ok(all)
 }
 
+fn is_fleet(name: &str) -> bool {
+    BUILTIN_FLEET.iter().any(|(n, _)| *n == name)
+        || (name.ends_with(".toml")
+            && std::fs::read_to_string(name).is_ok_and(|t| t.contains("[[slaves]]")))
+}
+
 fn run(args: &Args) -> Result<(), String> {
+    let fleet_run = matches!(args.scenario.as_str(), "fleet-monte-carlo" | "fleet-scale")
+        || is_fleet(&args.scenario);
+    if fleet_run && args.iface.is_some() {
+        return Err("--iface runs one pair's scenario, not a fleet".into());
+    }
+    match args.scenario.as_str() {
+        "fleet-monte-carlo" => return fleet_monte_carlo(args),
+        "fleet-scale" => return fleet_scale(args),
+        name if is_fleet(name) => return fleet(args),
+        _ => {}
+    }
     if args.scenario == "monte-carlo" || args.runs.is_some() {
         if args.iface.is_some() {
             return Err("--iface runs one scenario, not a Monte Carlo".into());
@@ -378,6 +532,16 @@ mod tests {
         assert!(parse(&["follow", "--compare"]).is_err());
         assert!(parse(&["follow", "--iface", "vcan0", "--insecure"]).is_err());
         assert!(parse(&["goto-slowdown", "--iface", "vcan0", "--runs", "3"]).is_err());
+    }
+
+    #[test]
+    fn fleet_names_are_fleets_and_scale_takes_a_list() {
+        assert!(is_fleet("formation") && is_fleet("fleet-crossing"));
+        assert!(!is_fleet("follow") && !is_fleet("monte-carlo"));
+        let a = parse(&["fleet-scale", "--slaves", "1,4,9"]).unwrap();
+        assert_eq!(a.slaves, [1, 4, 9]);
+        let a = parse(&["fleet-monte-carlo", "--iface", "vcan0"]).unwrap();
+        assert!(run(&a).unwrap_err().contains("fleet"));
     }
 
     #[test]
