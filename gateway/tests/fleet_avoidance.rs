@@ -26,7 +26,8 @@ fn goto_rig(cfg: GatewayConfig) -> Rig {
 
 fn fleet_cfg() -> GatewayConfig {
     let mut cfg = GatewayConfig::default();
-    cfg.link.fleet_slave_ids = vec!["slave1".into(), "slave2".into()];
+    // slave0 has the right of way over us (slave1), slave2 has not (control::right_of_way).
+    cfg.link.fleet_slave_ids = vec!["slave0".into(), "slave1".into(), "slave2".into()];
     cfg
 }
 
@@ -56,21 +57,38 @@ fn goto_north(rig: &mut Rig, y: f64) {
     );
 }
 
-/// slave2 standing at (x, y), its state sent every 0.5 s while `on(t)`.
+/// A slave standing at (x, y), its state sent every 0.5 s while `on(t)`: slave2, parked
+/// (idle, silent), or with `Neighbour::operating` slave0, engaged on GOTO (standing still).
 struct Neighbour {
+    id: &'static str,
     signer: Signer,
     x: f64,
     y: f64,
     next: f64,
+    mode: VehicleMode,
+    gate: GateWord,
 }
 
 impl Neighbour {
     fn new(x: f64, y: f64) -> Self {
         Self {
+            id: "slave2",
             signer: Signer::new("slave2", test_key(), 1).unwrap(),
             x,
             y,
             next: 0.0,
+            mode: VehicleMode::Idle,
+            gate: GateWord::Silent,
+        }
+    }
+
+    fn operating(x: f64, y: f64) -> Self {
+        Self {
+            id: "slave0",
+            signer: Signer::new("slave0", test_key(), 1).unwrap(),
+            mode: VehicleMode::Goto,
+            gate: GateWord::Engaged,
+            ..Self::new(x, y)
         }
     }
 
@@ -80,14 +98,14 @@ impl Neighbour {
             self.next = t + 0.5;
             let (lat, lon) = rig.slave.plane().to_wgs84(self.x, self.y);
             let m = LinkMessage::SlaveState {
-                id: NodeId::new("slave2").unwrap(),
+                id: NodeId::new(self.id).unwrap(),
                 t,
                 lat_deg: lat,
                 lon_deg: lon,
                 heading_deg: 0.0,
                 speed_mps: 0.0,
-                mode: VehicleMode::Idle,
-                gate: GateWord::Silent,
+                mode: self.mode,
+                gate: self.gate,
             };
             let d = self.signer.sign(&m).unwrap();
             assert_eq!(rig.datagram(d.as_bytes()), None);
@@ -107,12 +125,13 @@ fn goto_slows_for_another_slave_on_its_path_as_it_would_for_the_master() {
     goto_north(&mut free, 40.0);
     free.run_until(70.0);
     assert!(y_of(&free) > 39.0, "free run ended at y = {}", y_of(&free));
-    // slave2 standing on the path at (0, 35): Eq. 26 stops us at the latest where the risk
-    // reaches 0.625, 20 m x sqrt(2 ln 1.6) = 19.4 m behind it (y = 15.6 m), a little before
-    // that where its wish falls below the slowest gear's creep speed; we stay there.
+    // slave0 (the right of way over us) engaged, standing on the path at (0, 35): Eq. 26
+    // stops us at the latest where the risk reaches 0.625, 20 m x sqrt(2 ln 1.6) = 19.4 m
+    // behind it (y = 15.6 m), a little before that where its wish falls below the slowest
+    // gear's creep speed; we stay there.
     let mut rig = goto_rig(fleet_cfg());
     goto_north(&mut rig, 40.0);
-    let mut n = Neighbour::new(0.0, 35.0);
+    let mut n = Neighbour::operating(0.0, 35.0);
     let mut max_risk: f64 = 0.0;
     while rig.t() < 70.0 {
         n.step(&mut rig, true);
@@ -129,6 +148,32 @@ fn goto_slows_for_another_slave_on_its_path_as_it_would_for_the_master() {
         rig.slave.gate_state()
     );
     assert!(max_risk > 0.5 && max_risk < 0.63, "max risk {max_risk}");
+    assert!(rig.slave.feedback().wheel_speed_mps.unwrap().abs() < 0.05);
+}
+
+#[test]
+fn a_parked_slave_on_the_path_stops_us_only_at_our_corridor() {
+    // slave2, parked (idle, silent) on the path at (0, 35), claims nothing by Eq. 26 (rule 5
+    // of control::right_of_way) but stands in our corridor from 35 - 12 = 23 m on: we stop
+    // there (within our stopping distance from 1 m/s, ~1 m, after entering it), short of it
+    // and far from contact (4.1 m), and stay, engaged.
+    let mut rig = goto_rig(fleet_cfg());
+    goto_north(&mut rig, 40.0);
+    let mut n = Neighbour::new(0.0, 35.0);
+    while rig.t() < 70.0 {
+        n.step(&mut rig, true);
+    }
+    let y = y_of(&rig);
+    assert!(
+        (20.0..=24.5).contains(&y),
+        "stopped at y = {y}, expected about 23 m"
+    );
+    assert!(
+        rig.slave.gate().is_engaged(),
+        "{:?}",
+        rig.slave.gate_state()
+    );
+    assert_eq!(rig.slave.trace().risk, 1.0);
     assert!(rig.slave.feedback().wheel_speed_mps.unwrap().abs() < 0.05);
 }
 

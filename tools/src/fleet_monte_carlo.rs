@@ -82,6 +82,9 @@ pub struct FleetMcRun {
     pub engaged: usize,
 }
 
+/// A point (east, north), m.
+type Point = (f64, f64);
+
 fn segment_distance(p: (f64, f64), a: (f64, f64), b: (f64, f64)) -> f64 {
     let (dx, dy) = (b.0 - a.0, b.1 - a.1);
     let len2 = dx * dx + dy * dy;
@@ -129,7 +132,7 @@ fn draw(rng: &mut ChaCha8Rng, seed: u64, n: usize) -> Option<FleetScenario> {
     let m_start = (through.0 - back * fwd.0, through.1 - back * fwd.1);
     let line_distance =
         |p: (f64, f64)| ((p.0 - through.0) * right.0 + (p.1 - through.1) * right.1).abs();
-    let mut paths: Vec<((f64, f64), (f64, f64), f64)> = Vec::with_capacity(n);
+    let mut paths: Vec<(Point, Point, f64)> = Vec::with_capacity(n);
     for _ in 0..n {
         let a = rng.random_range(0.0..360.0f64).to_radians();
         let b = a

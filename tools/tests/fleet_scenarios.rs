@@ -99,8 +99,10 @@ fn three_slaves_crossing_each_other_and_the_master_all_arrive_without_touching()
 }
 
 #[test]
-fn fleet_monte_carlo_runs_never_touch() {
-    // A few full-length runs of the 1000 of the README (seeds 1..=6: 3-5 vehicles).
+fn fleet_monte_carlo_seeds_1_to_6_never_touch() {
+    // Six full-length runs (seeds 1..=6: 3-5 vehicles) as a regression guard. Not a proof: the
+    // 300-run figure in the README has 30 runs in which the master (which does not avoid)
+    // drives into a slave held on its line by another slave; seed 11 is the first of them.
     let runs = run_many_on(0, 1, 6, None, |_| {}).unwrap();
     let s = summarise(&runs);
     println!("{s}");
