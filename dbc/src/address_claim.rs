@@ -796,6 +796,115 @@ mod tests {
     }
 
     #[test]
+    fn a_name_hashes_as_its_64_bit_value_and_never_beats_itself() {
+        use std::hash::BuildHasher;
+        let state = std::collections::hash_map::RandomState::new();
+        let n = ag_name(0x1ABCDE, true);
+        // Hash agrees with Eq (by `to_u64`): the same as hashing the 64-bit NAME.
+        assert_eq!(state.hash_one(n), state.hash_one(n.to_u64()));
+        assert_ne!(state.hash_one(n), state.hash_one(ag_name(7, true)));
+        // Lower value wins (J1939-81 4.4.3): strictly, so an equal NAME does not win.
+        assert!(!n.wins_against(&n));
+        assert!(!n.wins_against(&Name::from_u64(n.to_u64())));
+    }
+
+    #[test]
+    fn a_decoded_claim_with_a_field_outside_its_width_or_not_whole_is_no_name() {
+        let n = ag_name(0x1ABCDE, true);
+        let good = n.to_message();
+        assert_eq!(Name::from_message(&good), Some(n));
+        // Identity number is 21 bits: 2^21 - 1 fits, 2^21 (and 2^21 + 1) do not.
+        for (raw, ok) in [
+            ((1u64 << 21) - 1, true),
+            (1 << 21, false),
+            ((1 << 21) + 1, false),
+        ] {
+            let m = AddressClaimed {
+                identity_number: Sig::Value(raw as f64),
+                ..good
+            };
+            assert_eq!(Name::from_message(&m).is_some(), ok, "identity {raw}");
+        }
+        // The reserved bit 48 is one bit wide: 1 fits, 2 does not.
+        let m = |v: f64| AddressClaimed {
+            name_reserved: Sig::Value(v),
+            ..good
+        };
+        assert!(Name::from_message(&m(1.0)).is_some());
+        assert_eq!(Name::from_message(&m(2.0)), None);
+        // A fraction inside the range is not a NAME field either.
+        let m = AddressClaimed {
+            function: Sig::Value(130.5),
+            ..good
+        };
+        assert_eq!(Name::from_message(&m), None);
+        let m = AddressClaimed {
+            function: Sig::Value(-1.0),
+            ..good
+        };
+        assert_eq!(Name::from_message(&m), None);
+    }
+
+    #[test]
+    fn a_claim_for_another_address_is_recorded_never_answered() {
+        let me = ag_name(100, true);
+        let mut c = claimer(me, 0x80);
+        assert_eq!(c.name(), me);
+        c.start(0.0);
+        // A lower NAME (it would win) and a higher one (it would lose) claiming addresses
+        // other than ours: no defence, no move, both recorded.
+        for (other, address) in [(ag_name(1, false), 0x81), (ag_name(900, true), 0x82)] {
+            assert!(c.on_frame(&claim_from(other, address), 0.1).is_empty());
+            assert_eq!(c.claimed_by(address), Some(other));
+        }
+        assert_eq!(
+            c.state(),
+            ClaimState::Claiming {
+                address: 0x80,
+                since: 0.0
+            }
+        );
+        // 253 is the highest claimable address (254 null, 255 global): a claim there holds it.
+        let top = ag_name(901, true);
+        assert!(c.on_frame(&claim_from(top, MAX_CLAIMABLE), 0.2).is_empty());
+        assert_eq!(c.claimed_by(MAX_CLAIMABLE), Some(top));
+        assert_eq!(c.address_of(top), Some(253));
+    }
+
+    #[test]
+    fn time_never_runs_backwards_inside_the_claimer() {
+        let me = ag_name(100, true);
+        // Losing 128 moves to 129, the first free dynamic address. A lost claim at an
+        // earlier or a non-finite time restarts the contention window at
+        // the latest time seen (1.0 s), not at the earlier stamp or at 0.
+        for t in [0.5, f64::NAN, f64::NEG_INFINITY] {
+            let mut c = claimer(me, 0x80);
+            c.start(1.0);
+            let out = c.on_frame(&claim_from(ag_name(5, true), 0x80), t);
+            assert_eq!(out.iter().map(decoded).collect::<Vec<_>>(), vec![(me, 129)]);
+            assert_eq!(
+                c.state(),
+                ClaimState::Claiming {
+                    address: 129,
+                    since: 1.0
+                },
+                "lost at t = {t}"
+            );
+            // The window still runs from 1.0 s: 250 ms later the claim stands.
+            c.poll(1.2);
+            assert!(matches!(c.state(), ClaimState::Claiming { .. }));
+            c.poll(1.25);
+            assert_eq!(
+                c.state(),
+                ClaimState::Claimed {
+                    address: 129,
+                    since: 1.25
+                }
+            );
+        }
+    }
+
+    #[test]
     fn preferred_address_is_checked_and_time_is_sanitised() {
         assert!(AddressClaimer::new(ag_name(1, true), NULL_ADDRESS).is_err());
         assert!(AddressClaimer::new(ag_name(1, true), GLOBAL).is_err());
