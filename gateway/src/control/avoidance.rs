@@ -337,7 +337,7 @@ pub fn change_pathway_steer_capped(
 #[allow(clippy::unwrap_used, clippy::panic)] // tests may unwrap (CONVENTIONS.md)
 mod tests {
     use super::*;
-    use std::f64::consts::{FRAC_PI_2, PI};
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
     #[test]
     fn operations_allow_the_papers_actions() {
@@ -453,6 +453,180 @@ mod tests {
             ..p
         };
         assert!(yield_speed_cap(&slave, &master, 1.3, &off).is_none());
+    }
+
+    #[test]
+    fn params_validate_rejects_each_bad_coefficient() {
+        let p = AvoidanceParams::default();
+        assert_eq!(p.validate(), Ok(()));
+        let bad = |q: AvoidanceParams| q.validate().is_err();
+        assert!(bad(AvoidanceParams {
+            slow_down_slope: -1.6,
+            ..p
+        }));
+        assert!(bad(AvoidanceParams {
+            risk_scale: 0.0,
+            ..p
+        }));
+        assert!(bad(AvoidanceParams {
+            yield_horizon_s: f64::NAN,
+            ..p
+        }));
+        // The fade must start before the cap: 60 deg < 90 deg by default; equal or reversed
+        // would divide by zero or invert the fade of feedforward_heading_factor.
+        let d = f64::to_radians;
+        for (start, max) in [(90.0, 90.0), (90.0, 60.0)] {
+            assert_eq!(
+                AvoidanceParams {
+                    feedforward_fade_start_rad: d(start),
+                    feedforward_max_deviation_rad: d(max),
+                    ..p
+                }
+                .validate(),
+                Err(ControlError::NotPositive {
+                    what: "feedforward_max_deviation_rad - feedforward_fade_start_rad",
+                    value: d(max) - d(start)
+                }),
+                "fade {start}..{max} deg"
+            );
+        }
+    }
+
+    #[test]
+    fn yield_guard_acts_from_a_master_speed_of_0_05_m_per_s() {
+        let p = AvoidanceParams::default();
+        // Slave at the origin heading north; master 1 m short of the crossing (0, 20),
+        // heading east. 20 m to its line, closing sine 1: cap 0.25 * (20 - 6) = 3.5 m/s.
+        let slave = Pose::new(0.0, 0.0, 0.0);
+        let master = Pose::new(-1.0, 20.0, FRAC_PI_2);
+        let cap = |v| yield_speed_cap(&slave, &master, v, &p);
+        assert!(cap(YIELD_MIN_MASTER_SPEED_MPS).is_some_and(|c| (c - 3.5).abs() < 1e-9));
+        assert!(cap(1.0).is_some_and(|c| (c - 3.5).abs() < 1e-9));
+        // Below 0.05 m/s the master counts as still (Eq. 26 alone), though it would reach
+        // the crossing within the 40 s horizon (1 m at 0.04 m/s: 25 s).
+        assert_eq!(cap(0.04), None);
+        assert_eq!(cap(0.0), None);
+    }
+
+    #[test]
+    fn yield_guard_needs_a_closing_sine_of_0_2_and_holds_until_the_master_is_6_m_past() {
+        let p = AvoidanceParams::default();
+        let slave = Pose::new(0.0, 0.0, 0.0); // heading north
+        // Master 20 m to the west heading asin(0.2) east of north: the slave closes on its
+        // line at a sine of exactly 0.2 (YIELD_MIN_CLOSING_SINE), p = 20 cos h from it, so
+        // d = (p - 6) / 0.2 and the cap is 0.25 d; due at 5 m/s in 20 s.
+        for (sine, acts) in [(0.2, true), (0.19, false)] {
+            let h = f64::asin(sine);
+            let master = Pose::new(-20.0, 0.0, h);
+            let cap = yield_speed_cap(&slave, &master, 5.0, &p);
+            if acts {
+                let expected = 0.25 * (20.0 * h.cos() - 6.0) / 0.2;
+                assert!(cap.is_some_and(|c| (c - expected).abs() < 1e-6), "{cap:?}");
+            } else {
+                assert_eq!(cap, None, "closing sine {sine}");
+            }
+        }
+        // Heading away from the master's line (closing -1): nothing to stop short of.
+        let away = Pose::new(0.0, 0.0, PI);
+        let east = Pose::new(-1.0, 20.0, FRAC_PI_2);
+        assert_eq!(yield_speed_cap(&away, &east, 1.0, &p), None);
+        // The master heading east through (0, 20), the slave's crossing: the cap 3.5 m/s
+        // (0.25 * (20 - 6)) holds while the master is short of the crossing or less than
+        // the 6 m clearance past it, and goes once it is 6 m past or more.
+        for (x, holds) in [
+            (-3.0, true),
+            (3.0, true),
+            (6.0, true),
+            (6.5, false),
+            (20.0, false),
+        ] {
+            let master = Pose::new(x, 20.0, FRAC_PI_2);
+            let cap = yield_speed_cap(&slave, &master, 1.0, &p);
+            assert_eq!(
+                cap.is_some_and(|c| (c - 3.5).abs() < 1e-9),
+                holds,
+                "x {x}: {cap:?}"
+            );
+            if !holds {
+                assert_eq!(cap, None);
+            }
+        }
+        // Non-finite poses or speed: no cap.
+        for bad in [f64::NAN, f64::INFINITY] {
+            assert_eq!(yield_speed_cap(&slave, &east, bad, &p), None);
+            let s = Pose::new(bad, 0.0, 0.0);
+            assert_eq!(yield_speed_cap(&s, &east, 1.0, &p), None);
+            let m = Pose::new(-1.0, 20.0, bad);
+            assert_eq!(yield_speed_cap(&slave, &m, 1.0, &p), None);
+        }
+    }
+
+    #[test]
+    fn eq28_blend_is_full_for_a_risk_scale_that_is_not_a_positive_number() {
+        for scale in [0.0, -0.04, f64::INFINITY, f64::NAN] {
+            assert_eq!(pathway_blend(0.05, scale), 1.0, "scale {scale}");
+            assert_eq!(pathway_blend(0.0, scale), 1.0, "scale {scale}");
+        }
+        // A negative risk counts as no risk.
+        assert_eq!(pathway_blend(-0.5, 0.04), 0.0);
+        // Eq. 26 with a zero or negative cruise speed, or a non-finite slope: stop.
+        for (cruise, slope) in [(0.0, 1.6), (-1.0, 1.6), (1.0, f64::NAN), (f64::NAN, 1.6)] {
+            assert_eq!(slow_down_speed(cruise, 0.1, slope), 0.0, "{cruise} {slope}");
+        }
+    }
+
+    #[test]
+    fn turn_side_rules_hold_anywhere_on_the_field() {
+        // The same geometries as above, moved 100 m east and 50 m north: only the relative
+        // position counts.
+        let (dx, dy) = (100.0, 50.0);
+        let at = |x: f64, y: f64, h: f64| Pose::new(x + dx, y + dy, h);
+        let slave = at(0.0, 0.0, 0.0);
+        assert_eq!(
+            choose_turn_side(&slave, &at(-10.0, 30.0, FRAC_PI_2), 1.0),
+            TurnSide::Left
+        );
+        assert_eq!(
+            choose_turn_side(&slave, &at(10.0, 30.0, -FRAC_PI_2), 1.0),
+            TurnSide::Right
+        );
+        assert_eq!(
+            choose_turn_side(&slave, &at(2.0, 30.0, 0.0), 0.0),
+            TurnSide::Left
+        );
+        assert_eq!(
+            choose_turn_side(&slave, &at(-2.0, 30.0, 0.0), 0.0),
+            TurnSide::Right
+        );
+    }
+
+    #[test]
+    fn turn_side_crossing_rule_only_for_a_master_ahead_and_faster_than_0_05_m_per_s() {
+        let slave = Pose::new(0.0, 0.0, 0.0); // heading north
+        // Ahead on the left, moving east at exactly 0.05 m/s (CROSSING_SPEED_MPS): not
+        // crossing, so turn away from its side (right); at 0.06 m/s it crosses: pass behind
+        // it (left).
+        let east = Pose::new(-10.0, 30.0, FRAC_PI_2);
+        assert_eq!(
+            choose_turn_side(&slave, &east, CROSSING_SPEED_MPS),
+            TurnSide::Right
+        );
+        assert_eq!(choose_turn_side(&slave, &east, 0.06), TurnSide::Left);
+        // Moving north-east at 0.06 m/s: its lateral speed 0.06 sin 45 deg = 0.042 m/s is
+        // below 0.05: not crossing.
+        let north_east = Pose::new(-10.0, 30.0, FRAC_PI_4);
+        assert_eq!(choose_turn_side(&slave, &north_east, 0.06), TurnSide::Right);
+        // Abeam (not ahead) on the right, moving west towards the slave's line: the crossing
+        // rule does not apply, turn away from its side (left).
+        assert_eq!(
+            choose_turn_side(&slave, &Pose::new(10.0, 0.0, -FRAC_PI_2), 1.0),
+            TurnSide::Left
+        );
+        // Behind on the left, moving east: turn away from its side (right).
+        assert_eq!(
+            choose_turn_side(&slave, &Pose::new(-10.0, -30.0, FRAC_PI_2), 1.0),
+            TurnSide::Right
+        );
     }
 
     #[test]

@@ -1194,4 +1194,238 @@ mod tests {
             Err(LinkError::UnknownSender(_))
         ));
     }
+
+    #[test]
+    fn rejected_sums_every_rejection_counter_and_not_the_accepted() {
+        let c = RejectCounts {
+            accepted: 1 << 20,
+            too_long: 1,
+            not_utf8: 2,
+            bad_envelope: 4,
+            bad_tag: 8,
+            unknown_sender: 16,
+            replayed: 32,
+            reflected: 64,
+            wrong_role: 128,
+            malformed: 256,
+        };
+        assert_eq!(c.rejected(), 511);
+        assert_eq!(RejectCounts::default().rejected(), 0);
+    }
+
+    #[test]
+    fn sender_ids_are_1_to_16_of_letters_digits_underscore_and_dash() -> Result<(), LinkError> {
+        for id in ["m", "sixteen-chars-xy", "Master_2-b", "0"] {
+            let mut s = Signer::new(id, test_key(1), 1)?;
+            let mut v = Verifier::new(test_key(1));
+            assert_eq!(v.verify(sign(&mut s, &stop(0.0)).as_bytes())?.sender, id);
+        }
+        for bad in ["m m", "m+1", "m/1", "m:1", "m~"] {
+            assert_eq!(
+                Signer::new(bad, test_key(1), 1).map(|_| ()),
+                Err(LinkError::BadSender(bad.into())),
+                "{bad:?}"
+            );
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn the_first_sequence_number_at_the_epoch_or_before_is_1() {
+        assert_eq!(first_seq_at(0.0), 1);
+        assert_eq!(first_seq_at(f64::INFINITY), 1);
+        assert_eq!(first_seq_at(2.0), 2_000_000);
+    }
+
+    #[test]
+    fn a_key_file_with_a_carriage_return_is_rejected() {
+        let text = format!("{KEY_FILE_HEADER} {}", "5a".repeat(32));
+        assert!(Key::from_file_contents(&text).is_ok());
+        for bad in [
+            format!("{text}\r\n"),
+            format!("{text}\r"),
+            format!("\n{text}"),
+        ] {
+            assert!(
+                matches!(Key::from_file_contents(&bad), Err(LinkError::KeyFormat(_))),
+                "{bad:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn masters_are_1_to_16_ids_none_of_them_ours() {
+        let ids = |n: usize, p: &str| (0..n).map(|i| format!("{p}{i}")).collect::<Vec<_>>();
+        let mut v = Verifier::new(test_key(1));
+        assert!(
+            v.bind_roles(&ids(MAX_SENDERS, "m"), &["slave1".into()])
+                .is_ok()
+        );
+        assert_eq!(
+            v.bind_roles(&ids(MAX_SENDERS + 1, "m"), &[]),
+            Err(LinkError::BadSender("17 master ids".into()))
+        );
+        assert_eq!(
+            v.bind_roles(&[], &["slave1".into()]),
+            Err(LinkError::BadSender("0 master ids".into()))
+        );
+        assert_eq!(
+            v.bind_roles(&["slave1".into()], &["slave1".into()]),
+            Err(LinkError::Reflected("slave1".into()))
+        );
+        assert!(v.bind_roles(&["bad id".into()], &[]).is_err());
+        // Our own signed reply sent back is reflected, counted, and records nothing.
+        let mut v = roles();
+        let mut me = signer("slave1", 1, 1);
+        assert_eq!(
+            v.verify(sign(&mut me, &stop(1.0)).as_bytes()),
+            Err(LinkError::Reflected("slave1".into()))
+        );
+        assert_eq!((v.counts().reflected, v.counts().rejected()), (1, 1));
+        assert_eq!(v.last_seq("slave1"), None);
+        // A sender in no role is unknown.
+        let mut other = signer("master2", 1, 1);
+        assert_eq!(
+            v.verify(sign(&mut other, &stop(1.0)).as_bytes()),
+            Err(LinkError::UnknownSender("master2".into()))
+        );
+        // Insecure: no senders, nothing to bind.
+        let mut plain = Verifier::insecure();
+        assert!(plain.bind_roles(&["master1".into()], &[]).is_ok());
+        assert!(plain.is_insecure());
+    }
+
+    #[test]
+    fn fleet_peers_are_up_to_63_ids_neither_ours_nor_a_masters() -> Result<(), LinkError> {
+        let ids = |n: usize| (0..n).map(|i| format!("peer{i}")).collect::<Vec<_>>();
+        let mut v = roles();
+        assert_eq!(
+            v.bind_fleet(&ids(MAX_FLEET_PEERS + 1)),
+            Err(LinkError::BadSender("64 fleet slave ids".into()))
+        );
+        assert_eq!(
+            v.bind_fleet(&["slave1".into()]),
+            Err(LinkError::Reflected("slave1".into()))
+        );
+        assert_eq!(
+            v.bind_fleet(&["master1".into()]),
+            Err(LinkError::RoleConflict("master1".into()))
+        );
+        assert!(v.bind_fleet(&["bad id".into()]).is_err());
+        v.bind_fleet(&ids(MAX_FLEET_PEERS))?;
+        // A peer's datagram passes the envelope (what it may say is the slave's to decide);
+        // the master still commands.
+        let mut peer = signer("peer62", 1, 1);
+        assert_eq!(
+            v.verify(sign(&mut peer, &stop(1.0)).as_bytes())?.sender,
+            "peer62"
+        );
+        let mut m = signer("master1", 1, 1);
+        assert!(v.verify(sign(&mut m, &goto()).as_bytes()).is_ok());
+        // A learning verifier bound to a fleet takes the peers only.
+        let mut learning = Verifier::new(test_key(1));
+        learning.bind_fleet(&["peer0".into()])?;
+        let mut stranger = signer("stranger", 1, 1);
+        assert!(matches!(
+            learning.verify(sign(&mut stranger, &stop(1.0)).as_bytes()),
+            Err(LinkError::UnknownSender(_))
+        ));
+        let mut plain = Verifier::insecure();
+        assert!(plain.bind_fleet(&ids(3)).is_ok());
+        Ok(())
+    }
+
+    #[test]
+    fn up_to_8_supervisors_and_accepts_counted_for_the_first_16_senders() -> Result<(), LinkError> {
+        let ids = |n: usize, p: &str| (0..n).map(|i| format!("{p}{i}")).collect::<Vec<_>>();
+        let mut v = Verifier::new(test_key(1));
+        v.bind_roles(&ids(MAX_SENDERS, "m"), &["slave1".into()])?;
+        v.allow_supervisors(&ids(MAX_SUPERVISORS, "s"))?;
+        assert!(v.is_supervisor("s7") && !v.is_supervisor("s8"));
+        // 16 masters and 8 supervisors each send; m0 twice. Accepts per sender are kept for
+        // the first 16 senders (MAX_SENDERS), in order of first acceptance.
+        let mut m0 = signer("m0", 1, 1);
+        for _ in 0..2 {
+            v.verify(sign(&mut m0, &stop(1.0)).as_bytes())?;
+        }
+        for id in ids(MAX_SENDERS, "m")
+            .iter()
+            .skip(1)
+            .chain(&ids(MAX_SUPERVISORS, "s"))
+        {
+            let mut s = signer(id, 1, 1);
+            v.verify(sign(&mut s, &stop(1.0)).as_bytes())?;
+        }
+        assert_eq!(v.counts().accepted, 2 + 15 + 8);
+        let by = v.accepted_by_sender();
+        assert_eq!(by.len(), MAX_SENDERS);
+        assert_eq!(by[0], ("m0".to_owned(), 2));
+        assert_eq!(by[15], ("m15".to_owned(), 1));
+        // Insecure: every accept under one sender.
+        let mut plain = Verifier::insecure();
+        plain.verify(b"CS,1.000")?;
+        plain.verify(b"CS,2.000")?;
+        assert_eq!(
+            plain.accepted_by_sender(),
+            &[(INSECURE_SENDER.to_owned(), 2)]
+        );
+        assert_eq!(plain.last_seq(INSECURE_SENDER), None);
+        Ok(())
+    }
+
+    #[test]
+    fn insecure_envelope_errors_count_as_malformed() {
+        let mut v = Verifier::insecure();
+        assert!(v.verify(b"").is_err());
+        assert!(v.verify(b"CS,1.000\t").is_err());
+        let c = v.counts();
+        assert_eq!((c.malformed, c.bad_envelope), (2, 0));
+        let mut a = Verifier::new(test_key(1));
+        assert!(a.verify(b"").is_err());
+        assert!(a.verify(b"AUTH1 master 1 CS,0\tx").is_err());
+        let c = a.counts();
+        assert_eq!((c.malformed, c.bad_envelope), (0, 2));
+    }
+
+    #[test]
+    fn a_command_signed_to_one_slave_carries_its_recipient() -> Result<(), LinkError> {
+        let mut s = signer("master", 1, 7);
+        assert_eq!(s.sender(), "master");
+        let to = NodeId::new("slave2")?;
+        let d = s.sign_to(Some(to), &stop(3.0))?;
+        assert!(d.starts_with("AUTH1 master 7 @slave2,CS,3.000 "), "{d}");
+        assert_eq!(d.len(), "AUTH1 master 7 @slave2,CS,3.000 ".len() + 64);
+        let mut v = Verifier::new(test_key(1));
+        let got = v.verify(d.as_bytes())?;
+        assert_eq!((got.to, got.message, got.seq), (Some(to), stop(3.0), 7));
+        // To all: no recipient.
+        let d = s.sign_to(None, &stop(4.0))?;
+        assert!(d.starts_with("AUTH1 master 8 CS,4.000 "), "{d}");
+        assert_eq!(v.verify(d.as_bytes())?.to, None);
+        Ok(())
+    }
+
+    #[test]
+    fn the_longest_signed_datagram_is_201_bytes_below_the_256_byte_limit() -> Result<(), LinkError>
+    {
+        // The longest message of the grammar is a slave state with a 16-character id and
+        // every field at its widest (92 bytes); with a 16-character sender and a 20-digit
+        // sequence number the envelope is 6 + 17 + 21 + 93 + 64 = 201 bytes, so the Signer's
+        // TooLong guard (> 256) cannot trigger for any message the grammar allows.
+        let widest = LinkMessage::SlaveState {
+            id: NodeId::new("aaaaaaaaaaaaaaaa")?,
+            t: 1e10,
+            lat_deg: -90.0,
+            lon_deg: -180.0,
+            heading_deg: 359.99,
+            speed_mps: -10.0,
+            mode: crate::link::VehicleMode::Follow,
+            gate: crate::link::GateWord::Disengaged,
+        };
+        let mut s = signer("bbbbbbbbbbbbbbbb", 1, u64::MAX);
+        let d = s.sign(&widest)?;
+        assert_eq!(d.len(), 201);
+        assert!(d.len() <= MAX_DATAGRAM_LEN);
+        Ok(())
+    }
 }
