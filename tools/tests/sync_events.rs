@@ -24,6 +24,10 @@ fn run_text(o: &RunOutput) -> Vec<String> {
 fn same_both_ways(name: &str, duration_s: f64, opts: RunOptions) {
     let mut sc = Scenario::load(name).unwrap();
     sc.duration_s = duration_s;
+    same_both_ways_for(name, sc, opts);
+}
+
+fn same_both_ways_for(name: &str, sc: Scenario, opts: RunOptions) {
     let events = run_embedded(
         &sc,
         &RunOptions {
@@ -100,4 +104,13 @@ fn faults_are_the_same_with_sync_as_events_or_frames() {
             ..RunOptions::default()
         },
     );
+}
+
+#[test]
+fn isobus_tecu_follow_is_the_same_with_sync_as_events_or_frames() {
+    // The tractor ECU's MSSC -> MSS path (vcan0 diverged from the embedded run at 99.31 s).
+    let mut sc = Scenario::load("follow").unwrap();
+    sc.duration_s = 110.0;
+    sc.command_profile = gateway::command_profile::CommandProfile::IsobusTecu;
+    same_both_ways_for("follow (isobus-tecu)", sc, RunOptions::default());
 }
