@@ -40,7 +40,7 @@ enum Law {
 ///
 /// Scenarios: follow (Fig. 13), goto-static (Fig. 8), goto-slowdown (Fig. 10),
 /// goto-pathchange (Fig. 12), or a scenario TOML file; `monte-carlo` (the pair's crossings).
-/// The fleet (issue 13): formation, fleet-crossing (or a fleet TOML file with [[slaves]]),
+/// The fleet (issue 13): formation, fleet-crossing (or a fleet TOML file with `[[slaves]]`),
 /// `fleet-monte-carlo` (randomised runs of 3-5 vehicles), `fleet-scale` (wall time per
 /// simulated second for N slaves).
 #[derive(Debug, Parser)]
