@@ -4,7 +4,10 @@
 //! to N*dt, sends its feedback and `PlantDone(N)`; the gateway, once it has seen `PlantDone(N)`
 //! and the master's first `datagrams` datagrams, runs its control period and sends its commands
 //! and `GatewayDone(N)`; then the clock sends the next tick. Every frame of step N therefore
-//! lands in one order on any bus, so a run repeats bit for bit. A real tractor never sees it.
+//! lands in one order on any bus that keeps each sender's frames in the order sent, so a run
+//! repeats bit for bit. vcan keeps that order only for a sender that stays on one CPU: the
+//! lockstep nodes pin themselves (`realtime::pin_to_current_cpu`). A real tractor never sees
+//! it.
 
 use crate::messages::BenchSync;
 use crate::{DbcError, Frame, Sig};

@@ -8,7 +8,12 @@
 //!   is kept (a late tick never pushes the later ones back).
 //! - [`PeriodStats`]: the spacing of ticks, p50 / p99 / max, in bounded memory.
 //!
-//! Pure logic takes time as an argument; only `request_realtime` touches the OS.
+//! - [`pin_to_current_cpu`]: keep the calling thread on one CPU, so that the frames and
+//!   datagrams it sends on vcan and loopback reach every receiver in the order it sent them
+//!   (lockstep runs need it, see the function).
+//!
+//! Pure logic takes time as an argument; only `request_realtime` and `pin_to_current_cpu`
+//! touch the OS.
 
 use std::fmt;
 use std::time::{Duration, Instant};
@@ -102,6 +107,78 @@ pub fn request_realtime(priority: u8) -> RealtimeOutcome {
         priority: p,
         memory_locked,
     }
+}
+
+/// What [`pin_to_current_cpu`] achieved.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PinOutcome {
+    /// The calling thread (and the threads it spawns later) now runs on this CPU only.
+    Pinned {
+        /// The CPU number.
+        cpu: usize,
+    },
+    /// The OS refused; sends may be reordered if the thread migrates.
+    Failed {
+        /// What the OS said.
+        detail: String,
+    },
+}
+
+impl fmt::Display for PinOutcome {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PinOutcome::Pinned { cpu } => write!(f, "pinned to CPU {cpu}"),
+            PinOutcome::Failed { detail } => write!(
+                f,
+                "could not pin to one CPU ({detail}); a send may overtake an earlier one"
+            ),
+        }
+    }
+}
+
+#[cfg(feature = "realtime")]
+/// Keep the calling thread on the CPU it runs on now.
+///
+/// vcan (and the loopback device for UDP) hand a sent frame to `netif_rx`, which queues it
+/// on the *sending* CPU's backlog; each CPU drains its own backlog. A thread that migrates
+/// between two sends can therefore have the second delivered before the first. On one CPU
+/// every receiver sees a sender's frames in the order sent, which the lockstep protocol
+/// (`dbc::bench_sync`) relies on.
+pub fn pin_to_current_cpu() -> PinOutcome {
+    use nix::sched::{CpuSet, sched_getcpu, sched_setaffinity};
+    use nix::unistd::Pid;
+    let cpu = match sched_getcpu() {
+        Ok(c) => c,
+        Err(e) => {
+            return PinOutcome::Failed {
+                detail: format!("sched_getcpu: {e}"),
+            };
+        }
+    };
+    let mut set = CpuSet::new();
+    if let Err(e) = set.set(cpu) {
+        return PinOutcome::Failed {
+            detail: format!("CPU {cpu}: {e}"),
+        };
+    }
+    match sched_setaffinity(Pid::from_raw(0), &set) {
+        Ok(()) => PinOutcome::Pinned { cpu },
+        Err(e) => PinOutcome::Failed {
+            detail: format!("sched_setaffinity: {e}"),
+        },
+    }
+}
+
+#[cfg(feature = "realtime")]
+/// [`pin_to_current_cpu`] for a lockstep node, logged: `lockstep: pinned to CPU n` (info) or
+/// why not (warning).
+pub fn pin_for_lockstep() -> PinOutcome {
+    let p = pin_to_current_cpu();
+    match &p {
+        PinOutcome::Pinned { .. } => tracing::info!("lockstep: {p}"),
+        PinOutcome::Failed { .. } => tracing::warn!("lockstep: {p}"),
+    }
+    p
 }
 
 /// A fixed grid of deadlines `start + k * period`.
@@ -379,6 +456,36 @@ mod tests {
         assert_eq!(s.n, 1);
         assert!(s.max_s < 0.011);
         assert_eq!(PeriodStats::new(0.01).summary().p99_s, 0.0);
+    }
+
+    #[cfg(feature = "realtime")]
+    #[test]
+    fn pinning_leaves_the_thread_one_cpu_and_a_spawned_thread_inherits_it() {
+        use nix::sched::{sched_getaffinity, sched_getcpu};
+        use nix::unistd::Pid;
+        // A thread of its own, so the test harness's threads keep their CPUs.
+        let (cpu, inherited) = std::thread::spawn(|| {
+            let PinOutcome::Pinned { cpu } = pin_to_current_cpu() else {
+                panic!("pinning failed");
+            };
+            let allowed = |set: &nix::sched::CpuSet| {
+                (0..nix::sched::CpuSet::count())
+                    .filter(|&i| set.is_set(i).unwrap_or(false))
+                    .collect::<Vec<_>>()
+            };
+            let mine = allowed(&sched_getaffinity(Pid::from_raw(0)).unwrap());
+            assert_eq!(mine, vec![cpu]);
+            assert_eq!(sched_getcpu().unwrap(), cpu);
+            let child =
+                std::thread::spawn(move || allowed(&sched_getaffinity(Pid::from_raw(0)).unwrap()))
+                    .join()
+                    .unwrap();
+            (cpu, child)
+        })
+        .join()
+        .unwrap();
+        assert_eq!(inherited, vec![cpu]);
+        assert_eq!(PinOutcome::Pinned { cpu: 1 }.to_string(), "pinned to CPU 1");
     }
 
     #[cfg(feature = "realtime")]

@@ -333,6 +333,8 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
     bus.set_receive_own(true).map_err(|e| e.to_string())?;
     bus.set_filters(&gateway::read_filter::read_filters())
         .map_err(|e| e.to_string())?;
+    // Commands before GatewayDone on every receiver (see dbc::realtime::pin_to_current_cpu).
+    dbc::realtime::pin_for_lockstep();
     let udp = UdpSocket::bind(args.listen).map_err(|e| format!("UDP {}: {e}", args.listen))?;
     udp.set_nonblocking(true).map_err(|e| e.to_string())?;
     let mut rec = open_recorder(args, iface)?;

@@ -602,6 +602,8 @@ fn newest_per_id(frames: &mut Vec<Frame>) -> &[Frame] {
 /// Lockstep: every frame goes to the node, every answer back on the bus; End finishes.
 fn run_lockstep(cli: &Cli, iface: &str, ecus: PlantEcus) -> Result<(), PlantError> {
     let mut node = PlantNode::new(ecus, cli.period, PLANT_SYNC_SA, cli.truth.is_some());
+    // Feedback before PlantDone on every receiver (see dbc::realtime::pin_to_current_cpu).
+    dbc::realtime::pin_for_lockstep();
     let mut link = Link::new(iface);
     let mut last_frame = Instant::now();
     tracing::info!(

@@ -431,7 +431,8 @@ impl Loop {
     }
 }
 
-/// Run `scenario` in lockstep as three processes; returns their CSVs and master-sim's stderr.
+/// Run `scenario` in lockstep as three processes; returns their CSVs, their stderr (plant,
+/// gateway, master-sim, one after the other) and the key file.
 pub fn run_lockstep_processes(
     test: &str,
     scenario: &str,
@@ -459,7 +460,12 @@ pub fn run_lockstep_processes(
         gateway: read("gateway-trace.csv"),
         master: read("master-truth.csv"),
     };
-    let err = lp.master().stderr();
+    let err = format!(
+        "{}{}{}",
+        lp.plant.stderr(),
+        lp.gateway.stderr(),
+        lp.master().stderr()
+    );
     (csvs, err, key)
 }
 

@@ -35,7 +35,13 @@ fn same_as_embedded(
     duration: Option<f64>,
 ) -> tools::runner::RunOutput {
     let _bus = bus_lock();
-    let (procs, master_err, key) = run_lockstep_processes(test, scenario, law, duration);
+    let (procs, logs, key) = run_lockstep_processes(test, scenario, law, duration);
+    // Each node keeps its sends in order on vcan0 only on one CPU (dbc::bench_sync).
+    assert_eq!(
+        logs.matches("lockstep: pinned to CPU").count(),
+        3,
+        "{test}: plant, gateway and master-sim must each pin themselves:\n{logs}"
+    );
     let mut sc = Scenario::load(scenario).unwrap();
     if let Some(d) = duration {
         sc.duration_s = d;
@@ -55,7 +61,7 @@ fn same_as_embedded(
             );
         }
     }
-    let rate = master_err
+    let rate = logs
         .lines()
         .find(|l| l.contains("simulated s per wall s"))
         .unwrap_or("(no rate line from master-sim)");

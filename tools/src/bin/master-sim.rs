@@ -549,6 +549,8 @@ fn run_lockstep(
         source,
     };
     let mut bus = SocketCanBus::open(iface).map_err(can)?;
+    // Datagrams before their Tick on every receiver (see dbc::realtime::pin_to_current_cpu).
+    dbc::realtime::pin_for_lockstep();
     let mut master = MasterNode::new(sim, link, sc.dt_s);
     master.set_keep_truth(false);
     let steps = sc.steps();
