@@ -167,10 +167,26 @@ impl GatewayNode {
             None => {
                 // Answers wait for the next control period, at most MAX_DEFERRED of them.
                 let held = self.deferred.len();
-                self.slave.on_frame_into(frame, self.t, &mut self.deferred);
+                let t = self.frame_time(frame);
+                self.slave.on_frame_into(frame, t, &mut self.deferred);
                 self.deferred.truncate(held.max(MAX_DEFERRED));
             }
         }
+    }
+
+    /// The simulated time a bus frame is taken at: that of the step it belongs to, never that of
+    /// the last Tick seen. Our own echoes belong to the step that sent them (the last one run);
+    /// every other frame to the next step, since the plant sends only after the Tick of a step
+    /// and the gateway has run the step before. On vcan the clock's Tick(N) can reach the
+    /// gateway after the plant's answer to it (two senders, two CPUs): stamping by the last
+    /// Tick would then take the plant's step-N feedback at step N-1's time.
+    fn frame_time(&self, frame: &Frame) -> f64 {
+        let step = match self.done {
+            None => 0,
+            Some(d) if self.slave.is_own_echo(frame) => d,
+            Some(d) => d.saturating_add(1),
+        };
+        f64::from(step) * self.dt
     }
 
     /// The clock's `Tick(step, datagrams sent)` (as a frame or an in-process event).

@@ -53,6 +53,10 @@ pub struct RunOptions {
     pub gateway_tx_vanish_from_s: Option<f64>,
     /// A lossy, jittery WLAN instead of the scenario's fixed delay (fault tests).
     pub link_model: Option<LinkModel>,
+    /// With the sync as frames: the gateway takes each Tick after the plant's answer to it (its
+    /// feedback and PlantDone), as on vcan0 when the clock's frame reaches the plant's socket
+    /// first and the plant, on the other CPU, answers before the gateway's socket gets the Tick.
+    pub tick_reaches_gateway_last: bool,
 }
 
 impl Default for RunOptions {
@@ -66,6 +70,7 @@ impl Default for RunOptions {
             master_silent_from_s: None,
             gateway_tx_vanish_from_s: None,
             link_model: None,
+            tick_reaches_gateway_last: false,
         }
     }
 }
@@ -194,6 +199,8 @@ pub struct EmbeddedRun {
     gateway_tx_vanish_from_s: Option<f64>,
     /// Sync as frames on the bus (with a capture) or as in-process events.
     sync_frames: bool,
+    /// See [`RunOptions::tick_reaches_gateway_last`].
+    tick_reaches_gateway_last: bool,
     /// Datagrams the master sent in the last step.
     last_datagrams: usize,
     /// The frames one node hands to the bus (reused).
@@ -281,6 +288,7 @@ impl EmbeddedRun {
             master_silent_from_s: opts.master_silent_from_s,
             gateway_tx_vanish_from_s: opts.gateway_tx_vanish_from_s,
             sync_frames,
+            tick_reaches_gateway_last: opts.tick_reaches_gateway_last,
             last_datagrams: 0,
             out: Vec::with_capacity(64),
         })
@@ -336,8 +344,25 @@ impl EmbeddedRun {
                     self.p_ep.transmit(o).map_err(io)?;
                 }
             }
+            let mut late_tick = None;
             while let Some(f) = self.g_ep.receive().map_err(io)? {
                 moved = true;
+                if self.tick_reaches_gateway_last
+                    && matches!(
+                        dbc::bench_sync::Sync::from_frame(&f),
+                        Some(dbc::bench_sync::Sync::Tick { .. })
+                    )
+                {
+                    late_tick = Some(f);
+                    continue;
+                }
+                self.out.clear();
+                self.gw.on_frame_into(&f, &mut self.out);
+                for o in &self.out {
+                    self.g_ep.transmit(o).map_err(io)?;
+                }
+            }
+            if let Some(f) = late_tick {
                 self.out.clear();
                 self.gw.on_frame_into(&f, &mut self.out);
                 for o in &self.out {

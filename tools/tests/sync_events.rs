@@ -114,3 +114,48 @@ fn isobus_tecu_follow_is_the_same_with_sync_as_events_or_frames() {
     sc.command_profile = gateway::command_profile::CommandProfile::IsobusTecu;
     same_both_ways_for("follow (isobus-tecu)", sc, RunOptions::default());
 }
+
+/// The vcan0 race of two senders: the clock's Tick reaches the plant, which answers (on the
+/// other CPU) before the gateway's socket has the Tick. The gateway takes a frame at the time
+/// of the step it belongs to, so the run is the same as with the Tick first (before the fix
+/// the plant's feedback was taken at the previous step's time: the pose extrapolated one
+/// period less, the traces apart in the 5th digit).
+fn same_with_tick_last(name: &str, sc: Scenario) {
+    let opts = RunOptions {
+        capture: true,
+        ..RunOptions::default()
+    };
+    let first = run_embedded(&sc, &opts).unwrap();
+    let last = run_embedded(
+        &sc,
+        &RunOptions {
+            tick_reaches_gateway_last: true,
+            ..opts
+        },
+    )
+    .unwrap();
+    assert!(
+        first.gateway.iter().any(|r| r.engaged),
+        "{name}: never engaged"
+    );
+    let (a, b) = (run_text(&first), run_text(&last));
+    for (i, (x, y)) in a.iter().zip(b.iter()).enumerate() {
+        assert!(
+            x == y,
+            "{name}: field {i} differs when the Tick reaches the gateway after the plant's answer"
+        );
+    }
+}
+
+#[test]
+fn a_tick_reaching_the_gateway_after_the_plants_answer_changes_nothing() {
+    let mut sc = Scenario::load("follow").unwrap();
+    sc.duration_s = 20.0;
+    same_with_tick_last("follow", sc.clone());
+    sc.command_profile = gateway::command_profile::CommandProfile::IsobusTecu;
+    same_with_tick_last("follow (isobus-tecu)", sc);
+    let mut sc = Scenario::load("goto-slowdown").unwrap();
+    sc.duration_s = 30.0;
+    sc.command_profile = gateway::command_profile::CommandProfile::IsobusTecu;
+    same_with_tick_last("goto-slowdown (isobus-tecu)", sc);
+}
