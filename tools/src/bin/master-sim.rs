@@ -120,6 +120,10 @@ struct Args {
     /// Turn zenoh's multicast scouting off.
     #[arg(long)]
     zenoh_no_multicast: bool,
+    /// Log filter on stderr, e.g. info or master_sim=debug (RUST_LOG overrides); an unknown
+    /// level is an error.
+    #[arg(long, default_value = "info,zenoh=warn")]
+    log: String,
 }
 
 /// The zenoh side of a realtime run: the telemetry publisher and, for `--link zenoh`, the
@@ -283,6 +287,19 @@ fn check_args(args: &Args) -> Result<(), MasterSimError> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    let filter = match dbc::log_filter::choose(&args.log, std::env::var("RUST_LOG").ok().as_deref())
+    {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("master-sim: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
     match check_args(&args).and_then(|()| run(&args)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
