@@ -18,4 +18,5 @@ pub mod read_back;
 pub mod report;
 pub mod runner;
 pub mod scenario;
+pub mod stderr_log;
 pub mod supervisor;

@@ -287,19 +287,10 @@ fn check_args(args: &Args) -> Result<(), MasterSimError> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let filter = match dbc::log_filter::choose(&args.log, std::env::var("RUST_LOG").ok().as_deref())
-    {
-        Ok(f) => f,
-        Err(e) => {
-            eprintln!("master-sim: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    if let Err(e) = tools::stderr_log::init(&args.log) {
+        eprintln!("master-sim: {e}");
+        return ExitCode::from(2);
+    }
     match check_args(&args).and_then(|()| run(&args)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -126,18 +126,10 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let filter = match dbc::log_filter::choose(&args.log, std::env::var("RUST_LOG").ok().as_deref())
-    {
-        Ok(f) => f,
-        Err(e) => {
-            eprintln!("supervisor: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
-        .with_writer(std::io::stderr)
-        .init();
+    if let Err(e) = tools::stderr_log::init(&args.log) {
+        eprintln!("supervisor: {e}");
+        return ExitCode::from(2);
+    }
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
