@@ -2,7 +2,8 @@
 //! written here by hand from its standard's scaling (NMEA 2000 1e-7 deg and 1e-4 rad, J1939
 //! 0.001 m/s and 0.25 km^-1 with offset -8032, J1939-81 NAME layout), decoded to the physical
 //! values, and encoded back to the same bytes. A symmetric scaling or byte-order error in both
-//! plant and gateway fails here. (TSC1, EEC1, TC1, ETC2 and AGSC: `codec.rs`.)
+//! plant and gateway fails here. (TSC1, EEC1, TC1, ETC2 and AGSC: `codec.rs`; with these,
+//! every message of tractor.dbc has golden bytes.)
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use dbc::Sig;
@@ -203,4 +204,58 @@ fn every_signal_at_its_limits() {
         }
     }
     assert!(checked > 300, "{checked}");
+}
+
+#[test]
+fn golden_machine_selected_speed_command_64835() {
+    // ISO 11783-7 MSSC: set point 1.5 m/s / 0.001 = 1500 = 0x05DC (LE DC 05); limit 2.0 m/s ->
+    // 2000 = 0x07D0 (LE D0 07); bytes 5-7 unused (FF); byte 8: direction 01 (forward) in bits
+    // 0-1, bits 2-7 unused 1 -> 0xFD. Priority 3, PDU2 0xFD43, from the gateway 0x80.
+    let bytes = [0xDC, 0x05, 0xD0, 0x07, 0xFF, 0xFF, 0xFF, 0xFD];
+    let m = Mssc::decode(&bytes).unwrap();
+    close(m.speed_setpoint_cmd, 1.5, 0.001);
+    close(m.speed_setpoint_limit, 2.0, 0.001);
+    assert_eq!(m.direction_cmd, v(1.0));
+    assert_eq!(m.encode().unwrap(), bytes);
+    assert_eq!(m.to_frame(0x80, 0xFF).unwrap().id(), 0x0CFD_4380);
+    let built = Mssc {
+        speed_setpoint_cmd: v(1.5),
+        speed_setpoint_limit: v(2.0),
+        direction_cmd: v(1.0),
+    };
+    assert_eq!(built.encode().unwrap(), bytes);
+}
+
+#[test]
+fn golden_machine_selected_speed_61474() {
+    // ISO 11783-7 MSS: speed 1.234 m/s / 0.001 = 1234 = 0x04D2 (LE D2 04); distance 123.456 m
+    // / 0.001 = 123456 = 0x0001E240 (LE 40 E2 01 00); byte 7: exit/reason code 3 in bits 0-5,
+    // bits 6-7 reserved 1 -> 0xC3; byte 8: direction 01 (forward) bits 0-1, speed source 001
+    // (ground-based) bits 2-4, limit status 010 bits 5-7 -> 0b010_001_01 = 0x45. From the
+    // tractor ECU 0xF0, priority 3, PDU2 0xF022.
+    let bytes = [0xD2, 0x04, 0x40, 0xE2, 0x01, 0x00, 0xC3, 0x45];
+    let m = Mss::decode(&bytes).unwrap();
+    close(m.machine_selected_speed, 1.234, 0.001);
+    close(m.machine_selected_distance, 123.456, 0.001);
+    assert_eq!(m.exit_reason_code, v(3.0));
+    assert_eq!(m.direction, v(1.0));
+    assert_eq!(m.speed_source, v(1.0));
+    assert_eq!(m.limit_status, v(2.0));
+    assert_eq!(m.encode().unwrap(), bytes);
+    assert_eq!(m.to_frame(0xF0, 0xFF).unwrap().id(), 0x0CF0_22F0);
+}
+
+#[test]
+fn golden_acknowledgment_59392() {
+    // J1939-21 NACK: control byte 1; group function value FF; bytes 3-4 reserved FF FF;
+    // address acknowledged 0x25 (the requester); PGN 65262 = 0x00FEEE (LE EE FE 00).
+    // Priority 6, PDU1 0xE8 to global, from the gateway 0x80.
+    let bytes = [0x01, 0xFF, 0xFF, 0xFF, 0x25, 0xEE, 0xFE, 0x00];
+    let m = Acknowledgment::decode(&bytes).unwrap();
+    assert_eq!(m.control_byte, v(1.0));
+    assert_eq!(m.group_function_value, v(255.0));
+    assert_eq!(m.address_acknowledged, v(37.0));
+    assert_eq!(m.acknowledged_pgn, v(65262.0));
+    assert_eq!(m.encode().unwrap(), bytes);
+    assert_eq!(m.to_frame(0x80, 0xFF).unwrap().id(), 0x18E8_FF80);
 }
