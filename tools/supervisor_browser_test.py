@@ -228,7 +228,9 @@ def main():
             spawn(f"gateway{i}", [f"{a.bin}/gateway", "--key", key, "--config", cfg,
                                   "--listen", f"127.0.0.1:{port}", "--telemetry",
                                   "--zenoh-connect", zep, "--zenoh-no-multicast"])
-            spawn(f"master{i}", [f"{a.bin}/master-sim", "follow", "--key", key, "--config", cfg,
+            # The last pair (of two or more) runs GOTO, so that a path is drawn too.
+            scenario = "goto-slowdown" if n >= 2 and i == n else "follow"
+            spawn(f"master{i}", [f"{a.bin}/master-sim", scenario, "--key", key, "--config", cfg,
                                  "--target", f"127.0.0.1:{port}", "--sender-id", f"master{i}",
                                  "--slave-id", f"slave{i}", "--duration", "600", "--telemetry",
                                  "--zenoh-connect", zep, "--zenoh-no-multicast"])
@@ -278,9 +280,20 @@ def main():
         m3 = wd.js(markers_js)
         gaps = {k: (None if v.get("target") is None else
                     round(math.hypot(v["target"][0] - v["x"], v["target"][1] - v["y"]), 2))
-                for k, v in m3.items() if v["role"] == "slave"}
-        check(all(g is not None and g < 10.0 for g in gaps.values()),
+                for k, v in m3.items() if v["role"] == "slave" and v["mode"] == "follow"}
+        check(len(gaps) == (n - 1 if n >= 2 else n) and
+              all(g is not None and g < 10.0 for g in gaps.values()),
               f"every FOLLOW slave's target drawn near it (m): {gaps}")
+        if n >= 2:
+            # The GOTO slave's path left to drive is drawn: several points, ending at its goal,
+            # which lies ahead of it (goto-slowdown's target is tens of metres away).
+            g = m3.get(f"fleet1/slave{n}", {})
+            end, tgt = g.get("path_end"), g.get("target")
+            ok = (g.get("mode") == "goto" and g.get("path_points", 0) >= 2 and end is not None
+                  and tgt is not None and math.hypot(end[0] - tgt[0], end[1] - tgt[1]) < 1.0
+                  and math.hypot(tgt[0] - g["x"], tgt[1] - g["y"]) > 5.0)
+            check(ok, f"the GOTO slave's path drawn to its goal: mode {g.get('mode')}, "
+                      f"{g.get('path_points')} points, end {end}, goal {tgt}")
 
         # 2. A chosen signal's chart updates.
         wd.js("""const v = document.getElementById('chart-vehicle'); v.value = 'fleet1/slave1';
