@@ -22,6 +22,8 @@ pub use tools::processes::{can_receivers, first_difference, law_arg, tail, udp_b
 use tools::runner::{RunOptions, RunOutput, gateway_config, run_embedded};
 use tools::scenario::Scenario;
 
+pub mod stall_probe;
+
 /// The interface every test uses.
 pub const IFACE: &str = "vcan0";
 
@@ -610,6 +612,19 @@ pub const STANDARD_RATES: [(&str, f64); 11] = [
 /// The rate of each standard message among `frames` in [w0, w1), printed as
 /// `label: NAME x/s`; returns the ones more than 20 % off their standard rate.
 pub fn rates_off_standard(label: &str, frames: &[(f64, Frame)], w0: f64, w1: f64) -> Vec<String> {
+    rates_off_standard_running(label, frames, w0, w1, 0.0)
+}
+
+/// [`rates_off_standard`] over the time the guest ran: `stalled_s` of the window, when the
+/// whole guest was stopped by its host ([`stall_probe`]), do not count.
+pub fn rates_off_standard_running(
+    label: &str,
+    frames: &[(f64, Frame)],
+    w0: f64,
+    w1: f64,
+    stalled_s: f64,
+) -> Vec<String> {
+    let running_s = (w1 - w0 - stalled_s).max(1e-9);
     let mut counts: std::collections::BTreeMap<&str, usize> = std::collections::BTreeMap::new();
     for (t, f) in frames {
         if *t >= w0
@@ -621,7 +636,7 @@ pub fn rates_off_standard(label: &str, frames: &[(f64, Frame)], w0: f64, w1: f64
     }
     let mut wrong = Vec::new();
     for (name, rate) in STANDARD_RATES {
-        let got = counts.get(name).copied().unwrap_or(0) as f64 / (w1 - w0);
+        let got = counts.get(name).copied().unwrap_or(0) as f64 / running_s;
         println!("{label}: {name:<14} {got:7.2}/s (standard {rate}/s)");
         if (got - rate).abs() > 0.2 * rate {
             wrong.push(format!("{name}: {got:.2}/s, standard {rate}/s"));

@@ -8,10 +8,17 @@ use dbc::decoder::decode;
 use gateway::config::FollowLaw;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
+use vcan_tests::stall_probe::StallProbe;
 use vcan_tests::{
-    Capture, bus_lock, make_key, pgn_sa, rates_off_standard, start_plant_and_gateway,
+    Capture, bus_lock, make_key, pgn_sa, rates_off_standard_running, start_plant_and_gateway,
     start_plant_and_gateway_with, unix_now, work_dir,
 };
+
+/// A wake-up of the probe this much later than asked is a stall of the whole guest.
+const STALL_THRESHOLD: Duration = Duration::from_millis(15);
+/// EEC1's staleness bound (tractor.dbc `StaleTimeoutMs`, 3 periods) plus one control period,
+/// s: the longest look-back from a staleness disengagement to the stall that caused it.
+const STALE_LOOKBACK_S: f64 = 0.060 + 0.010 + 0.020;
 
 /// The gateway's default source address.
 const GW_SA: u8 = 0x80;
@@ -242,6 +249,7 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
     cap.wait_for("the engaged gateway", Duration::from_secs(60), |fr| {
         fr.iter().any(|(_, f)| is_engaged_tsc1(f))
     });
+    let probe = StallProbe::start(STALL_THRESHOLD);
     let hog = CpuHog::start();
     lp.master()
         .expect_success(Duration::from_secs_f64(run_s + 60.0));
@@ -249,6 +257,12 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
     let frames = cap.stop();
     lp.plant.expect_success(Duration::from_secs(60));
     drop(hog);
+    let stalls = probe.finish();
+    assert!(
+        stalls.fifo,
+        "the stall probe needs SCHED_FIFO to tell the guest's stalls from the programs' lateness: {}",
+        stalls.scheduling
+    );
     let err = lp.gateway.stderr();
     for l in err.lines().filter(|l| l.contains("control period:")) {
         println!("realtime_hog: gateway {l}");
@@ -273,12 +287,46 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         .map(|(t, _)| *t)
         .expect("the gateway engaged");
     let (w0, w1) = (engaged_at + 1.0, lp.epoch + 1.0 + run_s - 1.0);
+    let stalled_s = stalls.stalled_in(w0, w1);
+    let in_window = stalls.overlapping(w0, w1);
+    let longest_ms = in_window
+        .iter()
+        .map(|s| s.length_s() * 1e3)
+        .fold(0.0, f64::max);
+    println!(
+        "realtime_hog: guest CPUs stalled {} times in the window, {stalled_s:.3} s in all, longest {longest_ms:.0} ms (host load; probes: {})",
+        in_window.len(),
+        stalls.scheduling
+    );
+    // A disengagement counts against the gateway unless a guest CPU stood still within its
+    // staleness look-back: the program on it (the gateway, or the plant sending EEC1) could not
+    // have kept any deadline.
+    let mut blamed = Vec::new();
+    let mut excused = Vec::new();
+    for l in &disengaged {
+        let t = l
+            .rsplit_once(" t=")
+            .and_then(|(_, t)| t.trim().parse::<f64>().ok())
+            .unwrap_or_else(|| panic!("no t= in the disengagement line {l:?}"));
+        if t < w0 || t >= w1 {
+            continue;
+        }
+        let cause = stalls.overlapping(t - STALE_LOOKBACK_S, t);
+        if cause.is_empty() {
+            blamed.push(l.to_string());
+        } else {
+            excused.push(format!(
+                "{l} (a guest CPU stalled {:.0} ms just before)",
+                cause.iter().map(|s| s.length_s() * 1e3).fold(0.0, f64::max)
+            ));
+        }
+    }
     let releases_in_window = frames
         .iter()
         .filter(|(t, f)| *t >= w0 && *t < w1 && is_release(f) == Some("TSC1"))
         .count();
     println!(
-        "realtime_hog: {releases_in_window} release TSC1 frames in the engaged window; gateway log: {} disengagement(s) {disengaged:?}",
+        "realtime_hog: {releases_in_window} release TSC1 frames in the engaged window; gateway log: {} disengagement(s) {disengaged:?}; excused by a stall of a guest CPU: {excused:?}",
         disengaged.len()
     );
     let mut tsc1_times = Vec::new();
@@ -313,18 +361,25 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         pct(&eec1_times, 0.99),
         w1 - w0
     );
-    let wrong = rates_off_standard("realtime_hog", &frames, w0, w1);
+    // Rates over the time the guest ran (a stalled guest sends nothing, and the gateway skips
+    // the periods it missed rather than bursting them).
+    let wrong = rates_off_standard_running("realtime_hog", &frames, w0, w1, stalled_s);
     if prio > 0 {
         assert!(
             err.contains(&format!("SCHED_FIFO priority {prio}")),
             "the gateway did not run with SCHED_FIFO:\n{err}"
         );
     }
-    // Judged on the bus: no release frame while the run was on (the master's own end, after
+    // Judged on the log and the bus: no disengagement while the guest ran, and no release frame
+    // in the window unless an excused disengagement explains it (the master's own end, after
     // the window, times the link out and is not counted).
-    assert_eq!(
-        releases_in_window, 0,
-        "the gateway disengaged under the hog; its log: {disengaged:?}"
+    assert!(
+        blamed.is_empty(),
+        "the gateway disengaged under the hog while the guest's CPUs were running: {blamed:?}"
+    );
+    assert!(
+        releases_in_window == 0 || !excused.is_empty(),
+        "{releases_in_window} release frames in the window with no disengagement to explain them"
     );
     assert!(
         wrong.is_empty(),
