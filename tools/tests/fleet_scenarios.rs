@@ -3,7 +3,7 @@
 //! pair's 2 m / 5 deg error, within 1.1 x the pair's RMS figures.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use tools::fleet_monte_carlo::{arrivals, run_many_on, summarise};
+use tools::fleet_monte_carlo::{arrivals, run_many_on, run_one, summarise};
 use tools::fleet_runner::{FleetScenario, min_pairwise, run_fleet};
 use tools::metrics::{follow_metrics, samples};
 use tools::monte_carlo::CONTACT_M;
@@ -100,9 +100,8 @@ fn three_slaves_crossing_each_other_and_the_master_all_arrive_without_touching()
 
 #[test]
 fn fleet_monte_carlo_seeds_1_to_6_never_touch() {
-    // Six full-length runs (seeds 1..=6: 3-5 vehicles) as a regression guard. Not a proof: the
-    // 300-run figure in the README has 30 runs in which the master (which does not avoid)
-    // drives into a slave held on its line by another slave; seed 11 is the first of them.
+    // Six full-length runs (seeds 1..=6: 3-5 vehicles) as a regression guard; the seeds that
+    // touched before the master's line rules are guarded by the test below.
     let runs = run_many_on(0, 1, 6, None, |_| {}).unwrap();
     let s = summarise(&runs);
     println!("{s}");
@@ -113,4 +112,36 @@ fn fleet_monte_carlo_seeds_1_to_6_never_touch() {
         s.by_vehicles.iter().filter(|&&n| n > 0).count() >= 2,
         "{s:?}"
     );
+}
+
+#[test]
+fn fleet_monte_carlo_seeds_that_touched_the_master_keep_clear_of_it() {
+    // Full-length runs of the seeds in which the master (which does not avoid) drove into a
+    // slave before the rules of `gateway::control::right_of_way` 1 and 6: the five closest of
+    // the 1000-run figure (957, 807, 952, 727, 970) and seed 250, the README's example, each
+    // a slave stopped on the master's line by Eq. 26 while another slave was rated the most
+    // dangerous; 46, 80, 89 and 252 touched with the master's yield guard applied always but
+    // before a slave on its line cleared it (46: stopped 0.15 m inside the clearance, then
+    // crept onto the line; 80 and 252: held on the line by a slave crossing its path); 318,
+    // 517, 682 and 677 touched or came within 0.1 m of it with rule 6 but the master due only
+    // within the 40 s horizon (318: reached the line fast as the master became due; 682: a
+    // shallow crossing against the master's heading, entered 78 s ahead of it).
+    for seed in [
+        250, 957, 807, 952, 727, 970, 46, 80, 89, 252, 318, 517, 682, 677,
+    ] {
+        let r = run_one(seed, None).unwrap();
+        println!(
+            "seed {seed}: {} vehicles, closest {:.2} m ({} - {}) at {:.1} s, {} of {} arrived",
+            r.vehicles,
+            r.closest_m,
+            r.closest_pair.0,
+            r.closest_pair.1,
+            r.closest_at_s,
+            r.arrived,
+            r.engaged
+        );
+        assert!(!r.contact, "seed {seed}: {r:?}");
+        assert!(r.closest_m > CONTACT_M, "seed {seed}: {r:?}");
+        assert_eq!(r.engaged, r.vehicles - 1, "seed {seed}: {r:?}");
+    }
 }

@@ -132,6 +132,12 @@ pub const YIELD_MIN_MASTER_SPEED_MPS: f64 = 0.05;
 /// crossing to stop short of.
 pub const YIELD_MIN_CLOSING_SINE: f64 = 0.2;
 
+/// How far inside the clearance a slave closing on the master's line, held by the yield guard,
+/// still stops (speed cap 0) rather than clears it, m: a slave stopped by the guard overshoots the clearance
+/// line by a few cm to dm (0.15 m in fleet Monte Carlo seed 46), and 6 m - 1 m stays above
+/// the 4.1 m contact distance; deeper inside it clears the line ([`MasterLine::Clearing`]).
+pub const YIELD_OVERSHOOT_M: f64 = 1.0;
+
 /// The yield guard, our addition to Eq. 26 (the paper has none). Eq. 26 stops the slave
 /// wherever the risk says, which for a master approaching obliquely from ahead (crossing
 /// angles ~120-135 deg) can be 2-3 m from the master's line: the master then drives into the
@@ -188,6 +194,109 @@ pub fn yield_speed_cap(
         return None;
     }
     Some((params.yield_gain_per_s * d).max(0.0))
+}
+
+/// What the master's line asks of a slave (our rule 1 of `right_of_way` for the fleet; the
+/// paper has one slave). See [`master_line`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MasterLine {
+    /// Nothing: the master is still, far off, past, or the slave does not cross its line.
+    Free,
+    /// The slave closes on the line of a master due at the crossing: this speed cap, m/s,
+    /// stops it short of the line (the yield guard, [`yield_speed_cap`]).
+    StopShort(f64),
+    /// The slave is inside the clearance of the line of a master yet to pass: it clears the
+    /// line on its path and does not slow down for the master (Eq. 26 would stop it on the
+    /// line, and the master, which has the right of way, does not avoid).
+    Clearing,
+}
+
+/// The master's line for the slave at `slave` cruising at `cruise_mps` (our rule; the paper
+/// has one slave). Two parts:
+///
+/// - **Outside the clearance** ([`AvoidanceParams::yield_clearance_m`] from the master's
+///   predicted centre line) and closing on it: the yield guard's cap, for a master due at
+///   the crossing within the horizon, or one that would come within the clearance of where
+///   the slave leaves the band before the slave has crossed it at its cruise speed
+///   (2 x clearance / closing sine / cruise; the exit lies clearance x cot of the crossing
+///   angle towards the master when the slave's heading runs against the master's): a slave
+///   may enter the band only when it can leave it before the master arrives.
+/// - **Up to [`YIELD_OVERSHOOT_M`] inside it**, still closing on it and slow (at most the
+///   guard's cap 1 m out, `yield_gain_per_s` x 1 m = 0.25 m/s: the guard has been stopping
+///   it): the cap is 0 (stopped at the clearance line, however far it overshot). A slave
+///   reaching the line faster entered while the master was not yet due (it has the time to
+///   cross) and clears it.
+/// - **Deeper inside the clearance**, or moving away from the line, its heading crossing it (closing sine of either sign at
+///   least [`YIELD_MIN_CLOSING_SINE`]) and the master moving and yet to pass the slave by the
+///   clearance: [`MasterLine::Clearing`]. Stopping there is the one choice that lets the
+///   master, which never avoids, drive into the slave; going on takes it off the line.
+///
+/// A slave running along the line (closing sine below the minimum) gets [`MasterLine::Free`]
+/// (Eq. 26 as in the pair). Non-finite inputs give `Free`.
+#[must_use]
+pub fn master_line(
+    slave: &Pose,
+    slave_speed_mps: f64,
+    master: &Pose,
+    master_speed_mps: f64,
+    cruise_mps: f64,
+    params: &AvoidanceParams,
+) -> MasterLine {
+    let finite = [
+        slave.x,
+        slave.y,
+        slave.heading,
+        slave_speed_mps,
+        master.x,
+        master.y,
+        master.heading,
+        master_speed_mps,
+        cruise_mps,
+    ]
+    .iter()
+    .all(|v| v.is_finite());
+    if !finite || params.yield_clearance_m <= 0.0 || master_speed_mps < YIELD_MIN_MASTER_SPEED_MPS {
+        return MasterLine::Free;
+    }
+    let clearance = params.yield_clearance_m;
+    let rel = slave.position() - master.position();
+    let signed_p = master.right().dot(&rel);
+    let p = signed_p.abs();
+    let closing = -signed_p.signum() * master.right().dot(&slave.forward());
+    let approaching = closing >= YIELD_MIN_CLOSING_SINE;
+    // Stopped (or nearly) by the guard at the clearance line: at most the cap 1 m out.
+    let held = slave_speed_mps <= params.yield_gain_per_s * YIELD_OVERSHOOT_M;
+    if p < clearance && !(approaching && held && p >= clearance - YIELD_OVERSHOOT_M) {
+        let master_to_slave = master.forward().dot(&rel);
+        let crosses = closing.abs() >= YIELD_MIN_CLOSING_SINE;
+        return if crosses && master_to_slave >= -clearance {
+            MasterLine::Clearing
+        } else {
+            MasterLine::Free
+        };
+    }
+    if !approaching {
+        return MasterLine::Free;
+    }
+    let crossing = slave.position() + slave.forward() * (p / closing);
+    let master_to_go = master.forward().dot(&(crossing - master.position()));
+    if master_to_go < -clearance {
+        return MasterLine::Free;
+    }
+    // Time to cross the band at cruise, and how far towards the master along its line the
+    // slave leaves it (its heading's component against the master's, over the band).
+    let cross_s = if cruise_mps > 0.0 {
+        2.0 * clearance / (closing * cruise_mps)
+    } else {
+        f64::INFINITY
+    };
+    let towards = (-master.forward().dot(&slave.forward())).max(0.0) * clearance / closing;
+    let within_horizon = master_to_go / master_speed_mps <= params.yield_horizon_s;
+    let before_crossed = (master_to_go - towards - clearance) / master_speed_mps <= cross_s;
+    if !(within_horizon || before_crossed) {
+        return MasterLine::Free;
+    }
+    MasterLine::StopShort((params.yield_gain_per_s * (p - clearance) / closing).max(0.0))
 }
 
 /// Our cap on Eq. 27's feed-forward (the paper has none): the factor (0..1) scaling the blend
@@ -453,6 +562,107 @@ mod tests {
             ..p
         };
         assert!(yield_speed_cap(&slave, &master, 1.3, &off).is_none());
+    }
+
+    #[test]
+    fn master_line_stops_short_outside_and_clears_inside() {
+        let p = AvoidanceParams::default();
+        // The master heading east along y = 0 at 1 m/s, 20 m short of the crossing (0, 0).
+        let master = Pose::new(-20.0, 0.0, FRAC_PI_2);
+        let line =
+            |x: f64, y: f64, h: f64| master_line(&Pose::new(x, y, h), 0.1, &master, 1.0, 1.0, &p);
+        // 20 m out, heading south onto it: the yield guard's cap, 0.25 * (20 - 6).
+        let near = |ml: MasterLine, cap: f64| matches!(ml, MasterLine::StopShort(c) if (c - cap).abs() < 1e-9);
+        assert!(near(line(0.0, 20.0, PI), 3.5), "{:?}", line(0.0, 20.0, PI));
+        assert!(
+            yield_speed_cap(&Pose::new(0.0, 20.0, PI), &master, 1.0, &p)
+                .is_some_and(|c| (c - 3.5).abs() < 1e-9)
+        );
+        // Up to 1 m inside the 6 m clearance, still closing: stopped (cap 0), not clearing.
+        assert_eq!(line(0.0, 5.9, PI), MasterLine::StopShort(0.0));
+        assert_eq!(line(0.0, 5.05, PI), MasterLine::StopShort(0.0));
+        // ... unless it arrives there fast: it entered before the master was due.
+        let fast = master_line(&Pose::new(0.0, 5.9, PI), 0.26, &master, 1.0, 1.0, &p);
+        assert_eq!(fast, MasterLine::Clearing);
+        // Deeper inside, on the line, and past it moving away: clear it.
+        assert_eq!(line(0.0, 4.9, PI), MasterLine::Clearing);
+        assert_eq!(line(0.0, 0.0, PI), MasterLine::Clearing);
+        assert_eq!(line(0.0, -3.0, PI), MasterLine::Clearing);
+        assert_eq!(line(0.0, -5.9, PI), MasterLine::Clearing);
+        // Out of the clearance moving away, or running along the line: nothing.
+        assert_eq!(line(0.0, -6.1, PI), MasterLine::Free);
+        assert_eq!(line(0.0, 3.0, FRAC_PI_2), MasterLine::Free);
+        // The master 6 m past the slave, still or too slow: nothing.
+        let past = Pose::new(6.5, 0.0, FRAC_PI_2);
+        let s = Pose::new(0.0, 3.0, PI);
+        assert_eq!(master_line(&s, 0.1, &past, 1.0, 1.0, &p), MasterLine::Free);
+        assert_eq!(
+            master_line(&s, 0.1, &Pose::new(5.5, 0.0, FRAC_PI_2), 1.0, 1.0, &p),
+            MasterLine::Clearing
+        );
+        assert_eq!(
+            master_line(&s, 0.1, &master, 0.04, 1.0, &p),
+            MasterLine::Free
+        );
+        assert_eq!(
+            master_line(&s, 0.1, &master, f64::NAN, 1.0, &p),
+            MasterLine::Free
+        );
+        let off = AvoidanceParams {
+            yield_clearance_m: 0.0,
+            ..p
+        };
+        assert_eq!(
+            master_line(&s, 0.1, &master, 1.0, 1.0, &off),
+            MasterLine::Free
+        );
+    }
+
+    #[test]
+    fn master_line_waits_for_a_master_due_before_the_slave_could_cross_its_band() {
+        let p = AvoidanceParams::default();
+        // A shallow crossing: closing sine 0.25 (heading acos(-0.25) = 104.5 deg), 20 m from
+        // the line y = 0, crossing it at (0, 0) after 80 m, heading with the master. To cross
+        // the 12 m band at 1 m/s takes 12 / 0.25 = 48 s: a master due within 48 s after it
+        // has come within 6 m of the crossing, longer than the 40 s horizon.
+        let h = (-0.25f64).acos();
+        let slave = Pose::new(-80.0 * h.sin(), 20.0, h);
+        let at = |x: f64| Pose::new(x, 0.0, FRAC_PI_2);
+        let cap = 0.25 * (20.0 - 6.0) / 0.25;
+        let ml = master_line(&slave, 1.0, &at(-50.0), 1.0, 1.0, &p);
+        assert!(
+            matches!(ml, MasterLine::StopShort(c) if (c - cap).abs() < 1e-9),
+            "{ml:?}"
+        );
+        // The pair's guard alone lets it go (the master is 50 s away).
+        assert_eq!(yield_speed_cap(&slave, &at(-50.0), 1.0, &p), None);
+        // 60 s away: the slave can cross first.
+        assert_eq!(
+            master_line(&slave, 1.0, &at(-60.0), 1.0, 1.0, &p),
+            MasterLine::Free
+        );
+        // Running against the master (heading -104.5 deg, crossing (0, 0) too): it leaves the
+        // band 6 x 0.968 / 0.25 = 23.2 m towards the master, which must stay 6 m short of
+        // that point for the 48 s: due from 48 + 23.2 + 6 = 77.2 m away.
+        let against = Pose::new(80.0 * h.sin(), 20.0, -h);
+        assert!(matches!(
+            master_line(&against, 1.0, &at(-77.0), 1.0, 1.0, &p),
+            MasterLine::StopShort(_)
+        ));
+        assert_eq!(
+            master_line(&against, 1.0, &at(-77.5), 1.0, 1.0, &p),
+            MasterLine::Free
+        );
+        // A right-angle crossing needs 12 s (+ 6 m): the 40 s horizon rules.
+        let square = Pose::new(0.0, 20.0, PI);
+        assert!(matches!(
+            master_line(&square, 1.0, &at(-39.0), 1.0, 1.0, &p),
+            MasterLine::StopShort(_)
+        ));
+        assert_eq!(
+            master_line(&square, 1.0, &at(-41.0), 1.0, 1.0, &p),
+            MasterLine::Free
+        );
     }
 
     #[test]

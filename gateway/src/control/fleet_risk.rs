@@ -75,13 +75,18 @@ impl Threat {
 /// `stale_range_m` if any, else the nearest slave we have the right of way over standing in
 /// our `corridor`, else the fresh vehicle of highest risk index among those we yield to (the
 /// master; a slave with the right of way, unless we stand in its corridor and it is not in
-/// ours). Work is linear in the number of vehicles (N - 1 per slave, N^2 over a fleet).
+/// ours). With `clearing_master_line` (the slave stands inside the clearance of the master's
+/// line, `avoidance::MasterLine::Clearing`) the fresh master is not rated: the slave clears
+/// its line rather than stop on it by Eq. 26 (rule 4 for the master), and the threat is the
+/// most dangerous of the others. Work is linear in the number of vehicles (N - 1 per slave,
+/// N^2 over a fleet).
 pub fn most_dangerous(
     params: &RiskParams,
     slave: &Pose,
     vehicles: &[Vehicle],
     stale_range_m: f64,
     corridor: &Corridor,
+    clearing_master_line: bool,
 ) -> Result<Threat, ControlError> {
     slave.validate("slave pose")?;
     ensure_non_negative("stale_range_m", stale_range_m)?;
@@ -101,23 +106,30 @@ pub fn most_dangerous(
             continue;
         }
         p.validate("vehicle pose")?;
-        match v.priority {
-            Priority::Master => {}
-            Priority::Ours | Priority::Parked => {
-                // Rules 3 and 5: only a slave standing in our corridor stops us.
-                if let Some(ahead) = corridor.ahead(slave, p)
-                    && blocked.is_none_or(|(_, best)| ahead < best)
-                {
-                    blocked = Some((i, ahead));
-                }
-                continue;
+        // Clearing the master's line, any slave stops us only in our corridor: Eq. 26 against
+        // a slave would stop us on the line.
+        let corridor_only = match v.priority {
+            Priority::Master if clearing_master_line => continue,
+            Priority::Master => false,
+            // Rules 3 and 5: only a slave standing in our corridor stops us.
+            Priority::Ours | Priority::Parked => true,
+            Priority::Theirs => clearing_master_line,
+        };
+        if corridor_only {
+            if let Some(ahead) = corridor.ahead(slave, p)
+                && blocked.is_none_or(|(_, best)| ahead < best)
+            {
+                blocked = Some((i, ahead));
             }
-            Priority::Theirs => {
-                // Rule 4: standing in its corridor (and it not in ours), we clear it.
-                if corridor.ahead(p, slave).is_some() && corridor.ahead(slave, p).is_none() {
-                    continue;
-                }
-            }
+            continue;
+        }
+        // Rule 4: standing in the corridor of a slave with the right of way (and it not in
+        // ours), we clear it.
+        if v.priority == Priority::Theirs
+            && corridor.ahead(p, slave).is_some()
+            && corridor.ahead(slave, p).is_none()
+        {
+            continue;
         }
         let r = risk_index(params, p, slave.x, slave.y)?;
         if r > 0.0 && worst.is_none_or(|(_, best)| r > best) {
@@ -168,7 +180,7 @@ mod tests {
             at(0.0, -5.0, false),
             at(30.0, 0.0, false),
         ];
-        let t = most_dangerous(&p, &me, &v, 30.0, &c).unwrap();
+        let t = most_dangerous(&p, &me, &v, 30.0, &c, false).unwrap();
         let Threat::Vehicle { index, risk } = t else {
             panic!("{t:?}")
         };
@@ -176,7 +188,7 @@ mod tests {
         assert!((risk - (-0.5f64 * 0.0625).exp()).abs() < 1e-12);
         assert_eq!(t.risk(), risk);
         assert_eq!(
-            most_dangerous(&p, &me, &[], 30.0, &c).unwrap(),
+            most_dangerous(&p, &me, &[], 30.0, &c, false).unwrap(),
             Threat::Clear
         );
     }
@@ -192,7 +204,7 @@ mod tests {
             at(25.0, 0.0, true),
             at(20.0, 0.0, true),
         ];
-        let t = most_dangerous(&p, &me, &v, 30.0, &c).unwrap();
+        let t = most_dangerous(&p, &me, &v, 30.0, &c, false).unwrap();
         assert_eq!(
             t,
             Threat::StaleInRange {
@@ -202,10 +214,10 @@ mod tests {
         );
         assert_eq!(t.risk(), 1.0);
         // Out of range: only the fresh one counts.
-        let t = most_dangerous(&p, &me, &v, 10.0, &c).unwrap();
+        let t = most_dangerous(&p, &me, &v, 10.0, &c, false).unwrap();
         assert!(matches!(t, Threat::Vehicle { index: 0, .. }), "{t:?}");
         // Range 0 turns the rule off (but for a vehicle exactly on top of us).
-        let t = most_dangerous(&p, &me, &v[1..], 0.0, &c).unwrap();
+        let t = most_dangerous(&p, &me, &v[1..], 0.0, &c, false).unwrap();
         assert_eq!(t, Threat::Clear);
     }
 
@@ -214,10 +226,12 @@ mod tests {
         let p = RiskParams::default();
         let c = Corridor::default();
         let me = Pose::new(0.0, 0.0, 0.0);
-        assert!(most_dangerous(&p, &me, &[at(f64::NAN, 0.0, false)], 30.0, &c).is_err());
-        assert!(most_dangerous(&p, &me, &[at(f64::NAN, 0.0, true)], 30.0, &c).is_err());
-        assert!(most_dangerous(&p, &me, &[], f64::NAN, &c).is_err());
-        assert!(most_dangerous(&p, &Pose::new(f64::INFINITY, 0.0, 0.0), &[], 1.0, &c).is_err());
+        assert!(most_dangerous(&p, &me, &[at(f64::NAN, 0.0, false)], 30.0, &c, false).is_err());
+        assert!(most_dangerous(&p, &me, &[at(f64::NAN, 0.0, true)], 30.0, &c, false).is_err());
+        assert!(most_dangerous(&p, &me, &[], f64::NAN, &c, false).is_err());
+        assert!(
+            most_dangerous(&p, &Pose::new(f64::INFINITY, 0.0, 0.0), &[], 1.0, &c, false).is_err()
+        );
     }
 
     #[test]
@@ -231,7 +245,7 @@ mod tests {
         let ours = [slave(-8.0, 0.0, 90.0, Priority::Ours)];
         // It has the right of way: we rate it by Eq. 4 (8 m beside, 8 m behind it: 0.67, a
         // stop on Eq. 26).
-        let t = most_dangerous(&p, &me, &theirs, 30.0, &c).unwrap();
+        let t = most_dangerous(&p, &me, &theirs, 30.0, &c, false).unwrap();
         let Threat::Vehicle { index: 0, risk } = t else {
             panic!("{t:?}")
         };
@@ -241,13 +255,13 @@ mod tests {
         );
         // We have it: it is not in our corridor (8 m to the side), so we go on.
         assert_eq!(
-            most_dangerous(&p, &me, &ours, 30.0, &c).unwrap(),
+            most_dangerous(&p, &me, &ours, 30.0, &c, false).unwrap(),
             Threat::Clear
         );
         // ... until it stands in our corridor: then we stop for it.
         let ahead = [slave(1.0, -1.0, 90.0, Priority::Ours)];
         assert_eq!(
-            most_dangerous(&p, &me, &ahead, 30.0, &c).unwrap(),
+            most_dangerous(&p, &me, &ahead, 30.0, &c, false).unwrap(),
             Threat::Blocked {
                 index: 0,
                 ahead_m: 7.0
@@ -264,19 +278,59 @@ mod tests {
         // A parked slave: the same, whatever its id.
         let parked = [slave(-8.0, 0.0, 90.0, Priority::Parked)];
         assert_eq!(
-            most_dangerous(&p, &me, &parked, 30.0, &c).unwrap(),
+            most_dangerous(&p, &me, &parked, 30.0, &c, false).unwrap(),
             Threat::Clear
         );
         let parked = [slave(1.0, -1.0, 90.0, Priority::Parked)];
         assert!(matches!(
-            most_dangerous(&p, &me, &parked, 30.0, &c).unwrap(),
+            most_dangerous(&p, &me, &parked, 30.0, &c, false).unwrap(),
             Threat::Blocked { index: 0, .. }
         ));
         // The master is never passed over, even standing nowhere near our corridor.
         let m = [slave(-8.0, 0.0, 90.0, Priority::Master)];
         assert!(matches!(
-            most_dangerous(&p, &me, &m, 30.0, &c).unwrap(),
+            most_dangerous(&p, &me, &m, 30.0, &c, false).unwrap(),
             Threat::Vehicle { index: 0, .. }
+        ));
+    }
+
+    #[test]
+    fn a_slave_clearing_the_masters_line_stops_only_for_its_corridor() {
+        let p = RiskParams::default();
+        let c = Corridor::default();
+        let me = Pose::new(0.0, 0.0, 0.0);
+        // The master 15 m behind us (risk 0.75, a stop on Eq. 26) and a slave with the right
+        // of way 8 m beside us, heading east across our path (risk 0.67).
+        let v = [
+            slave(0.0, -15.0, 0.0, Priority::Master),
+            slave(-8.0, 0.0, 90.0, Priority::Theirs),
+        ];
+        assert!(matches!(
+            most_dangerous(&p, &me, &v, 30.0, &c, false).unwrap(),
+            Threat::Vehicle { index: 0, .. }
+        ));
+        // Clearing the master's line: neither slows us.
+        assert_eq!(
+            most_dangerous(&p, &me, &v, 30.0, &c, true).unwrap(),
+            Threat::Clear
+        );
+        // ... but a slave in our corridor stops us, whatever its priority, and so does a
+        // stale vehicle in range.
+        for priority in [Priority::Theirs, Priority::Ours, Priority::Parked] {
+            let ahead = [v[0], slave(1.0, 7.0, 90.0, priority)];
+            assert_eq!(
+                most_dangerous(&p, &me, &ahead, 30.0, &c, true).unwrap(),
+                Threat::Blocked {
+                    index: 1,
+                    ahead_m: 7.0
+                },
+                "{priority:?}"
+            );
+        }
+        let stale = [v[0], at(0.0, 20.0, true)];
+        assert!(matches!(
+            most_dangerous(&p, &me, &stale, 30.0, &c, true).unwrap(),
+            Threat::StaleInRange { index: 1, .. }
         ));
     }
 
@@ -288,29 +342,29 @@ mod tests {
         let me = Pose::new(0.0, 6.0, std::f64::consts::FRAC_PI_2);
         let behind = [slave(0.0, 0.0, 0.0, Priority::Theirs)];
         assert_eq!(
-            most_dangerous(&p, &me, &behind, 30.0, &c).unwrap(),
+            most_dangerous(&p, &me, &behind, 30.0, &c, false).unwrap(),
             Threat::Clear,
             "we block it: we go on, out of its way"
         );
         // Head-on (each in the other's corridor): we yield as usual, both stop.
         let facing = Pose::new(0.0, 6.0, std::f64::consts::PI);
         assert!(matches!(
-            most_dangerous(&p, &facing, &behind, 30.0, &c).unwrap(),
+            most_dangerous(&p, &facing, &behind, 30.0, &c, false).unwrap(),
             Threat::Vehicle { index: 0, .. }
         ));
         // Out of its corridor, Eq. 4 again.
         let beside = Pose::new(6.0, 6.0, std::f64::consts::FRAC_PI_2);
         assert!(matches!(
-            most_dangerous(&p, &beside, &behind, 30.0, &c).unwrap(),
+            most_dangerous(&p, &beside, &behind, 30.0, &c, false).unwrap(),
             Threat::Vehicle { index: 0, .. }
         ));
         // A stale vehicle in range still wins over everything.
         let mut v = vec![slave(1.0, 9.0, 0.0, Priority::Ours), at(0.0, 20.0, true)];
         assert!(matches!(
-            most_dangerous(&p, &me, &v, 30.0, &c).unwrap(),
+            most_dangerous(&p, &me, &v, 30.0, &c, false).unwrap(),
             Threat::StaleInRange { index: 1, .. }
         ));
         v[0].estimate.pose.x = f64::NAN;
-        assert!(most_dangerous(&p, &me, &v[..1], 30.0, &c).is_err());
+        assert!(most_dangerous(&p, &me, &v[..1], 30.0, &c, false).is_err());
     }
 }

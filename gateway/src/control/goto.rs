@@ -6,8 +6,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::avoidance::{
-    AvoidanceMode, AvoidanceParams, Operation, TurnSide, change_pathway_steer_capped,
-    choose_turn_side, pathway_blend, slow_down_speed, yield_speed_cap,
+    AvoidanceMode, AvoidanceParams, MasterLine, Operation, TurnSide, change_pathway_steer_capped,
+    choose_turn_side, master_line, pathway_blend, slow_down_speed, yield_speed_cap,
 };
 use super::error::{ControlError, ensure_finite, ensure_non_negative, ensure_positive};
 use super::master_predictor::MasterEstimate;
@@ -162,16 +162,42 @@ impl GotoController {
         master: Option<&MasterEstimate>,
         t: f64,
     ) -> Result<GotoOutput, ControlError> {
-        self.step_holding(slave, slave_speed_mps, master, false, t)
+        self.step_holding(slave, slave_speed_mps, master, master, false, t)
     }
 
-    /// As [`GotoController::step`], `master` being the most dangerous vehicle (see
-    /// `fleet_risk`); with `hold` (a stale vehicle within range: maximally risky) the speed
-    /// target is 0 — the slave slows to a stop on its path — and the risk reported is 1.
+    /// What the master's line asks of the slave at `slave` ([`master_line`] with this
+    /// controller's cruise speed and avoidance coefficients).
+    #[must_use]
+    pub fn master_line(
+        &self,
+        slave: &Pose,
+        slave_speed_mps: f64,
+        master: &MasterEstimate,
+    ) -> MasterLine {
+        master_line(
+            slave,
+            slave_speed_mps,
+            &master.pose,
+            master.speed,
+            self.config.cruise_speed_mps,
+            &self.config.avoidance,
+        )
+    }
+
+    /// As [`GotoController::step`] in a fleet: `threat` is the most dangerous vehicle (see
+    /// `fleet_risk`), avoided by Eqs. 26-28 and the yield guard; `master` is the master, whose
+    /// line is respected always, whichever vehicle is the threat ([`master_line`]: stop short
+    /// of it while the master is due; inside its clearance, clear it). The master has the
+    /// right of way and never avoids: a slave must never be left to stop on its line because
+    /// another vehicle was rated more dangerous, nor stop on it by Eq. 26 against the master
+    /// itself (then the master, as `threat`, is not avoided). With `hold` (a stale vehicle
+    /// within range: maximally risky) the speed target is 0 — the slave slows to a stop on
+    /// its path — and the risk reported is 1.
     pub fn step_holding(
         &mut self,
         slave: &Pose,
         slave_speed_mps: f64,
+        threat: Option<&MasterEstimate>,
         master: Option<&MasterEstimate>,
         hold: bool,
         t: f64,
@@ -179,10 +205,16 @@ impl GotoController {
         slave.validate("slave pose")?;
         ensure_finite("slave speed", slave_speed_mps)?;
         ensure_finite("t", t)?;
-        if let Some(m) = master {
+        for m in threat.iter().chain(master.iter()) {
             m.pose.validate("master pose")?;
             ensure_finite("master speed", m.speed)?;
         }
+        let line = master.map_or(MasterLine::Free, |m| {
+            self.master_line(slave, slave_speed_mps, m)
+        });
+        // Clearing the master's line: no Eq. 26 against the master (it would stop us on it).
+        let threat = threat.filter(|&th| !(line == MasterLine::Clearing && Some(th) == master));
+        let yield_cap = self.yield_cap(slave, threat, line);
         let dt = match self.last_t {
             Some(last_t) if t < last_t => {
                 return Err(ControlError::TimeWentBackwards { t, last_t });
@@ -196,7 +228,7 @@ impl GotoController {
         self.last_t = Some(t);
 
         let projection = self.path.project(slave.x, slave.y)?;
-        let risk = match master {
+        let risk = match threat {
             Some(m) => risk_index(&self.config.risk, &m.pose, slave.x, slave.y)?,
             None => 0.0,
         };
@@ -231,16 +263,14 @@ impl GotoController {
             AvoidanceMode::SlowDown => {
                 speed_target = slow_down_speed(cruise, risk, self.config.avoidance.slow_down_slope);
                 // Our yield guard: stop short of the master's path, not on it.
-                if let Some(cap) = master
-                    .and_then(|m| yield_speed_cap(slave, &m.pose, m.speed, &self.config.avoidance))
-                {
+                if let Some(cap) = yield_cap {
                     speed_target = speed_target.min(cap);
                 }
                 self.turn_side = None;
             }
             AvoidanceMode::ChangePathway => {
                 let e = pathway_blend(risk, self.config.avoidance.risk_scale);
-                match (master, e >= TURN_LATCH_BLEND) {
+                match (threat, e >= TURN_LATCH_BLEND) {
                     (Some(m), true) => {
                         let side = *self
                             .turn_side
@@ -262,9 +292,7 @@ impl GotoController {
                         slow_down_speed(cruise, risk, self.config.avoidance.slow_down_slope);
                 }
                 // Our yield guard here too: never creep onto the master's path.
-                if let Some(cap) = master
-                    .and_then(|m| yield_speed_cap(slave, &m.pose, m.speed, &self.config.avoidance))
-                {
+                if let Some(cap) = yield_cap {
                     speed_target = speed_target.min(cap);
                 }
             }
@@ -286,6 +314,25 @@ impl GotoController {
             remaining_m: projection.remaining_m,
             done: false,
         })
+    }
+
+    /// The lower of the yield guards against the threat and against the master's line.
+    fn yield_cap(
+        &self,
+        slave: &Pose,
+        threat: Option<&MasterEstimate>,
+        line: MasterLine,
+    ) -> Option<f64> {
+        let threat_cap =
+            threat.and_then(|m| yield_speed_cap(slave, &m.pose, m.speed, &self.config.avoidance));
+        let master_cap = match line {
+            MasterLine::StopShort(cap) => Some(cap),
+            MasterLine::Free | MasterLine::Clearing => None,
+        };
+        match (threat_cap, master_cap) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
     }
 }
 
@@ -348,6 +395,59 @@ mod tests {
             .step(&Pose::new(0.0, 10.0, 0.0), 1.0, Some(&m), 0.1)
             .unwrap();
         assert_eq!(o.speed_mps, 0.0);
+    }
+
+    #[test]
+    fn the_masters_line_holds_whichever_vehicle_is_the_threat() {
+        let mut g = straight();
+        // Heading north at (0, 10); the master heading east along y = 30, 20 m short of our
+        // crossing at 1 m/s: the yield guard caps us at 0.25 * (20 - 6) = 3.5 m/s, and then
+        // stops us at y = 24 (0.5 m past it, at 0.2 m/s: within the overshoot, still held).
+        let master = master_at(-20.0, 30.0, FRAC_PI_2, 1.0);
+        // A slave 30 m to our side, slowly rated: Eq. 26 alone would hardly slow us.
+        let other = master_at(30.0, 10.0, 0.0, 0.0);
+        let o = g
+            .step_holding(
+                &Pose::new(0.0, 24.5, 0.0),
+                0.2,
+                Some(&other),
+                Some(&master),
+                false,
+                0.0,
+            )
+            .unwrap();
+        assert_eq!(o.speed_mps, 0.0, "stopped short of the master's line");
+        assert!(o.risk < 0.2, "the threat is the other slave: {}", o.risk);
+        // Without the master given, only the other slave counts: the bug of 92 contacts.
+        let mut g = straight();
+        let o = g
+            .step_holding(
+                &Pose::new(0.0, 24.5, 0.0),
+                0.2,
+                Some(&other),
+                None,
+                false,
+                0.0,
+            )
+            .unwrap();
+        assert!((o.speed_mps - 0.2).abs() < 1e-12, "{o:?}");
+    }
+
+    #[test]
+    fn on_the_masters_line_the_slave_clears_it_rather_than_stop() {
+        let mut g = straight();
+        // On the master's line (y = 12), the master heading east 12 m short of us: Eq. 26
+        // alone (risk exp(-0.5 (12/20)^2) = 0.84) would stop us there.
+        let master = master_at(-12.0, 12.0, FRAC_PI_2, 1.0);
+        let slave = Pose::new(0.0, 12.0, 0.0);
+        assert_eq!(g.master_line(&slave, 1.0, &master), MasterLine::Clearing);
+        let o = g.step(&slave, 1.0, Some(&master), 0.0).unwrap();
+        assert!((o.speed_mps - 1.0).abs() < 1e-12, "{o:?}");
+        assert_eq!(o.risk, 0.0);
+        // Once the master is 6 m past us, Eq. 26 against it as before.
+        let past = master_at(6.5, 12.0, FRAC_PI_2, 1.0);
+        let o = g.step(&slave, 1.0, Some(&past), 0.1).unwrap();
+        assert!(o.speed_mps < 0.1, "{o:?}");
     }
 
     #[test]

@@ -32,7 +32,7 @@ pub mod vehicle;
 #[allow(clippy::unwrap_used, clippy::panic)] // tests may unwrap (CONVENTIONS.md)
 mod closed_loop_tests;
 
-pub use avoidance::{AvoidanceMode, AvoidanceParams, Operation, TurnSide};
+pub use avoidance::{AvoidanceMode, AvoidanceParams, MasterLine, Operation, TurnSide};
 pub use error::ControlError;
 pub use fleet_risk::{Threat, Vehicle, most_dangerous};
 pub use follow_controller::{

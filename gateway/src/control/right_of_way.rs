@@ -4,8 +4,13 @@
 //! stopping level and both stop, for good. The rule that breaks the tie, the same on every
 //! vehicle (each decides from the ids and the states it receives, no negotiation):
 //!
-//! 1. **The master always has the right of way** and every slave yields to it (Eq. 26 and the
-//!    yield guard, exactly as in the pair).
+//! 1. **The master always has the right of way** and every slave yields to it: Eq. 26 while
+//!    the master is the most dangerous vehicle, and its line (`avoidance::master_line`)
+//!    *always*, whichever vehicle is the most dangerous: a GOTO slave closing on the line of a
+//!    master due at the crossing stops short of it (the yield guard). Reason: the master
+//!    never avoids; before this, the guard acted against the most dangerous vehicle only, and
+//!    while another slave was rated so a slave could reach the master's line and stop on it
+//!    (92 of 1000 fleet Monte Carlo runs touched, all master - slave).
 //! 2. **Between slaves, the one whose id orders first has the right of way**: shorter id first,
 //!    then byte order (`slave1` < `slave2` < `slave10`). The one without it yields: Eq. 26 and
 //!    the yield guard against the other, as against the master.
@@ -19,12 +24,22 @@
 //!    engaged does not move, so no one yields to it by Eq. 26 (a tractor parked 8 m beside a
 //!    path would otherwise stop every slave on it for good, risk 0.73); like rule 3 it stops
 //!    whoever has it in the corridor. Its next state, 0.5 s after it engages, ends it.
+//! 6. **A slave on the master's line clears it**: one inside the clearance of the line of a
+//!    master yet to pass (`avoidance::MasterLine::Clearing`) goes on along its path and slows
+//!    for no vehicle by Eq. 26 — not for the master (Eq. 26 would stop it on the line) and not
+//!    for a slave — stopping only for a vehicle in its own corridor (rule 3) or a stale one in
+//!    range; and it has the right of way over every slave that is not clearing too (each
+//!    vehicle decides this from the master's and the other's states), so a slave that would
+//!    cut across its path yields to it instead of blocking it on the line.
 //!
 //! Why it cannot touch: two vehicles only close on each other while at least one has the other
 //! ahead of it; the one with the right of way stops for anything in its corridor, the one
 //! without it slows to a stop on Eq. 26 (1.6 x risk >= 1 within ~9.7 m ahead and ~4.8 m beside
 //! the other, Eq. 4) before it reaches the other's line (the yield guard), and the rule of 4
-//! only moves it *out* of a corridor, never into the other.
+//! only moves it *out* of a corridor, never into the other. Against the master, which does
+//! not stop for anything, rules 1 and 6: a slave enters the master's band (the clearance on
+//! either side of its line) only when it can cross it at its cruise speed before the master
+//! arrives, and once in it never stops there for Eq. 26.
 
 use super::pose::Pose;
 use crate::link::NodeId;

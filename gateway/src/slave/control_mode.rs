@@ -3,10 +3,10 @@
 
 use super::{ControlTrace, Slave};
 use crate::config::FollowLaw;
-use crate::control::right_of_way::Corridor;
+use crate::control::right_of_way::{Corridor, Priority};
 use crate::control::{
-    ControlError, FollowController, FollowInput, GotoController, PdFollow, Pose, SlidingModeFollow,
-    Threat, Vehicle, VehicleGeometry, VehicleMotion, most_dangerous,
+    ControlError, FollowController, FollowInput, GotoController, MasterLine, PdFollow, Pose,
+    SlidingModeFollow, Threat, Vehicle, VehicleGeometry, VehicleMotion, most_dangerous,
 };
 use crate::safety_gate::{Reason, Wish};
 
@@ -122,12 +122,35 @@ impl Slave {
         let range = lk.stale_neighbour_range_m;
         let risk_params = self.cfg.goto.risk;
         let corridor = Corridor::default();
-        let threat =
-            |vehicles: &[Vehicle]| most_dangerous(&risk_params, &pose, vehicles, range, &corridor);
+        let threat = |vehicles: &[Vehicle], clearing: bool| {
+            most_dangerous(&risk_params, &pose, vehicles, range, &corridor, clearing)
+        };
+        // The master (fresh), whose line a GOTO slave respects whichever vehicle is the
+        // threat: it stops short of it, or clears it when inside (control::avoidance).
+        let right_of_way = self
+            .vehicles
+            .get(..masters)
+            .and_then(|m| m.iter().find(|v| !v.stale))
+            .map(|v| v.estimate);
         let (steer, v_wish, risk, lat, spacing) = match &mut self.mode {
             Mode::Idle => return ModeOutcome::NoWish,
             Mode::Goto(g) => {
-                let (chosen, hold) = match threat(&self.vehicles) {
+                let clears = |p: &Pose, v: f64| {
+                    right_of_way.is_some_and(|m| g.master_line(p, v, &m) == MasterLine::Clearing)
+                };
+                let clearing = clears(&pose, speed);
+                if !clearing {
+                    // Rule 6: a slave clearing the master's line has the right of way over
+                    // every slave that is not.
+                    for v in self.vehicles.iter_mut().skip(masters) {
+                        if v.priority == Priority::Ours
+                            && clears(&v.estimate.pose, v.estimate.speed)
+                        {
+                            v.priority = Priority::Theirs;
+                        }
+                    }
+                }
+                let (chosen, hold) = match threat(&self.vehicles, clearing) {
                     Ok(Threat::Clear) => (None, false),
                     Ok(Threat::Vehicle { index, .. }) => {
                         (self.vehicles.get(index).map(|v| v.estimate), false)
@@ -137,7 +160,14 @@ impl Slave {
                     Ok(Threat::StaleInRange { .. } | Threat::Blocked { .. }) => (None, true),
                     Err(e) => return ModeOutcome::Fault(e),
                 };
-                let out = match g.step_holding(&pose, speed, chosen.as_ref(), hold, t) {
+                let out = match g.step_holding(
+                    &pose,
+                    speed,
+                    chosen.as_ref(),
+                    right_of_way.as_ref(),
+                    hold,
+                    t,
+                ) {
                     Ok(out) => out,
                     Err(e) => return ModeOutcome::Fault(e),
                 };
@@ -179,7 +209,7 @@ impl Slave {
                 // The formation's geometry keeps the spacing to the master; of the other
                 // slaves, a stale one within range stops us until it is seen again.
                 let others = self.vehicles.get(masters..).unwrap_or_default();
-                let hold = match threat(others) {
+                let hold = match threat(others, false) {
                     Ok(t) => matches!(t, Threat::StaleInRange { .. }),
                     Err(e) => return ModeOutcome::Fault(e),
                 };
