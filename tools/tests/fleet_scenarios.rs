@@ -125,9 +125,11 @@ fn fleet_monte_carlo_seeds_that_touched_the_master_keep_clear_of_it() {
     // crept onto the line; 80 and 252: held on the line by a slave crossing its path); 318,
     // 517, 682 and 677 touched or came within 0.1 m of it with rule 6 but the master due only
     // within the 40 s horizon (318: reached the line fast as the master became due; 682: a
-    // shallow crossing against the master's heading, entered 78 s ahead of it).
+    // shallow crossing against the master's heading, entered 78 s ahead of it); 1628 (of the
+    // held-out seeds 1001-2000) with all that: released once the master had passed the
+    // crossing, though on that shallow crossing it was not yet abeam of the slave.
     for seed in [
-        250, 957, 807, 952, 727, 970, 46, 80, 89, 252, 318, 517, 682, 677,
+        250, 957, 807, 952, 727, 970, 46, 80, 89, 252, 318, 517, 682, 677, 1628,
     ] {
         let r = run_one(seed, None).unwrap();
         println!(

@@ -280,7 +280,12 @@ pub fn master_line(
     }
     let crossing = slave.position() + slave.forward() * (p / closing);
     let master_to_go = master.forward().dot(&(crossing - master.position()));
-    if master_to_go < -clearance {
+    // Passed: 6 m past the crossing and, for a slave heading against the master's heading,
+    // abeam of the slave too (on a shallow crossing the crossing lies far behind the slave
+    // along the master's line, and a master past it may still be coming at the slave).
+    let against = master.forward().dot(&slave.forward()) < 0.0;
+    let abeam = master.forward().dot(&rel) < 0.0;
+    if master_to_go < -clearance && (!against || abeam) {
         return MasterLine::Free;
     }
     // Time to cross the band at cruise, and how far towards the master along its line the
@@ -651,6 +656,22 @@ mod tests {
         ));
         assert_eq!(
             master_line(&against, 1.0, &at(-77.5), 1.0, 1.0, &p),
+            MasterLine::Free
+        );
+        // A master past the crossing but not yet abeam of the slave still comes at it (seed
+        // 1628): held until the master is abeam; one running with the slave is past at 6 m.
+        let abeam_x = 80.0 * h.sin();
+        for x in [10.0, abeam_x - 0.5] {
+            let ml = master_line(&against, 0.0, &at(x), 1.0, 1.0, &p);
+            assert!(
+                matches!(ml, MasterLine::StopShort(c) if (c - 14.0).abs() < 1e-9),
+                "master at x {x}: {ml:?}"
+            );
+        }
+        let ml = master_line(&against, 0.0, &at(abeam_x + 0.5), 1.0, 1.0, &p);
+        assert_eq!(ml, MasterLine::Free);
+        assert_eq!(
+            master_line(&slave, 0.0, &at(6.5), 1.0, 1.0, &p),
             MasterLine::Free
         );
         // A right-angle crossing needs 12 s (+ 6 m): the 40 s horizon rules.
