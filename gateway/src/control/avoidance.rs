@@ -212,7 +212,7 @@ pub enum MasterLine {
 }
 
 /// The master's line for the slave at `slave` cruising at `cruise_mps` (our rule; the paper
-/// has one slave). Two parts:
+/// has one slave):
 ///
 /// - **Outside the clearance** ([`AvoidanceParams::yield_clearance_m`] from the master's
 ///   predicted centre line) and closing on it: the yield guard's cap, for a master due at
@@ -220,15 +220,18 @@ pub enum MasterLine {
 ///   the slave leaves the band before the slave has crossed it at its cruise speed
 ///   (2 x clearance / closing sine / cruise; the exit lies clearance x cot of the crossing
 ///   angle towards the master when the slave's heading runs against the master's): a slave
-///   may enter the band only when it can leave it before the master arrives.
+///   may enter the band only when it can leave it before the master arrives. The master
+///   has passed once it is the clearance past the crossing and, for a slave heading against
+///   it, abeam of the slave (on a shallow crossing the crossing lies far behind the slave
+///   along the master's line: fleet Monte Carlo seed 1628).
 /// - **Up to [`YIELD_OVERSHOOT_M`] inside it**, still closing on it and slow (at most the
 ///   guard's cap 1 m out, `yield_gain_per_s` x 1 m = 0.25 m/s: the guard has been stopping
 ///   it): the cap is 0 (stopped at the clearance line, however far it overshot). A slave
 ///   reaching the line faster entered while the master was not yet due (it has the time to
 ///   cross) and clears it.
-/// - **Deeper inside the clearance**, or moving away from the line, its heading crossing it (closing sine of either sign at
-///   least [`YIELD_MIN_CLOSING_SINE`]) and the master moving and yet to pass the slave by the
-///   clearance: [`MasterLine::Clearing`]. Stopping there is the one choice that lets the
+/// - **Deeper inside the clearance**, or moving away from the line, its heading crossing it
+///   (closing sine of either sign at least [`YIELD_MIN_CLOSING_SINE`]) and the master moving
+///   and yet to pass the slave by the clearance: [`MasterLine::Clearing`]. Stopping there is the one choice that lets the
 ///   master, which never avoids, drive into the slave; going on takes it off the line.
 ///
 /// A slave running along the line (closing sine below the minimum) gets [`MasterLine::Free`]
