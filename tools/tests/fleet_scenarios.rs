@@ -127,9 +127,11 @@ fn fleet_monte_carlo_seeds_that_touched_the_master_keep_clear_of_it() {
     // within the 40 s horizon (318: reached the line fast as the master became due; 682: a
     // shallow crossing against the master's heading, entered 78 s ahead of it); 1628 (of the
     // held-out seeds 1001-2000) with all that: released once the master had passed the
-    // crossing, though on that shallow crossing it was not yet abeam of the slave.
+    // crossing, though on that shallow crossing it was not yet abeam of the slave; 2808 and
+    // 2531 (of seeds 2001-3000) with that too: held in the band by a slave coming the other
+    // way 10 m ahead, inside the 12 m corridor (now 7 m while clearing).
     for seed in [
-        250, 957, 807, 952, 727, 970, 46, 80, 89, 252, 318, 517, 682, 677, 1628,
+        250, 957, 807, 952, 727, 970, 46, 80, 89, 252, 318, 517, 682, 677, 1628, 2808, 2531,
     ] {
         let r = run_one(seed, None).unwrap();
         println!(

@@ -27,8 +27,8 @@
 //! 6. **A slave on the master's line clears it**: one inside the clearance of the line of a
 //!    master yet to pass (`avoidance::MasterLine::Clearing`) goes on along its path and slows
 //!    for no vehicle by Eq. 26 — not for the master (Eq. 26 would stop it on the line) and not
-//!    for a slave — stopping only for a vehicle in its own corridor (rule 3) or a stale one in
-//!    range; and it has the right of way over every slave that is not clearing too (each
+//!    for a slave — stopping only for a vehicle in its own corridor (rule 3, shortened to
+//!    [`CLEARING_CORRIDOR_LENGTH_M`]) or a stale one in range; and it has the right of way over every slave that is not clearing too (each
 //!    vehicle decides this from the master's and the other's states), so a slave that would
 //!    cut across its path yields to it instead of blocking it on the line.
 //!
@@ -53,6 +53,12 @@ pub const CORRIDOR_LENGTH_M: f64 = 12.0;
 /// left it is passed without contact (the fleet-crossing scenario parks slave1 4.9 m beside
 /// slave3's path).
 pub const CORRIDOR_HALF_WIDTH_M: f64 = 4.5;
+
+/// Length of the corridor of a slave clearing the master's line (rule 6), m: shorter than
+/// [`CORRIDOR_LENGTH_M`] so that a vehicle coming the other way towards the band does not hold
+/// the slave on the master's line from 12 m off; still a stop from 1.2 m/s plus the 0.5 s
+/// state period's travel (~1.5 m) short of the 4.1 m contact distance.
+pub const CLEARING_CORRIDOR_LENGTH_M: f64 = 7.0;
 
 /// Who of two vehicles has the right of way, seen from the slave deciding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -3,7 +3,7 @@
 
 use super::{ControlTrace, Slave};
 use crate::config::FollowLaw;
-use crate::control::right_of_way::{Corridor, Priority};
+use crate::control::right_of_way::{CLEARING_CORRIDOR_LENGTH_M, Corridor, Priority};
 use crate::control::{
     ControlError, FollowController, FollowInput, GotoController, MasterLine, PdFollow, Pose,
     SlidingModeFollow, Threat, Vehicle, VehicleGeometry, VehicleMotion, most_dangerous,
@@ -122,8 +122,18 @@ impl Slave {
         let range = lk.stale_neighbour_range_m;
         let risk_params = self.cfg.goto.risk;
         let corridor = Corridor::default();
+        // Clearing the master's line, the corridor is shorter (right_of_way rule 6).
+        let clearing_corridor = Corridor {
+            length_m: CLEARING_CORRIDOR_LENGTH_M,
+            ..corridor
+        };
         let threat = |vehicles: &[Vehicle], clearing: bool| {
-            most_dangerous(&risk_params, &pose, vehicles, range, &corridor, clearing)
+            let c = if clearing {
+                &clearing_corridor
+            } else {
+                &corridor
+            };
+            most_dangerous(&risk_params, &pose, vehicles, range, c, clearing)
         };
         // The master (fresh), whose line a GOTO slave respects whichever vehicle is the
         // threat: it stops short of it, or clears it when inside (control::avoidance).
