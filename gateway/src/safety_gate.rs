@@ -422,6 +422,18 @@ mod tests {
     }
 
     #[test]
+    fn the_whitelist_reads_back_as_set() {
+        // Slave::refresh_whitelist compares against it each period and replaces it only on a
+        // change: a wrong read-back would rebuild it every period or hide a stale one.
+        let mut g = gate();
+        assert_eq!(g.whitelist(), &[0x0C00_0080]);
+        g.set_whitelist(vec![0x0C00_0081, 0x0CFE_4981]);
+        assert_eq!(g.whitelist(), &[0x0C00_0081, 0x0CFE_4981]);
+        g.set_whitelist(Vec::new());
+        assert!(g.whitelist().is_empty());
+    }
+
+    #[test]
     fn first_request_after_engaging_starts_from_the_measured_engine_speed() {
         let mut g = gate();
         g.seed_engine_speed(900.0); // not engaged: ignored
