@@ -56,9 +56,15 @@ mod reference {
 
     /// FOLLOW (section 2.3): the target point d behind-right of the master at angle gamma,
     /// T = M + d sin(gamma) r - d cos(gamma) f (f forward, r right of the master); lateral
-    /// error = r . (S - T), spacing error = -f . (S - T). RMS over the run after the command.
-    pub fn follow_rms(out: &RunOutput, command_at_s: f64, d: f64, gamma: f64) -> (f64, f64) {
-        let (mut lat, mut spc, mut n) = (0.0, 0.0, 0usize);
+    /// error = r . (S - T), spacing error = -f . (S - T). Per step after the command: (time
+    /// since the command, lateral, spacing).
+    pub fn follow_errors(
+        out: &RunOutput,
+        command_at_s: f64,
+        d: f64,
+        gamma: f64,
+    ) -> Vec<(f64, f64, f64)> {
+        let mut e = Vec::new();
         for (m, p) in out.master.iter().zip(&out.plant) {
             if m.t + 1e-9 < command_at_s {
                 continue;
@@ -70,11 +76,22 @@ mod reference {
             let tx = m.x + d * gamma.sin() * r.0 - d * gamma.cos() * f.0;
             let ty = m.y + d * gamma.sin() * r.1 - d * gamma.cos() * f.1;
             let (ex, ey) = (p.state.x - tx, p.state.y - ty);
-            lat += (r.0 * ex + r.1 * ey).powi(2);
-            spc += (f.0 * ex + f.1 * ey).powi(2);
-            n += 1;
+            e.push((
+                m.t - command_at_s,
+                r.0 * ex + r.1 * ey,
+                -(f.0 * ex + f.1 * ey),
+            ));
         }
-        ((lat / n as f64).sqrt(), (spc / n as f64).sqrt())
+        e
+    }
+
+    /// RMS of the lateral and spacing errors over the run after the command.
+    pub fn follow_rms(out: &RunOutput, command_at_s: f64, d: f64, gamma: f64) -> (f64, f64) {
+        let e = follow_errors(out, command_at_s, d, gamma);
+        let rms = |k: fn(&(f64, f64, f64)) -> f64| {
+            (e.iter().map(|x| k(x).powi(2)).sum::<f64>() / e.len() as f64).sqrt()
+        };
+        (rms(|x| x.1), rms(|x| x.2))
     }
 }
 
@@ -160,6 +177,54 @@ fn fig13_follow_bounds() {
         "{pd:?}"
     );
     assert!(smc.rms_lateral_steady_m < 0.025 && pd.rms_lateral_steady_m < 0.025);
+}
+
+/// The pair's FOLLOW held to the physical limit (#13): from the 2 m / 5 deg start at 0.5 m/s
+/// the sideways speed never exceeds V, so the lateral RMS over 200 s is at least
+/// sqrt(e0^3 / (3 V 200 s)) = 0.163 m; with the profile's 38 deg and 25 deg/s steering limits
+/// a direct optimal-control solution of the kinematic model gives 0.270 m (its time-optimal
+/// S-turn takes 12.1 s). Bounds: sliding mode <= 1.05 x 0.270 m, PD <= 1.25 x 0.270 m;
+/// steady state (sliding mode): RMS over [20, 200] s <= 0.01 m and max |e| <= 0.02 m there;
+/// PD: RMS over [30, 200] s <= 0.01 m; sliding mode within 5 cm for good by 14.5 s
+/// (1.2 x 12.1 s). Computed with the test-side errors, not the gateway's.
+#[test]
+fn fig13_follow_held_to_the_physical_limit() {
+    const OPTIMAL_M: f64 = 0.270;
+    let errors = |law| {
+        let (sc, out) = run("follow", law);
+        reference::follow_errors(&out, sc.command_at_s, 2.0, 45f64.to_radians())
+    };
+    let rms_from = |e: &[(f64, f64, f64)], t0: f64| {
+        let v: Vec<f64> = e.iter().filter(|x| x.0 >= t0).map(|x| x.1).collect();
+        (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let (smc, pd) = (errors(FollowLaw::Smc), errors(FollowLaw::Pd));
+    let (smc_rms, pd_rms) = (rms_from(&smc, 0.0), rms_from(&pd, 0.0));
+    let smc_steady = rms_from(&smc, 20.0);
+    let smc_max_steady = smc
+        .iter()
+        .filter(|x| x.0 >= 20.0)
+        .map(|x| x.1.abs())
+        .fold(0.0, f64::max);
+    let pd_steady = rms_from(&pd, 30.0);
+    let settled_at = smc
+        .iter()
+        .rev()
+        .find(|x| x.1.abs() > 0.05)
+        .map_or(0.0, |x| x.0);
+    eprintln!(
+        "FOLLOW lateral: SMC RMS {smc_rms:.4} m, PD {pd_rms:.4} m; SMC RMS [20,200] s {smc_steady:.5} m, max {smc_max_steady:.5} m; PD RMS [30,200] s {pd_steady:.5} m; SMC within 5 cm for good from {settled_at:.2} s"
+    );
+    assert!(smc_rms <= 1.05 * OPTIMAL_M, "sliding mode {smc_rms} m");
+    assert!(pd_rms <= 1.25 * OPTIMAL_M, "PD {pd_rms} m");
+    assert!(smc_rms < pd_rms, "sliding mode {smc_rms} m, PD {pd_rms} m");
+    assert!(smc_steady <= 0.01, "sliding mode steady RMS {smc_steady} m");
+    assert!(
+        smc_max_steady <= 0.02,
+        "sliding mode steady max {smc_max_steady} m"
+    );
+    assert!(pd_steady <= 0.01, "PD steady RMS {pd_steady} m");
+    assert!(settled_at <= 14.5, "sliding mode settled at {settled_at} s");
 }
 
 #[test]
