@@ -87,8 +87,10 @@ fn panel<DB: DrawingBackend>(
             .label(*label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
     }
+    // Upper right: the errors start large on the left and settle near zero.
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
@@ -248,32 +250,63 @@ pub fn goto_plots(
     write_both(dir, name, &panels)
 }
 
-/// Fig. 13: lateral and spacing errors of the sliding-mode and PD runs on the same axes.
+/// Seconds of the zoomed panels (the joining transient).
+const FOLLOW_ZOOM_S: f64 = 30.0;
+
+/// Fig. 13: lateral and spacing errors of the sliding-mode and PD runs on the same axes, each
+/// over the whole run and over the first [`FOLLOW_ZOOM_S`] s, where the two laws differ; after
+/// that both sit within centimetres of zero. PD is drawn first, so the sliding mode's line
+/// stays visible where the two coincide.
 pub fn follow_plots(
     dir: &Path,
     name: &str,
     smc: &[Sample],
     pd: &[Sample],
 ) -> Result<Vec<PathBuf>, PlotError> {
+    let t0 = smc
+        .iter()
+        .chain(pd)
+        .map(|x| x.t)
+        .fold(f64::INFINITY, f64::min);
+    let early = |s: &[Sample]| -> Vec<Sample> {
+        s.iter()
+            .filter(|x| x.t <= t0 + FOLLOW_ZOOM_S)
+            .cloned()
+            .collect()
+    };
+    let (smc_early, pd_early) = (early(smc), early(pd));
+    let both = |a: &[Sample], b: &[Sample], f: fn(&Sample) -> (f64, f64)| {
+        vec![("PD", BLUE, pts(b, f)), ("sliding mode", RED, pts(a, f))]
+    };
+    let lateral: fn(&Sample) -> (f64, f64) = |x| (x.t, x.lateral);
+    let spacing: fn(&Sample) -> (f64, f64) = |x| (x.t, x.spacing);
     let panels: Panels<'_> = vec![
         (
             format!("{name} (Fig. 13a): lateral error"),
             "time (s)",
             "lateral error (m)",
-            vec![
-                ("sliding mode", RED, pts(smc, |x| (x.t, x.lateral))),
-                ("PD", BLUE, pts(pd, |x| (x.t, x.lateral))),
-            ],
+            both(smc, pd, lateral),
+            false,
+        ),
+        (
+            format!("{name}: lateral error, first {FOLLOW_ZOOM_S:.0} s"),
+            "time (s)",
+            "lateral error (m)",
+            both(&smc_early, &pd_early, lateral),
             false,
         ),
         (
             format!("{name} (Fig. 13b): spacing error"),
             "time (s)",
             "spacing error (m)",
-            vec![
-                ("sliding mode", RED, pts(smc, |x| (x.t, x.spacing))),
-                ("PD", BLUE, pts(pd, |x| (x.t, x.spacing))),
-            ],
+            both(smc, pd, spacing),
+            false,
+        ),
+        (
+            format!("{name}: spacing error, first {FOLLOW_ZOOM_S:.0} s"),
+            "time (s)",
+            "spacing error (m)",
+            both(&smc_early, &pd_early, spacing),
             false,
         ),
     ];
