@@ -22,7 +22,6 @@ pub use tools::processes::{can_receivers, first_difference, law_arg, tail, udp_b
 use tools::runner::{RunOptions, RunOutput, gateway_config, run_embedded};
 use tools::scenario::Scenario;
 
-pub mod softirq_priority;
 pub mod stall_probe;
 
 /// The interface every test uses.

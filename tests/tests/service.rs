@@ -250,10 +250,6 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         fr.iter().any(|(_, f)| is_engaged_tsc1(f))
     });
     let probe = StallProbe::start(STALL_THRESHOLD);
-    // Frame delivery and socket timeouts must not queue behind the hog (softirq_priority.rs);
-    // below the programs' priority, above every normal task.
-    let raised = vcan_tests::softirq_priority::raise_ksoftirqd(prio.saturating_sub(1).max(1));
-    println!("realtime_hog: {}", raised.join(", "));
     let hog = CpuHog::start();
     lp.master()
         .expect_success(Duration::from_secs_f64(run_s + 60.0));
