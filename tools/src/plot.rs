@@ -251,7 +251,7 @@ pub fn goto_plots(
 }
 
 /// Seconds of the zoomed panels (the joining transient).
-const FOLLOW_ZOOM_S: f64 = 30.0;
+pub const FOLLOW_ZOOM_S: f64 = 30.0;
 
 /// Fig. 13: lateral and spacing errors of the sliding-mode and PD runs on the same axes, each
 /// over the whole run and over the first [`FOLLOW_ZOOM_S`] s, where the two laws differ; after
