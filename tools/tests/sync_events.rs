@@ -46,16 +46,23 @@ fn same_both_ways_for(name: &str, sc: Scenario, opts: RunOptions) {
     .unwrap();
     assert!(events.frames.is_empty());
     assert!(!frames.frames.is_empty());
+    assert_same_run(
+        name,
+        &events,
+        &frames,
+        "between sync as events and sync as frames",
+    );
+}
+
+/// Both runs engaged and agree field for field (everything but the capture).
+fn assert_same_run(name: &str, first: &RunOutput, second: &RunOutput, how: &str) {
     assert!(
-        events.gateway.iter().any(|r| r.engaged),
+        first.gateway.iter().any(|r| r.engaged),
         "{name}: never engaged"
     );
-    let (a, b) = (run_text(&events), run_text(&frames));
+    let (a, b) = (run_text(first), run_text(second));
     for (i, (x, y)) in a.iter().zip(b.iter()).enumerate() {
-        assert!(
-            x == y,
-            "{name}: field {i} differs between sync as events and sync as frames"
-        );
+        assert!(x == y, "{name}: field {i} differs {how}");
     }
 }
 
@@ -134,17 +141,12 @@ fn same_with_tick_last(name: &str, sc: Scenario) {
         },
     )
     .unwrap();
-    assert!(
-        first.gateway.iter().any(|r| r.engaged),
-        "{name}: never engaged"
+    assert_same_run(
+        name,
+        &first,
+        &last,
+        "when the Tick reaches the gateway after the plant's answer",
     );
-    let (a, b) = (run_text(&first), run_text(&last));
-    for (i, (x, y)) in a.iter().zip(b.iter()).enumerate() {
-        assert!(
-            x == y,
-            "{name}: field {i} differs when the Tick reaches the gateway after the plant's answer"
-        );
-    }
 }
 
 #[test]
