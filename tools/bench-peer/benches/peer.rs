@@ -41,7 +41,7 @@ fn peer_tsc1_sealed(req_speed: f32, counter: u8) -> Result<dbc::Frame, peer::Can
         req_speed,
         0,
         7,
-        31,
+        peer::Tsc1ControlPurpose::TemporaryPowertrainControl,
         counter & 7,
         0,
     )?;
