@@ -3,6 +3,7 @@
 //! Datagrams are buffered and applied at that point, in arrival order, so that the UDP and CAN
 //! paths cannot race. The same code runs on vcan0 and on the embedded bus.
 
+use crate::link::{Datagram, MAX_DATAGRAM_LEN};
 use crate::slave::{ControlTrace, Slave};
 use dbc::Frame;
 use dbc::bench_sync::Sync;
@@ -38,7 +39,7 @@ pub struct GatewayNode {
     finished: bool,
     trace: Vec<TraceRow>,
     record: bool,
-    replies: Vec<String>,
+    replies: Vec<Datagram>,
     deferred: Vec<Frame>,
     /// Send `GatewayDone` as a frame (false: an in-process run asks [`Self::done_step`]).
     sync_frames: bool,
@@ -126,9 +127,10 @@ impl GatewayNode {
         &self.trace
     }
 
-    /// Replies to the master produced since the last call.
-    pub fn take_replies(&mut self) -> Vec<String> {
-        std::mem::take(&mut self.replies)
+    /// Replies to the master produced since the last call (drained; the buffer is kept, so
+    /// a step with a reply allocates nothing).
+    pub fn drain_replies(&mut self) -> std::vec::Drain<'_, Datagram> {
+        self.replies.drain(..)
     }
 
     /// A datagram from the master link (buffered until its step runs).
@@ -141,7 +143,12 @@ impl GatewayNode {
     /// [`Self::on_datagram`] appending the frames to send to `out`.
     pub fn on_datagram_into(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
         if self.datagrams.len() < MAX_PENDING_DATAGRAMS {
-            let mut b = self.spare.pop().unwrap_or_default();
+            // Room for the longest valid datagram from the start, so a longer one than any
+            // before does not grow it (only an over-long, invalid one does).
+            let mut b = self
+                .spare
+                .pop()
+                .unwrap_or_else(|| Vec::with_capacity(MAX_DATAGRAM_LEN));
             b.clear();
             b.extend_from_slice(bytes);
             self.datagrams.push_back(b);

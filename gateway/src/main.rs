@@ -403,7 +403,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
             }
         }
         if let Some(addr) = master_addr {
-            for r in node.take_replies() {
+            for r in node.drain_replies() {
                 let _ = udp.send_to(r.as_bytes(), addr);
             }
         }

@@ -215,7 +215,7 @@ proptest! {
         let d = s.sign(&LinkMessage::StopCommand { t: 1.0 }).unwrap();
         let forged = d.replacen("CS,1.000", &text, 1);
         let mut v = Verifier::new(test_key());
-        prop_assert!(forged == d || v.verify(forged.as_bytes()).is_err());
+        prop_assert!(forged.as_str() == d.as_str() || v.verify(forged.as_bytes()).is_err());
     }
 
     /// Valid messages round-trip through format/parse and sign/verify.
@@ -249,7 +249,7 @@ proptest! {
     ) {
         let mut s = Signer::new("master1", test_key(), 1).unwrap();
         let (Ok(da), Ok(db)) = (s.sign(&a), s.sign(&b)) else { return Ok(()); };
-        let mut bytes = da.clone().into_bytes();
+        let mut bytes = da.as_bytes().to_vec();
         for m in &muts {
             bytes = mutate(&bytes, db.as_bytes(), m);
         }
@@ -320,7 +320,8 @@ fn grammar_then_mutated_inputs_parse_in_a_fair_share() {
     let (mut parsed, mut rejected) = (0u64, 0u64);
     for _ in 0..cases {
         let m = strategy.new_tree(&mut runner).unwrap().current();
-        let Ok(mut text) = m.format() else { continue };
+        let Ok(text) = m.format() else { continue };
+        let mut text = text.to_string();
         for _ in 0..rng.below(3) {
             text = text_mutation(&text, &mut rng);
         }

@@ -126,7 +126,7 @@ fn a_restarted_gateway_and_its_master_reject_the_previous_run_both_ways() {
         LinkMessage::SituationRequest { t: unix_now() },
         LinkMessage::StopCommand { t: unix_now() },
     ] {
-        let dg = signer.sign(&m).unwrap();
+        let dg = signer.sign(&m).unwrap().to_string();
         master.send_to(dg.as_bytes(), to).unwrap();
         old.push(dg);
     }

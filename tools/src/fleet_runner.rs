@@ -15,7 +15,7 @@ use dbc::bus::Bus;
 use dbc::embedded_bus::{EmbeddedBus, EmbeddedEndpoint};
 use dbc::geo::LocalTangentPlane;
 use dbc::profile::TractorProfile;
-use gateway::link::{NodeId, Signer, Verifier};
+use gateway::link::{Datagram, NodeId, Signer, Verifier};
 use gateway::lockstep::GatewayNode;
 use gateway::slave::Slave;
 use plant_vcan::lockstep::PlantNode;
@@ -147,7 +147,7 @@ struct Lane {
     p_ep: EmbeddedEndpoint,
     g_ep: EmbeddedEndpoint,
     /// State broadcasts of the others in flight to this lane: (arrival time, datagram).
-    inbox: VecDeque<(f64, String)>,
+    inbox: VecDeque<(f64, Datagram)>,
 }
 
 impl Lane {
@@ -185,7 +185,7 @@ impl Lane {
                 break;
             }
         }
-        for r in self.gw.take_replies() {
+        for r in self.gw.drain_replies() {
             self.master.on_reply(r.as_bytes());
         }
         if done {
@@ -287,7 +287,7 @@ pub fn run_fleet(sc: &FleetScenario, opts: &RunOptions) -> Result<FleetOutput, R
     }
     let steps = (sc.duration_s + sc.command_at_s) / sc.dt_s;
     let steps = steps.round().clamp(0.0, f64::from(u32::MAX - 1)) as u32;
-    let mut outbox: Vec<(NodeId, String)> = Vec::new();
+    let mut outbox: Vec<(NodeId, Datagram)> = Vec::new();
     for k in 0..=steps {
         let t = f64::from(k) * sc.dt_s;
         for lane in &mut lanes {

@@ -7,7 +7,7 @@ use crate::scenario::{Command, Scenario};
 use dbc::Frame;
 use dbc::bench_sync::{BENCH_ADDRESS, Sync};
 use dbc::geo::LocalTangentPlane;
-use gateway::link::{Addressed, LinkMessage, NodeId, Signer, Verifier};
+use gateway::link::{Addressed, Datagram, LinkMessage, NodeId, Signer, Verifier};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -90,7 +90,9 @@ impl MasterSim {
             next_status: 0.0,
             next_situation: sc.command_at_s + SITUATION_PERIOD_S,
             command_sent: false,
-            in_flight: VecDeque::new(),
+            // Room for every message a link delay can hold in flight at once (a step then
+            // allocates nothing; more would only grow it).
+            in_flight: VecDeque::with_capacity(16),
             epoch_s: 0.0,
             stopped: false,
             reissued: 0,
@@ -249,6 +251,13 @@ impl MasterSim {
 
     /// Messages whose delivery time has come at `t` (after `advance(t)`).
     pub fn due(&mut self, t: f64) -> Vec<LinkMessage> {
+        let mut out = Vec::new();
+        self.due_into(t, &mut out);
+        out
+    }
+
+    /// [`Self::due`] appending to `out` (a lockstep step reuses one buffer).
+    pub fn due_into(&mut self, t: f64, out: &mut Vec<LinkMessage>) {
         while self.next_status <= t + 1e-9 {
             // The state at the status time, delivered `delay` later.
             let r = self.row(0);
@@ -275,7 +284,6 @@ impl MasterSim {
             self.send(t, msg);
             self.next_situation += SITUATION_PERIOD_S;
         }
-        let mut out = Vec::new();
         while let Some((at, _)) = self.in_flight.front() {
             if *at <= t + 1e-9 {
                 if let Some((_, m)) = self.in_flight.pop_front() {
@@ -285,7 +293,6 @@ impl MasterSim {
                 break;
             }
         }
-        out
     }
 
     /// A stop command to deliver now (fault tests). From now on nothing is re-issued.
@@ -308,13 +315,13 @@ pub enum MasterLink {
 
 impl MasterLink {
     /// The datagram for `m`.
-    pub fn encode(&mut self, m: &LinkMessage) -> Option<String> {
+    pub fn encode(&mut self, m: &LinkMessage) -> Option<Datagram> {
         self.encode_to(None, m)
     }
 
     /// The datagram for `m`, a command addressed to the fleet's slave `to` (other messages
     /// are broadcasts and carry no recipient).
-    pub fn encode_to(&mut self, to: Option<NodeId>, m: &LinkMessage) -> Option<String> {
+    pub fn encode_to(&mut self, to: Option<NodeId>, m: &LinkMessage) -> Option<Datagram> {
         let to = to.filter(|_| m.is_command());
         match self {
             MasterLink::Signed(s) => s.sign_to(to, m).ok(),
@@ -337,6 +344,9 @@ pub struct MasterNode {
     t: f64,
     replies: u64,
     recipient: Option<NodeId>,
+    /// This step's messages and datagrams (buffers kept from step to step).
+    msgs: Vec<LinkMessage>,
+    dgs: Vec<Datagram>,
 }
 
 impl MasterNode {
@@ -353,6 +363,8 @@ impl MasterNode {
             t: 0.0,
             replies: 0,
             recipient: None,
+            msgs: Vec::new(),
+            dgs: Vec::new(),
         }
     }
 
@@ -370,7 +382,7 @@ impl MasterNode {
     }
 
     /// Start step `k`: the datagrams to send now, then the tick frame to put on the bus.
-    pub fn begin_step(&mut self, k: u32) -> (Vec<String>, Option<Frame>) {
+    pub fn begin_step(&mut self, k: u32) -> (&[Datagram], Option<Frame>) {
         self.begin_step_with(k, &[], false)
     }
 
@@ -382,7 +394,7 @@ impl MasterNode {
         k: u32,
         extra: &[LinkMessage],
         silent: bool,
-    ) -> (Vec<String>, Option<Frame>) {
+    ) -> (&[Datagram], Option<Frame>) {
         let t = f64::from(k) * self.dt;
         self.t = t;
         self.sim.advance(t);
@@ -390,17 +402,20 @@ impl MasterNode {
         if !self.keep_truth && self.truth.len() > 1 {
             self.truth.remove(0);
         }
-        let mut msgs = self.sim.due(t);
-        msgs.extend_from_slice(extra);
+        self.msgs.clear();
+        self.sim.due_into(t, &mut self.msgs);
+        self.msgs.extend_from_slice(extra);
         if silent {
-            msgs.clear();
+            self.msgs.clear();
         }
         let to = self.recipient;
-        let dgs: Vec<String> = msgs
-            .iter()
-            .filter_map(|m| self.link.encode_to(to, m))
-            .collect();
-        self.sent = self.sent.wrapping_add(dgs.len() as u16);
+        self.dgs.clear();
+        for m in &self.msgs {
+            if let Some(d) = self.link.encode_to(to, m) {
+                self.dgs.push(d);
+            }
+        }
+        self.sent = self.sent.wrapping_add(self.dgs.len() as u16);
         self.awaiting = Some(k);
         let tick = Sync::Tick {
             step: k,
@@ -408,7 +423,7 @@ impl MasterNode {
         }
         .to_frame(BENCH_ADDRESS)
         .ok();
-        (dgs, tick)
+        (&self.dgs, tick)
     }
 
     /// A frame from the bus; true when it completes the step being awaited.

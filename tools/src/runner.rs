@@ -377,7 +377,7 @@ impl EmbeddedRun {
                 break;
             }
         }
-        for r in self.gw.take_replies() {
+        for r in self.gw.drain_replies() {
             self.master.on_reply(r.as_bytes());
         }
         if done {
@@ -422,7 +422,7 @@ impl EmbeddedRun {
         self.drain_gateway()?;
         // The master reads nothing but the sync from the bus: its queue only needs emptying.
         while self.m_ep.receive().map_err(io)?.is_some() {}
-        for r in self.gw.take_replies() {
+        for r in self.gw.drain_replies() {
             self.master.on_reply(r.as_bytes());
         }
         if self.gw.done_step() == Some(step) && self.master.on_gateway_done(step) {

@@ -47,33 +47,30 @@ fn closed_loop_step_allocates_nothing_after_warm_up() {
     // The run did what a FOLLOW run does: engaged, and the master got the slave's replies.
     assert!(out.gateway.iter().any(|r| r.engaged), "never engaged");
     assert!(out.replies > 0, "no reply reached the master");
-    // Every step on the bus side (master tick, plant model and feedback, gateway control
-    // period and commands, the sync) allocates nothing. The steps with a master datagram (every
-    // 0.5 s status, requests) still allocate in the link (signing, parsing, verifying, the
-    // reply: text built as Strings): counted and shown, not yet zero.
-    let quiet: Vec<_> = per_step.iter().filter(|(_, d, _)| *d == 0).collect();
+    // Every step allocates nothing: the bus side (master tick, plant model and feedback,
+    // gateway control period and commands, the sync) and the link (the master's `M` every
+    // 0.5 s and its requests signed, verified, parsed and answered, the slave's replies
+    // verified by the master), all of it in fixed buffers on the stack.
     let link: Vec<_> = per_step.iter().filter(|(_, d, _)| *d > 0).collect();
     assert!(
-        quiet.len() > 1000,
-        "{} steps without a datagram",
-        quiet.len()
+        per_step.len() > 1500 && link.len() > 20,
+        "{} steps, {} with a datagram",
+        per_step.len(),
+        link.len()
     );
-    let allocating: Vec<_> = quiet.iter().filter(|(_, _, n)| *n > 0).collect();
+    let allocating: Vec<_> = per_step.iter().filter(|(_, _, n)| *n > 0).collect();
     assert!(
         allocating.is_empty(),
-        "{} of {} steps without a datagram allocated: {:?}",
+        "{} of {} steps allocated (step, datagrams, allocations): {:?}",
         allocating.len(),
-        quiet.len(),
+        per_step.len(),
         &allocating[..allocating.len().min(20)]
     );
-    let link_allocs: usize = link.iter().map(|(_, _, n)| n).sum();
     let link_datagrams: usize = link.iter().map(|(_, d, _)| d).sum();
     eprintln!(
-        "{} steps without a datagram: 0 allocations; {} steps with {} datagrams: {} allocations ({:.1} per datagram)",
-        quiet.len(),
+        "{} steps, {} of them with {} datagrams: 0 allocations",
+        per_step.len(),
         link.len(),
-        link_datagrams,
-        link_allocs,
-        link_allocs as f64 / link_datagrams.max(1) as f64
+        link_datagrams
     );
 }

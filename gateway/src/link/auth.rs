@@ -44,7 +44,9 @@ use sha2::Sha256;
 
 use crate::link::message::{Addressed, check_chars, datagram_text};
 use crate::link::node_id::NodeId;
-use crate::link::{LinkError, LinkMessage, MAX_DATAGRAM_LEN};
+use std::fmt::Write as _;
+
+use crate::link::{Datagram, LinkError, LinkMessage};
 
 /// First token of the envelope, naming its version.
 pub const ENVELOPE_VERSION: &str = "AUTH1";
@@ -62,6 +64,8 @@ pub const MAX_SUPERVISORS: usize = 8;
 pub const MAX_SENDER_LEN: usize = 16;
 /// The sender reported for datagrams accepted by an insecure verifier.
 pub const INSECURE_SENDER: &str = "insecure";
+/// HMAC-SHA256 tag, bytes (64 hex digits on the wire).
+const TAG_LEN: usize = 32;
 
 type HmacSha256 = Hmac<Sha256>;
 
@@ -246,7 +250,7 @@ impl Signer {
     }
 
     /// The authenticated datagram for `message`; uses up one sequence number.
-    pub fn sign(&mut self, message: &LinkMessage) -> Result<String, LinkError> {
+    pub fn sign(&mut self, message: &LinkMessage) -> Result<Datagram, LinkError> {
         self.sign_addressed(&Addressed::plain(*message))
     }
 
@@ -256,24 +260,32 @@ impl Signer {
         &mut self,
         to: Option<NodeId>,
         message: &LinkMessage,
-    ) -> Result<String, LinkError> {
+    ) -> Result<Datagram, LinkError> {
         self.sign_addressed(&Addressed {
             to,
             message: *message,
         })
     }
 
-    fn sign_addressed(&mut self, addressed: &Addressed) -> Result<String, LinkError> {
+    /// `AUTH1 <sender> <seq> <payload> <tag>`, built on the stack (no allocation).
+    fn sign_addressed(&mut self, addressed: &Addressed) -> Result<Datagram, LinkError> {
         let seq = self.next_seq.ok_or(LinkError::SeqExhausted)?;
         let payload = addressed.format()?;
-        let signed = format!("{ENVELOPE_VERSION} {} {seq} {payload}", self.sender);
+        let mut datagram = Datagram::new();
+        let _ = write!(
+            datagram,
+            "{ENVELOPE_VERSION} {} {seq} {}",
+            self.sender,
+            payload.as_str()
+        );
         let mut mac = self.key.mac()?;
-        mac.update(signed.as_bytes());
-        let tag = hex::encode(mac.finalize().into_bytes());
-        let datagram = format!("{signed} {tag}");
-        if datagram.len() > MAX_DATAGRAM_LEN {
-            return Err(LinkError::TooLong(datagram.len()));
-        }
+        mac.update(datagram.as_bytes());
+        let mut tag = [0u8; 2 * TAG_LEN];
+        hex::encode_to_slice(mac.finalize().into_bytes(), &mut tag)
+            .map_err(|_| LinkError::BadTag)?;
+        datagram.push_str(" ");
+        datagram.push_str(std::str::from_utf8(&tag).map_err(|_| LinkError::BadTag)?);
+        let datagram = datagram.checked()?;
         self.next_seq = seq.checked_add(1);
         Ok(datagram)
     }
@@ -283,7 +295,7 @@ impl Signer {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Verified {
     /// Sender id ([`INSECURE_SENDER`] in insecure mode).
-    pub sender: String,
+    pub sender: NodeId,
     /// Sequence number (in insecure mode: the count of datagrams accepted before this one).
     pub seq: u64,
     /// The message.
@@ -297,7 +309,7 @@ pub struct Verified {
 pub struct RejectCounts {
     /// Datagrams accepted.
     pub accepted: u64,
-    /// Longer than [`MAX_DATAGRAM_LEN`].
+    /// Longer than [`MAX_DATAGRAM_LEN`](crate::link::MAX_DATAGRAM_LEN).
     pub too_long: u64,
     /// Not UTF-8.
     pub not_utf8: u64,
@@ -536,11 +548,13 @@ impl Verifier {
     /// Check one datagram; on success the sender's sequence number is recorded.
     pub fn verify(&mut self, datagram: &[u8]) -> Result<Verified, LinkError> {
         let result = match &self.mode {
-            Mode::Insecure => Addressed::parse(datagram).map(|a| Verified {
-                sender: INSECURE_SENDER.to_owned(),
-                seq: self.counts.accepted,
-                message: a.message,
-                to: a.to,
+            Mode::Insecure => Addressed::parse(datagram).and_then(|a| {
+                Ok(Verified {
+                    sender: NodeId::new(INSECURE_SENDER)?,
+                    seq: self.counts.accepted,
+                    message: a.message,
+                    to: a.to,
+                })
             }),
             Mode::Authenticated {
                 key,
@@ -560,16 +574,24 @@ impl Verifier {
             Ok(v) => {
                 self.counts.accepted += 1;
                 if !self.is_insecure() {
-                    match self.last_seq.iter_mut().find(|(s, _)| *s == v.sender) {
+                    match self
+                        .last_seq
+                        .iter_mut()
+                        .find(|(s, _)| v.sender == *s.as_str())
+                    {
                         Some(entry) => entry.1 = v.seq,
-                        None => self.last_seq.push((v.sender.clone(), v.seq)),
+                        None => self.last_seq.push((v.sender.as_str().to_owned(), v.seq)),
                     }
                 }
                 let full = self.accepted_by.len() >= MAX_SENDERS;
-                match self.accepted_by.iter_mut().find(|(s, _)| *s == v.sender) {
+                match self
+                    .accepted_by
+                    .iter_mut()
+                    .find(|(s, _)| v.sender == *s.as_str())
+                {
                     Some(entry) => entry.1 += 1,
                     None if !full => {
-                        self.accepted_by.push((v.sender.clone(), 1));
+                        self.accepted_by.push((v.sender.as_str().to_owned(), 1));
                     }
                     None => {}
                 }
@@ -682,7 +704,7 @@ fn check_authenticated(
         });
     }
     Ok(Verified {
-        sender: sender.to_owned(),
+        sender: NodeId::new(sender)?,
         seq,
         message: addressed.message,
         to: addressed.to,
@@ -693,6 +715,7 @@ fn check_authenticated(
 #[allow(clippy::panic)] // tests fail by panicking
 mod tests {
     use super::*;
+    use crate::link::MAX_DATAGRAM_LEN;
     use proptest::prelude::*;
 
     /// Test-only keys derived from a seed; the code has no default key.
@@ -726,7 +749,7 @@ mod tests {
 
     fn sign(s: &mut Signer, m: &LinkMessage) -> String {
         match s.sign(m) {
-            Ok(d) => d,
+            Ok(d) => d.to_string(),
             Err(e) => panic!("{e}"),
         }
     }
@@ -745,7 +768,7 @@ mod tests {
         assert_eq!(
             got,
             Verified {
-                sender: "master".into(),
+                sender: NodeId::new("master")?,
                 seq: 41,
                 message: goto(),
                 to: None,

@@ -66,10 +66,12 @@
 //! Sec. 2.2), which also carries the master speed V_m that Eq. 13 reads "coded in a status
 //! string from the master".
 
-use crate::link::LinkError;
+use std::fmt::Write as _;
+
 use crate::link::MAX_DATAGRAM_LEN;
 use crate::link::node_id::NodeId;
 use crate::link::slave_state::{GateWord, VehicleMode};
+use crate::link::{Datagram, LinkError};
 
 /// One master-link message (Table 1 of the paper, plus `M`). Angles in degrees and positions in
 /// WGS 84 degrees, as on the wire; the controllers convert to SI at their edge.
@@ -245,9 +247,16 @@ const SPEED: FieldSpec = FieldSpec {
 
 /// Round to the field's wire precision exactly as `format` then `parse` would.
 fn quantize(spec: FieldSpec, v: f64) -> f64 {
-    let text = format!("{:.*}", spec.decimals, v);
+    let mut text = Datagram::new();
+    let _ = write!(text, "{:.*}", spec.decimals, v);
     // `{:.N}` of a finite f64 is always a valid f64 literal; a non-finite value stays as is.
-    let q = text.parse::<f64>().unwrap_or(v) + 0.0; // + 0.0 turns -0.0 into +0.0
+    // Text longer than a datagram is a magnitude above 1e247: an integer, which the
+    // round trip would return unchanged.
+    let q = if text.fits() {
+        text.parse::<f64>().unwrap_or(v)
+    } else {
+        v
+    } + 0.0; // + 0.0 turns -0.0 into +0.0
     if spec.max_exclusive && spec.name == HEADING.name && q >= HEADING.max {
         0.0 // 359.996 deg rounds to 360.00 = 0.00
     } else {
@@ -255,13 +264,39 @@ fn quantize(spec: FieldSpec, v: f64) -> f64 {
     }
 }
 
-fn write_field(out: &mut String, spec: FieldSpec, v: f64) -> Result<(), LinkError> {
+fn write_field(out: &mut Datagram, spec: FieldSpec, v: f64) -> Result<(), LinkError> {
     if !v.is_finite() {
         return Err(LinkError::NotFinite { field: spec.name });
     }
-    out.push(',');
-    out.push_str(&format!("{:.*}", spec.decimals, quantize(spec, v)));
+    let _ = write!(out, ",{:.*}", spec.decimals, quantize(spec, v));
     Ok(())
+}
+
+/// Most numeric fields of a message (`M` and `V`: time, latitude, longitude, heading, speed).
+const MAX_NUMBERS: usize = 5;
+/// Most fields after the header (`V`: id, five numbers, mode, gate).
+const MAX_FIELDS: usize = MAX_NUMBERS + 3;
+
+/// A message's numeric fields with their specs, in wire order, without a heap allocation.
+#[derive(Clone, Copy)]
+struct Numbers {
+    len: usize,
+    items: [(FieldSpec, f64); MAX_NUMBERS],
+}
+
+impl Numbers {
+    fn of(items: &[(FieldSpec, f64)]) -> Self {
+        let mut n = Self {
+            len: items.len().min(MAX_NUMBERS),
+            items: [(TIME, 0.0); MAX_NUMBERS],
+        };
+        n.items[..n.len].copy_from_slice(&items[..n.len]);
+        n
+    }
+
+    fn as_slice(&self) -> &[(FieldSpec, f64)] {
+        &self.items[..self.len]
+    }
 }
 
 fn check_range(spec: FieldSpec, value: f64) -> Result<f64, LinkError> {
@@ -310,6 +345,30 @@ fn parse_field(spec: FieldSpec, text: &str) -> Result<f64, LinkError> {
         return Err(LinkError::NotFinite { field: spec.name });
     }
     check_range(spec, value)
+}
+
+/// The numbers of `specs` from `texts` (the caller has checked that the counts match).
+fn parse_numbers(specs: &[FieldSpec], texts: &[&str]) -> Result<Values, LinkError> {
+    let mut values = Values {
+        len: specs.len().min(texts.len()).min(MAX_NUMBERS),
+        items: [0.0; MAX_NUMBERS],
+    };
+    for (slot, (&spec, text)) in values.items.iter_mut().zip(specs.iter().zip(texts)) {
+        *slot = parse_field(spec, text)?;
+    }
+    Ok(values)
+}
+
+/// Parsed numbers in wire order, without a heap allocation.
+struct Values {
+    len: usize,
+    items: [f64; MAX_NUMBERS],
+}
+
+impl Values {
+    fn as_slice(&self) -> &[f64] {
+        &self.items[..self.len]
+    }
 }
 
 /// Check that every byte is printable ASCII without space (0x21..=0x7E).
@@ -382,7 +441,7 @@ impl LinkMessage {
     }
 
     /// The message's field values with their specs, in wire order (header excluded).
-    fn fields(&self) -> Vec<(FieldSpec, f64)> {
+    fn fields(&self) -> Numbers {
         match *self {
             Self::GotoCommand {
                 t,
@@ -401,12 +460,12 @@ impl LinkMessage {
                 lat_deg,
                 lon_deg,
                 heading_deg,
-            } => vec![
+            } => Numbers::of(&[
                 (TIME, t),
                 (LATITUDE, lat_deg),
                 (LONGITUDE, lon_deg),
                 (HEADING, heading_deg),
-            ],
+            ]),
             Self::FollowCommand {
                 t,
                 distance_m,
@@ -416,13 +475,13 @@ impl LinkMessage {
                 t,
                 distance_m,
                 offset_angle_deg,
-            } => vec![
+            } => Numbers::of(&[
                 (TIME, t),
                 (DISTANCE, distance_m),
                 (OFFSET_ANGLE, offset_angle_deg),
-            ],
+            ]),
             Self::StopCommand { t } | Self::StopStatus { t } | Self::SituationRequest { t } => {
-                vec![(TIME, t)]
+                Numbers::of(&[(TIME, t)])
             }
             Self::MasterState {
                 t,
@@ -438,13 +497,13 @@ impl LinkMessage {
                 heading_deg,
                 speed_mps,
                 ..
-            } => vec![
+            } => Numbers::of(&[
                 (TIME, t),
                 (LATITUDE, lat_deg),
                 (LONGITUDE, lon_deg),
                 (HEADING, heading_deg),
                 (SPEED, speed_mps),
-            ],
+            ]),
         }
     }
 
@@ -517,11 +576,16 @@ impl LinkMessage {
     /// The message with every field rounded to its wire precision (heading 360.00 becomes
     /// 0.00): what `parse(format(m))` returns for a valid `m`.
     pub fn rounded(&self) -> Self {
-        let values: Vec<f64> = self.fields().iter().map(|&(s, v)| quantize(s, v)).collect();
+        let fields = self.fields();
+        let mut values = [0.0; MAX_NUMBERS];
+        for (q, &(s, v)) in values.iter_mut().zip(fields.as_slice()) {
+            *q = quantize(s, v);
+        }
+        let values = &values[..fields.len];
         if let (
             Self::SlaveState { id, mode, gate, .. },
             &[t, lat_deg, lon_deg, heading_deg, speed_mps],
-        ) = (*self, values.as_slice())
+        ) = (*self, values)
         {
             return Self::SlaveState {
                 id,
@@ -534,7 +598,7 @@ impl LinkMessage {
                 gate,
             };
         }
-        Self::from_values(self.header(), &values).unwrap_or(*self)
+        Self::from_values(self.header(), values).unwrap_or(*self)
     }
 
     /// Write the message text (see the grammar above) with each field's fixed precision.
@@ -542,21 +606,23 @@ impl LinkMessage {
     /// Fails when a field is not finite or lies outside its range after rounding (for
     /// example a distance of 0.0004 m, which would be written as the invalid `0.000`), so the
     /// output always parses back.
-    pub fn format(&self) -> Result<String, LinkError> {
-        let mut out = String::from(self.header());
+    pub fn format(&self) -> Result<Datagram, LinkError> {
+        let mut out = Datagram::new();
+        out.push_str(self.header());
         if let Self::SlaveState { id, .. } = self {
-            out.push(',');
+            out.push_str(",");
             out.push_str(id.as_str());
         }
-        for (spec, v) in self.fields() {
+        for &(spec, v) in self.fields().as_slice() {
             write_field(&mut out, spec, v)?;
         }
         if let Self::SlaveState { mode, gate, .. } = self {
-            out.push(',');
+            out.push_str(",");
             out.push_str(mode.token());
-            out.push(',');
+            out.push_str(",");
             out.push_str(gate.token());
         }
+        let out = out.checked()?;
         Self::parse_str(&out)?;
         Ok(out)
     }
@@ -580,37 +646,45 @@ impl LinkMessage {
         let header_text = parts.next().unwrap_or_default();
         let (header, specs) = Self::specs_of(header_text)
             .ok_or_else(|| LinkError::UnknownHeader(header_text.to_owned()))?;
-        let fields: Vec<&str> = parts.collect();
-        if header == "V" {
-            return Self::parse_slave_state(specs, &fields);
+        let mut fields = [""; MAX_FIELDS];
+        let mut count = 0;
+        for part in parts {
+            if let Some(slot) = fields.get_mut(count) {
+                *slot = part;
+            }
+            count += 1;
         }
-        if fields.len() != specs.len() {
+        let fields = &fields[..count.min(MAX_FIELDS)];
+        if header == "V" {
+            return Self::parse_slave_state(specs, fields, count);
+        }
+        if count != specs.len() {
             return Err(LinkError::WrongFieldCount {
                 header,
                 expected: specs.len(),
-                got: fields.len(),
+                got: count,
             });
         }
-        let values = specs
-            .iter()
-            .zip(&fields)
-            .map(|(&spec, text)| parse_field(spec, text))
-            .collect::<Result<Vec<f64>, LinkError>>()?;
-        Self::from_values(header, &values).ok_or(LinkError::WrongFieldCount {
+        let values = parse_numbers(specs, fields)?;
+        Self::from_values(header, values.as_slice()).ok_or(LinkError::WrongFieldCount {
             header,
             expected: specs.len(),
-            got: values.len(),
+            got: values.len,
         })
     }
 
     /// `V`'s fields after the header: the id, the numbers of `specs`, the mode, the gate.
-    fn parse_slave_state(specs: &[FieldSpec], fields: &[&str]) -> Result<Self, LinkError> {
+    fn parse_slave_state(
+        specs: &[FieldSpec],
+        fields: &[&str],
+        count: usize,
+    ) -> Result<Self, LinkError> {
         let expected = specs.len() + 3;
-        let (Some((id_text, rest)), true) = (fields.split_first(), fields.len() == expected) else {
+        let (Some((id_text, rest)), true) = (fields.split_first(), count == expected) else {
             return Err(LinkError::WrongFieldCount {
                 header: "V",
                 expected,
-                got: fields.len(),
+                got: count,
             });
         };
         let id = NodeId::new(id_text).map_err(|_| LinkError::BadWord {
@@ -618,18 +692,14 @@ impl LinkMessage {
             text: id_text.chars().take(32).collect(),
         })?;
         let (numbers, words) = rest.split_at(specs.len());
-        let values = specs
-            .iter()
-            .zip(numbers)
-            .map(|(&spec, text)| parse_field(spec, text))
-            .collect::<Result<Vec<f64>, LinkError>>()?;
+        let values = parse_numbers(specs, numbers)?;
         let (&[t, lat_deg, lon_deg, heading_deg, speed_mps], &[mode, gate]) =
             (values.as_slice(), words)
         else {
             return Err(LinkError::WrongFieldCount {
                 header: "V",
                 expected,
-                got: fields.len(),
+                got: count,
             });
         };
         Ok(Self::SlaveState {
@@ -696,20 +766,18 @@ impl Addressed {
     }
 
     /// The datagram text: the recipient (if any) in front of the message.
-    pub fn format(&self) -> Result<String, LinkError> {
-        let text = match self.to {
-            None => self.message.format()?,
-            Some(to) => {
-                if !self.message.is_command() {
-                    return Err(LinkError::NotAddressable(self.message.header()));
-                }
-                format!("@{to},{}", self.message.format()?)
+    pub fn format(&self) -> Result<Datagram, LinkError> {
+        let mut text = Datagram::new();
+        if let Some(to) = self.to {
+            if !self.message.is_command() {
+                return Err(LinkError::NotAddressable(self.message.header()));
             }
-        };
-        if text.len() > MAX_DATAGRAM_LEN {
-            return Err(LinkError::TooLong(text.len()));
+            text.push_str("@");
+            text.push_str(to.as_str());
+            text.push_str(",");
         }
-        Ok(text)
+        text.push_str(&self.message.format()?);
+        text.checked()
     }
 }
 
@@ -1149,7 +1217,7 @@ pub(crate) mod tests {
             prop_assert_eq!(back, m.rounded());
             // Rounding moves each field by at most half a unit in the last written digit
             // (heading: or wraps 360 to 0).
-            for ((spec, a), (_, b)) in m.fields().into_iter().zip(back.fields()) {
+            for (&(spec, a), &(_, b)) in m.fields().as_slice().iter().zip(back.fields().as_slice()) {
                 let half = 0.5 * 10f64.powi(-(spec.decimals as i32)) + 1e-9;
                 let wrapped = spec.name == "heading" && b == 0.0 && a > 359.0;
                 prop_assert!((a - b).abs() <= half || wrapped, "{} {} -> {}", spec.name, a, b);

@@ -5,6 +5,7 @@
 //! verifier. Transport (UDP) lives in the gateway binary.
 
 pub mod auth;
+pub mod datagram;
 pub mod error;
 pub mod message;
 pub mod node_id;
@@ -15,6 +16,7 @@ pub use auth::{
     Key, MAX_FLEET_PEERS, RejectCounts, Signer, Verified, Verifier, first_seq_at, first_seq_now,
     generate_key_file_contents, key_file_mode_warning,
 };
+pub use datagram::Datagram;
 pub use error::LinkError;
 pub use message::{Addressed, LinkMessage};
 pub use node_id::NodeId;

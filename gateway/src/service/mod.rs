@@ -249,7 +249,7 @@ impl Service {
                 Peer::Zenoh => {
                     if let Some(p) = &self.zenoh_reply {
                         use zenoh::Wait;
-                        let _ = p.put(reply.into_bytes()).wait();
+                        let _ = p.put(reply.as_bytes().to_vec()).wait();
                     }
                 }
             }

@@ -9,7 +9,7 @@ use std::fmt;
 use super::{Mode, ReplySigner, Slave};
 use crate::control::{GotoController, MasterStatus, Pose};
 use crate::counters::LogKind;
-use crate::link::{LinkMessage, NodeId, Verified};
+use crate::link::{Datagram, LinkMessage, NodeId, Verified};
 use crate::safety_gate::{GateState, Reason};
 
 /// What the link makes of one authentic, timely datagram.
@@ -69,18 +69,24 @@ impl Slave {
     /// master's.
     fn admit(&self, v: &Verified) -> Admission {
         let insecure = self.verifier.is_insecure();
-        let from_master = insecure || self.cfg.link.master_ids.contains(&v.sender);
+        let from_master = insecure
+            || self
+                .cfg
+                .link
+                .master_ids
+                .iter()
+                .any(|m| v.sender == *m.as_str());
         if let LinkMessage::SlaveState { id, .. } = v.message {
             return if !self.fleet_peers.contains(&id) {
                 Admission::Refused(Refusal::NotInFleet(id))
-            } else if !insecure && id != *v.sender.as_str() {
+            } else if !insecure && id != v.sender {
                 Admission::Refused(Refusal::SignedByAnother(id))
             } else {
                 Admission::Neighbour(id)
             };
         }
         let header = v.message.header();
-        if !insecure && self.verifier.is_supervisor(&v.sender) {
+        if !insecure && self.verifier.is_supervisor(v.sender.as_str()) {
             return match v.to {
                 Some(to) if to != self.own_id => Admission::NotForUs(to),
                 _ if matches!(v.message, LinkMessage::StopCommand { .. }) => {
@@ -103,7 +109,7 @@ impl Slave {
     }
 
     /// A received datagram from the master link. Returns the signed reply to send back.
-    pub fn on_datagram(&mut self, bytes: &[u8], t: f64) -> Option<String> {
+    pub fn on_datagram(&mut self, bytes: &[u8], t: f64) -> Option<Datagram> {
         let verified = match self.verifier.verify(bytes) {
             Ok(v) => v,
             Err(e) => {
@@ -159,7 +165,7 @@ impl Slave {
                 self.counts.datagrams_ok += 1;
                 self.report.not_for_us += 1;
                 // A supervisor's stop for another slave says nothing of the master.
-                if !self.verifier.is_supervisor(&verified.sender) {
+                if !self.verifier.is_supervisor(verified.sender.as_str()) {
                     self.last_master_rx = Some(self.last_master_rx.map_or(t, |l| l.max(t)));
                 }
                 return None;

@@ -3,7 +3,7 @@
 //! other slave know where it is.
 
 use super::{Mode, ReplySigner, Slave};
-use crate::link::{GateWord, LinkMessage, VehicleMode};
+use crate::link::{Datagram, GateWord, LinkMessage, VehicleMode};
 use crate::safety_gate::GateState;
 
 impl Slave {
@@ -39,7 +39,7 @@ impl Slave {
 
     /// The state datagram to broadcast at `t`, when due (every `link.slave_state_period_s`,
     /// the first at the first call with a pose).
-    pub fn state_broadcast(&mut self, t: f64) -> Option<String> {
+    pub fn state_broadcast(&mut self, t: f64) -> Option<Datagram> {
         if t + 1e-9 < self.next_state_broadcast {
             return None;
         }

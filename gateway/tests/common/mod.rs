@@ -281,7 +281,7 @@ impl Rig {
     /// Hand a datagram to the slave now; its reply (if any) is kept and returned.
     pub fn datagram(&mut self, bytes: &[u8]) -> Option<String> {
         let t = self.t();
-        let r = self.slave.on_datagram(bytes, t);
+        let r = self.slave.on_datagram(bytes, t).map(|d| d.to_string());
         if let Some(r) = &r {
             self.replies.push((t, r.clone()));
         }
@@ -296,7 +296,13 @@ impl Rig {
 
     /// Sign a message with the master's signer (consumes a sequence number).
     pub fn sign(&mut self, m: LinkMessage) -> String {
-        self.master.as_mut().unwrap().signer.sign(&m).unwrap()
+        self.master
+            .as_mut()
+            .unwrap()
+            .signer
+            .sign(&m)
+            .unwrap()
+            .to_string()
     }
 
     /// The `M` message of the master at `t`.

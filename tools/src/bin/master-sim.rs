@@ -487,7 +487,7 @@ fn run_realtime(
                     match zside.as_ref().and_then(|z| z.link.as_ref()) {
                         Some((p, _)) => {
                             use zenoh::Wait;
-                            if let Err(e) = p.put(d.into_bytes()).wait() {
+                            if let Err(e) = p.put(d.as_bytes().to_vec()).wait() {
                                 tracing::warn!("zenoh link: {e}");
                             }
                         }
@@ -577,11 +577,11 @@ fn run_lockstep(
         let silent = args.silent_from.is_some_and(|s| t >= s);
         // Datagrams first, then the tick: the gateway runs step k only once it has both.
         let (dgs, tick) = master.begin_step_with(k, &extra, silent);
+        for d in dgs {
+            send(udp, args.target, d)?;
+        }
         if let (Some(w), Some(r)) = (truth.as_mut(), master.truth().last()) {
             w.row(r)?;
-        }
-        for d in &dgs {
-            send(udp, args.target, d)?;
         }
         if let Some(f) = tick {
             send_frame(&mut bus, &f)?;

@@ -265,7 +265,7 @@ fn on_reply(v: &Mutex<Verifier>, conf: &Confirmations, bytes: &[u8]) {
         return;
     };
     if let LinkMessage::StopStatus { .. } = ok.message {
-        lock(conf).insert(ok.sender, Instant::now());
+        lock(conf).insert(ok.sender.as_str().to_owned(), Instant::now());
     }
 }
 
@@ -517,7 +517,7 @@ fn send_stops(shared: &Shared, targets: &[StopTarget]) -> Vec<StopOutcome> {
                         .map_err(|e| e.to_string()),
                     LinkTarget::Zenoh(k) => st
                         .session
-                        .put(k.as_str(), d.into_bytes())
+                        .put(k.as_str(), d.as_bytes().to_vec())
                         .wait()
                         .map_err(|e| e.to_string()),
                 };
