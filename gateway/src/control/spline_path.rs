@@ -250,6 +250,27 @@ impl SplinePath {
         Ok(p)
     }
 
+    /// The first segment from `next` on that may hold a point closer to `q` than the best so
+    /// far (squared distance `best_d2`). A point `c` at arc length `s_c` beyond sample `a` lies
+    /// within `s_c - s_a` of it (the arc is the sum of the chords), so every point with
+    /// `s_c < s_a + |q - a| - best` is farther than the best and its segment can be skipped
+    /// whole; the margin covers rounding. Skipping only what cannot win leaves the result
+    /// bit for bit that of a scan of every segment (`project_window_matches_a_full_scan`).
+    fn next_candidate(&self, q: Vector2<f64>, next: usize, best_d2: f64) -> usize {
+        const MARGIN_M: f64 = 1e-6;
+        let Some(&a) = self.points.get(next) else {
+            return next;
+        };
+        let lead = (q - a).norm() - best_d2.sqrt() - MARGIN_M;
+        if !lead.is_finite() || lead <= 0.0 {
+            return next;
+        }
+        let target = self.arc[next] + lead;
+        // Segment j spans [arc[j], arc[j + 1]]: skip those that end before `target`.
+        let ends = self.arc.get(next + 1..).unwrap_or_default();
+        next + ends.partition_point(|&e| e < target)
+    }
+
     /// Projects `(x, y)` onto the part of the path with arc length in `[s_from, s_from + window_m]`.
     /// Pure: does not move the cursor.
     pub fn project_window(
@@ -298,7 +319,7 @@ impl SplinePath {
             if best.is_none_or(|(bd, _, _)| d2 < bd) {
                 best = Some((d2, i, s));
             }
-            i += 1;
+            i = self.next_candidate(q, i + 1, best.map_or(f64::INFINITY, |b| b.0));
         }
         let (_, seg, s) = best.unwrap_or((0.0, 0, s_lo));
         let (a, b) = (
@@ -335,7 +356,72 @@ impl SplinePath {
 #[allow(clippy::unwrap_used, clippy::panic)] // tests may unwrap (CONVENTIONS.md)
 mod tests {
     use super::*;
+    use proptest::prelude::*;
     use std::f64::consts::FRAC_PI_2;
+
+    /// The projection's segment search as a scan of every segment in the window (the code
+    /// before the skip in `next_candidate`): the reference the fast search must equal.
+    fn full_scan(path: &SplinePath, x: f64, y: f64, s_from: f64, window_m: f64) -> (usize, f64) {
+        let q = Vector2::new(x, y);
+        let len = path.length();
+        let s_lo = s_from.clamp(0.0, len);
+        let s_hi = (s_lo + window_m).min(len);
+        let first = path.arc.partition_point(|&s| s < s_lo).saturating_sub(1);
+        let last_seg = path.points.len().saturating_sub(2);
+        let mut best: Option<(f64, usize, f64)> = None;
+        for i in first.min(last_seg)..=last_seg {
+            let (a, b) = (path.points[i], path.points[i + 1]);
+            let (sa, sb) = (path.arc[i], path.arc[i + 1]);
+            if sa > s_hi {
+                break;
+            }
+            let ab = b - a;
+            let seg_len2 = ab.norm_squared();
+            let t = if seg_len2 > 0.0 {
+                ((q - a).dot(&ab) / seg_len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let s = (sa + t * (sb - sa)).clamp(s_lo, s_hi);
+            let t = if sb > sa {
+                ((s - sa) / (sb - sa)).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let d2 = (q - (a + ab * t)).norm_squared();
+            if best.is_none_or(|(bd, _, _)| d2 < bd) {
+                best = Some((d2, i, s));
+            }
+        }
+        best.map_or((0, s_lo), |(_, i, s)| (i, s))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(400))]
+        /// Skipping segments that cannot hold the closest point changes nothing: the same arc
+        /// length, bit for bit, as a scan of every segment, near the path and far from it, for
+        /// any window.
+        #[test]
+        fn project_window_matches_a_full_scan(
+            tx in -80.0..80.0f64, ty in 5.0..120.0f64, th in -3.1..3.1f64,
+            qx in -150.0..150.0f64, qy in -50.0..200.0f64,
+            near in any::<bool>(), u in 0.0..1.0f64, off in -3.0..3.0f64,
+            s_from in -5.0..150.0f64, window in 0.05..200.0f64,
+        ) {
+            let path = SplinePath::new(Pose::new(0.0, 0.0, 0.0), Pose::new(tx, ty, th)).unwrap();
+            // Half the queries close to the path (the case in operation), half anywhere.
+            let (x, y) = if near {
+                let k = ((path.points.len() - 1) as f64 * u) as usize;
+                let p = path.points[k];
+                (p.x + off, p.y - off)
+            } else {
+                (qx, qy)
+            };
+            let (seg, s) = full_scan(&path, x, y, s_from, window);
+            let got = path.project_window(x, y, s_from, window).unwrap();
+            prop_assert_eq!(got.s.to_bits(), s.to_bits(), "segment {} of the full scan", seg);
+        }
+    }
 
     #[test]
     fn remaining_points_start_at_the_cursor_end_at_the_target_and_are_bounded() {
