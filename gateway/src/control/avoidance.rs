@@ -689,6 +689,96 @@ mod tests {
         );
     }
 
+    /// The master's line at its exact boundaries. The master heads north along x = 0 from the
+    /// origin (forward (0, 1) and right (1, 0) exactly, so distances below are exact floats).
+    #[test]
+    fn master_line_boundaries_hold_exactly() {
+        let p = AvoidanceParams::default();
+        let master = Pose::new(0.0, 0.0, 0.0);
+        let west = -FRAC_PI_2;
+        // A master moving at exactly 0.05 m/s still counts (the guard acts from 0.05 m/s): a
+        // slave 20 m out heading west onto the line, the crossing 1 m ahead of the master.
+        let slave = Pose::new(20.0, 1.0, west);
+        let cap = 0.25 * (20.0 - 6.0);
+        let stop_short =
+            |ml: MasterLine, c: f64| matches!(ml, MasterLine::StopShort(x) if (x - c).abs() < 1e-9);
+        let ml = master_line(&slave, 1.0, &master, YIELD_MIN_MASTER_SPEED_MPS, 1.0, &p);
+        assert!(stop_short(ml, cap), "{ml:?}");
+        let ml = master_line(&slave, 1.0, &master, 0.049, 1.0, &p);
+        assert_eq!(ml, MasterLine::Free);
+        // Exactly on the clearance line (p = 6 m), arriving at 1 m/s (not held by the guard):
+        // still outside, so stopped there (cap 0), not clearing.
+        let on_line = Pose::new(6.0, 10.0, west);
+        assert_eq!(
+            master_line(&on_line, 1.0, &master, 1.0, 1.0, &p),
+            MasterLine::StopShort(0.0)
+        );
+        // The crossing exactly the clearance (6 m) behind the master: not yet passed.
+        // (Crossing y = -6 + 7 * cos(-pi/2) = -6 exactly: 4.3e-16 is below half an ulp of 6.)
+        let behind = Pose::new(7.0, -6.0, west);
+        let ml = master_line(&behind, 1.0, &master, 1.0, 1.0, &p);
+        assert!(stop_short(ml, 0.25), "{ml:?}");
+        // A slave running against the master, exactly abeam of it (rel = (10, 0)), the
+        // crossing 10 m behind the master: the master is past only once the slave is strictly
+        // behind it, so the slave is still held.
+        let against = Pose::new(10.0, 0.0, -3.0 * std::f64::consts::FRAC_PI_4);
+        let ml = master_line(&against, 1.0, &master, 1.0, 1.0, &p);
+        assert!(matches!(ml, MasterLine::StopShort(_)), "{ml:?}");
+        // Half a metre behind the master (the master past abeam of it): free.
+        let past = Pose::new(10.0, -0.5, -3.0 * std::f64::consts::FRAC_PI_4);
+        assert_eq!(
+            master_line(&past, 1.0, &master, 1.0, 1.0, &p),
+            MasterLine::Free
+        );
+    }
+
+    /// The band's crossing time scales with the slave's cruise speed, the master's time to
+    /// the crossing with the master's speed (figures of the tests above at 1 m/s, here at 2).
+    #[test]
+    fn master_line_times_scale_with_cruise_and_master_speed() {
+        let p = AvoidanceParams::default();
+        let h = (-0.25f64).acos();
+        let shallow = Pose::new(-80.0 * h.sin(), 20.0, h);
+        let at = |x: f64| Pose::new(x, 0.0, FRAC_PI_2);
+        // Master 45 m out at 1 m/s (beyond the 40 s horizon), 39 s from coming within 6 m:
+        // at 1 m/s the slave needs 12 / 0.25 = 48 s to cross the band (held), at 2 m/s 24 s
+        // (it may go).
+        assert!(matches!(
+            master_line(&shallow, 1.0, &at(-45.0), 1.0, 1.0, &p),
+            MasterLine::StopShort(_)
+        ));
+        assert_eq!(
+            master_line(&shallow, 1.0, &at(-45.0), 1.0, 2.0, &p),
+            MasterLine::Free
+        );
+        // A right-angle crossing, master at 2 m/s: due in 70 / 2 = 35 s (within the 40 s
+        // horizon), 90 m out in 45 s (not; and 84 m / 2 = 42 s > the 12 s to cross).
+        let square = Pose::new(0.0, 20.0, PI);
+        assert!(matches!(
+            master_line(&square, 1.0, &at(-70.0), 2.0, 1.0, &p),
+            MasterLine::StopShort(_)
+        ));
+        assert_eq!(
+            master_line(&square, 1.0, &at(-90.0), 2.0, 1.0, &p),
+            MasterLine::Free
+        );
+    }
+
+    /// The yield guard's crossing point on a shallow crossing (closing sine 0.25): 80 m
+    /// along the slave's heading, not 5 m; a master 30 m short of it is due.
+    #[test]
+    fn yield_guard_finds_the_crossing_of_a_shallow_heading() {
+        let p = AvoidanceParams::default();
+        let h = (-0.25f64).acos();
+        let slave = Pose::new(-80.0 * h.sin(), 20.0, h);
+        let master = Pose::new(-30.0, 0.0, FRAC_PI_2);
+        let cap = yield_speed_cap(&slave, &master, 1.0, &p);
+        assert!(
+            cap.is_some_and(|c| (c - 0.25 * (20.0 - 6.0) / 0.25).abs() < 1e-9),
+            "{cap:?}"
+        );
+    }
+
     #[test]
     fn params_validate_rejects_each_bad_coefficient() {
         let p = AvoidanceParams::default();
