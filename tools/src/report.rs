@@ -140,26 +140,81 @@ pub fn borrow(rows: &[(String, Option<f64>, f64)]) -> Vec<(&str, Option<f64>, f6
     rows.iter().map(|(a, b, c)| (a.as_str(), *b, *c)).collect()
 }
 
+/// Two ASCII digits of each of 0..100.
+const PAIRS: &[u8; 200] = b"0001020304050607080910111213141516171819\
+2021222324252627282930313233343536373839\
+4041424344454647484950515253545556575859\
+6061626364656667686970717273747576777879\
+8081828384858687888990919293949596979899";
+
+/// `v` with exactly 6 decimals (rounded half away from zero), `-` only for a value that
+/// rounds to a nonzero negative; Ryu's shortest round-trip text for |v| >= 9e9 or non-finite.
+fn push_fixed6(out: &mut Vec<u8>, v: f64, ryu_buf: &mut ryu::Buffer) {
+    const SCALE: f64 = 1e6;
+    if v.is_nan() || v.abs() >= 9e9 {
+        out.extend_from_slice(ryu_buf.format(v).as_bytes());
+        return;
+    }
+    // |v * 1e6| < 9e15 < 2^53: the sum is exact to the rounding of the product, and the
+    // conversion truncates towards zero after adding one half.
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    let micro = (v.abs() * SCALE + 0.5) as u64;
+    let (int, mut frac) = (micro / 1_000_000, micro % 1_000_000);
+    let mut digits = [0u8; 24];
+    let mut i = digits.len();
+    let pair = |d: &mut [u8; 24], at: usize, n: u64| {
+        let k = 2 * (n as usize);
+        d[at] = PAIRS[k];
+        d[at + 1] = PAIRS[k + 1];
+    };
+    for _ in 0..3 {
+        i -= 2;
+        pair(&mut digits, i, frac % 100);
+        frac /= 100;
+    }
+    i -= 1;
+    digits[i] = b'.';
+    let mut n = int;
+    while n >= 100 {
+        i -= 2;
+        pair(&mut digits, i, n % 100);
+        n /= 100;
+    }
+    if n >= 10 {
+        i -= 2;
+        pair(&mut digits, i, n);
+    } else {
+        i -= 1;
+        digits[i] = b'0' + n as u8;
+    }
+    if v < 0.0 && micro != 0 {
+        i -= 1;
+        digits[i] = b'-';
+    }
+    out.extend_from_slice(&digits[i..]);
+}
+
 /// The time series as CSV.
 pub fn samples_csv(samples: &[Sample]) -> String {
-    let mut s = String::from(
-        "t,master_x,master_y,slave_x,slave_y,master_speed,slave_speed,lateral_error,spacing_error,distance,risk,engaged\n",
+    let mut s = Vec::from(
+        &b"t,master_x,master_y,slave_x,slave_y,master_speed,slave_speed,lateral_error,spacing_error,distance,risk,engaged\n"[..],
     );
-    // Shortest round-trip floats (Ryu): exact, and 5-10x cheaper than `{:.N}`, which falls back
-    // to the exact Dragon algorithm for many values.
+    // Fixed point, 6 decimals (1 µm, 1 µs, 1e-6 of risk), written from integers: several
+    // times cheaper than shortest round-trip floats (Ryu) and shorter (issue #15: the series
+    // must cost under 10 % of the run). Values beyond 9e9 or not finite go through Ryu.
     let mut buf = ryu::Buffer::new();
-    s.reserve(samples.len() * 160);
+    s.reserve(samples.len() * 120);
     for x in samples {
         for v in [
             x.t, x.mx, x.my, x.sx, x.sy, x.mv, x.sv, x.lateral, x.spacing, x.distance, x.risk,
         ] {
-            s.push_str(buf.format(v));
-            s.push(',');
+            push_fixed6(&mut s, v, &mut buf);
+            s.push(b',');
         }
-        s.push(if x.engaged { '1' } else { '0' });
-        s.push('\n');
+        s.extend_from_slice(if x.engaged { b"1\n" } else { b"0\n" });
     }
-    s
+    // ASCII only: digits, '.', '-', ',', newlines and Ryu's text.
+    String::from_utf8(s).unwrap_or_default()
 }
 
 #[cfg(test)]
@@ -167,7 +222,34 @@ mod tests {
     use super::*;
 
     #[test]
-    fn samples_csv_round_trips_every_float_exactly() {
+    fn fixed6_is_within_half_a_micro_unit_and_agrees_with_format_away_from_ties() {
+        let mut buf = ryu::Buffer::new();
+        let mut x: u64 = 15;
+        for i in 0..200_000 {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let unit = (x >> 11) as f64 / (1u64 << 53) as f64; // [0, 1)
+            let mag = 10f64.powi((i % 12) - 2); // 0.01 .. 1e9
+            let v = (unit - 0.5) * 2.0 * mag;
+            let mut b = Vec::new();
+            push_fixed6(&mut b, v, &mut buf);
+            let s = String::from_utf8(b).unwrap();
+            let back: f64 = s.parse().unwrap();
+            let ulp = (v.abs() * 1e6).max(1.0) * f64::EPSILON / 1e6;
+            assert!((back - v).abs() <= 5e-7 + 2.0 * ulp, "{v} -> {s}");
+            // `{:.6}` (exact decimal, ties to even) gives the same text unless v lies within
+            // rounding of a tie.
+            let exact = format!("{v:.6}");
+            let frac = (v.abs() * 1e6).fract();
+            if (frac - 0.5).abs() > 1e-6 && exact != "-0.000000" {
+                assert_eq!(s, exact, "{v}");
+            }
+        }
+    }
+
+    #[test]
+    fn samples_csv_writes_6_decimals_and_ryu_beyond_9e9() {
         let a = Sample {
             t: 0.1 + 0.2,
             mx: -1.0 / 3.0,
@@ -199,11 +281,31 @@ mod tests {
         ];
         for (c, w) in cols.iter().zip(want) {
             let back: f64 = c.parse().unwrap();
-            assert!(
-                back.to_bits() == w.to_bits() || (back.is_nan() && w.is_nan()),
-                "{c} != {w}"
-            );
+            if w.abs() < 9e9 {
+                // Six decimals, rounded: within half a unit of the sixth.
+                let (_, frac) = c.split_once('.').unwrap();
+                assert_eq!(frac.len(), 6, "{c}");
+                assert!((back - w).abs() <= 5e-7 + 1e-12 * w.abs(), "{c} != {w}");
+            } else {
+                assert!(
+                    back.to_bits() == w.to_bits() || (back.is_nan() && w.is_nan()),
+                    "{c} != {w}"
+                );
+            }
         }
+        assert_eq!(
+            &cols[..5],
+            [
+                "0.300000",
+                "-0.333333",
+                "0.000000",
+                "12345.678901",
+                "0.000000"
+            ]
+        );
+        assert_eq!(cols[9], "1e16");
+        assert_eq!(cols[7], "1.414214");
+        assert_eq!(cols[8], "-7.250000");
         assert_eq!(cols[11], "1");
         assert!(lines[2].ends_with(",0"));
     }

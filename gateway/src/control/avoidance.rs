@@ -751,6 +751,16 @@ mod tests {
             master_line(&shallow, 1.0, &at(-45.0), 1.0, 2.0, &p),
             MasterLine::Free
         );
+        // A master at 2 m/s 100 m out: 50 s away (beyond the horizon) but within 6 m of the
+        // crossing after 47 s, before the slave's 48 s; 110 m out after 52 s.
+        assert!(matches!(
+            master_line(&shallow, 1.0, &at(-100.0), 2.0, 1.0, &p),
+            MasterLine::StopShort(_)
+        ));
+        assert_eq!(
+            master_line(&shallow, 1.0, &at(-110.0), 2.0, 1.0, &p),
+            MasterLine::Free
+        );
         // A right-angle crossing, master at 2 m/s: due in 70 / 2 = 35 s (within the 40 s
         // horizon), 90 m out in 45 s (not; and 84 m / 2 = 42 s > the 12 s to cross).
         let square = Pose::new(0.0, 20.0, PI);
