@@ -123,12 +123,19 @@ fn write_both(dir: &Path, stem: &str, panels: &Panels<'_>) -> Result<Vec<PathBuf
         let path = p.display().to_string();
         move |detail: String| PlotError { path, detail }
     };
-    draw(SVGBackend::new(&svg, (900, h)).into_drawing_area(), panels).map_err(err(&svg))?;
-    draw(
-        BitMapBackend::new(&png, (900, h)).into_drawing_area(),
-        panels,
-    )
-    .map_err(err(&png))?;
+    // The two renderings are independent: one on each core.
+    let (drawn_svg, drawn_png) = rayon::join(
+        || draw(SVGBackend::new(&svg, (900, h)).into_drawing_area(), panels).map_err(err(&svg)),
+        || {
+            draw(
+                BitMapBackend::new(&png, (900, h)).into_drawing_area(),
+                panels,
+            )
+            .map_err(err(&png))
+        },
+    );
+    drawn_svg?;
+    drawn_png?;
     Ok(vec![svg, png])
 }
 

@@ -432,33 +432,50 @@ fn run(args: &Args) -> Result<(), String> {
         (_, Law::Pd) => vec![("pd", FollowLaw::Pd)],
         (_, Law::Both) => vec![("smc", FollowLaw::Smc), ("pd", FollowLaw::Pd)],
     };
-    let mut rows = Vec::new();
-    let mut series = Vec::new();
-    let mut differ = Vec::new();
-    for (name, law) in laws {
-        let stem = match sc.command {
-            Command::Follow { .. } => format!("{}-{name}{suffix}", sc.name),
-            Command::Goto { .. } => format!("{}{suffix}", sc.name),
-        };
-        let started = std::time::Instant::now();
-        let out = match &args.iface {
-            Some(iface) => {
-                let (out, same) = run_processes(args, iface, &sc, law, &stem)?;
-                if same == Some(false) {
-                    differ.push(stem.clone());
-                }
-                out
-            }
-            None => {
+    // In process, the laws' runs are independent: one on each core (the same runs as one
+    // after the other; printed and written in order below).
+    let mut embedded: Vec<Option<Result<(RunOutput, f64), String>>> = if args.iface.is_none() {
+        use rayon::prelude::*;
+        laws.par_iter()
+            .map(|&(_, law)| {
+                let started = std::time::Instant::now();
                 let opts = RunOptions {
                     law,
                     key: key.clone(),
                     ..RunOptions::default()
                 };
-                run_embedded(&sc, &opts).map_err(|e| e.to_string())?
-            }
+                Some(
+                    run_embedded(&sc, &opts)
+                        .map(|out| (out, started.elapsed().as_secs_f64()))
+                        .map_err(|e| e.to_string()),
+                )
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let mut rows = Vec::new();
+    let mut series = Vec::new();
+    let mut differ = Vec::new();
+    for (i, (name, law)) in laws.into_iter().enumerate() {
+        let stem = match sc.command {
+            Command::Follow { .. } => format!("{}-{name}{suffix}", sc.name),
+            Command::Goto { .. } => format!("{}{suffix}", sc.name),
         };
-        let wall = started.elapsed().as_secs_f64();
+        let started = std::time::Instant::now();
+        let (out, wall) = match &args.iface {
+            Some(iface) => {
+                let (out, same) = run_processes(args, iface, &sc, law, &stem)?;
+                if same == Some(false) {
+                    differ.push(stem.clone());
+                }
+                (out, started.elapsed().as_secs_f64())
+            }
+            None => embedded
+                .get_mut(i)
+                .and_then(Option::take)
+                .ok_or_else(|| format!("{stem}: no run"))??,
+        };
         let s = samples(&sc, &out);
         let csv = args.out.join(format!("{stem}.csv"));
         let csv_started = std::time::Instant::now();
