@@ -256,12 +256,19 @@ impl SplinePath {
     /// `s_c < s_a + |q - a| - best` is farther than the best and its segment can be skipped
     /// whole; the margin covers rounding. Skipping only what cannot win leaves the result
     /// bit for bit that of a scan of every segment (`project_window_matches_a_full_scan`).
+    #[inline]
     fn next_candidate(&self, q: Vector2<f64>, next: usize, best_d2: f64) -> usize {
         const MARGIN_M: f64 = 1e-6;
         let Some(&a) = self.points.get(next) else {
             return next;
         };
-        let lead = (q - a).norm() - best_d2.sqrt() - MARGIN_M;
+        // Cheap test first (no square root while the samples come closer): (sqrt(b) + m)^2 is
+        // at most b + m (b + 1) + m^2, as 2 sqrt(b) <= b + 1.
+        let da2 = (q - a).norm_squared();
+        if da2 <= best_d2 + MARGIN_M * (best_d2 + 1.0) + MARGIN_M * MARGIN_M {
+            return next;
+        }
+        let lead = da2.sqrt() - best_d2.sqrt() - MARGIN_M;
         if !lead.is_finite() || lead <= 0.0 {
             return next;
         }
@@ -317,9 +324,12 @@ impl SplinePath {
             let c = a + ab * t;
             let d2 = (q - c).norm_squared();
             if best.is_none_or(|(bd, _, _)| d2 < bd) {
+                // Still coming closer: nothing ahead can be skipped yet.
                 best = Some((d2, i, s));
+                i += 1;
+            } else {
+                i = self.next_candidate(q, i + 1, best.map_or(f64::INFINITY, |b| b.0));
             }
-            i = self.next_candidate(q, i + 1, best.map_or(f64::INFINITY, |b| b.0));
         }
         let (_, seg, s) = best.unwrap_or((0.0, 0, s_lo));
         let (a, b) = (
