@@ -277,25 +277,46 @@ const MAX_NUMBERS: usize = 5;
 /// Most fields after the header (`V`: id, five numbers, mode, gate).
 const MAX_FIELDS: usize = MAX_NUMBERS + 3;
 
-/// A message's numeric fields with their specs, in wire order, without a heap allocation.
+/// Up to `N` values in order, without a heap allocation: a message's fields with their specs,
+/// its parsed or rounded numbers, its comma-separated texts.
 #[derive(Clone, Copy)]
-struct Numbers {
+struct Fixed<T: Copy, const N: usize> {
     len: usize,
-    items: [(FieldSpec, f64); MAX_NUMBERS],
+    items: [T; N],
 }
+
+impl<T: Copy, const N: usize> Fixed<T, N> {
+    /// Empty; `fill` only initialises the unused slots.
+    fn new(fill: T) -> Self {
+        Self {
+            len: 0,
+            items: [fill; N],
+        }
+    }
+
+    /// Append `x`; beyond `N` items it is dropped (callers count what they push).
+    fn push(&mut self, x: T) {
+        if let Some(slot) = self.items.get_mut(self.len) {
+            *slot = x;
+            self.len += 1;
+        }
+    }
+
+    fn as_slice(&self) -> &[T] {
+        &self.items[..self.len]
+    }
+}
+
+/// A message's numeric fields with their specs, in wire order.
+type Numbers = Fixed<(FieldSpec, f64), MAX_NUMBERS>;
 
 impl Numbers {
     fn of(items: &[(FieldSpec, f64)]) -> Self {
-        let mut n = Self {
-            len: items.len().min(MAX_NUMBERS),
-            items: [(TIME, 0.0); MAX_NUMBERS],
-        };
-        n.items[..n.len].copy_from_slice(&items[..n.len]);
+        let mut n = Self::new((TIME, 0.0));
+        for &x in items {
+            n.push(x);
+        }
         n
-    }
-
-    fn as_slice(&self) -> &[(FieldSpec, f64)] {
-        &self.items[..self.len]
     }
 }
 
@@ -348,27 +369,15 @@ fn parse_field(spec: FieldSpec, text: &str) -> Result<f64, LinkError> {
 }
 
 /// The numbers of `specs` from `texts` (the caller has checked that the counts match).
-fn parse_numbers(specs: &[FieldSpec], texts: &[&str]) -> Result<Values, LinkError> {
-    let mut values = Values {
-        len: specs.len().min(texts.len()).min(MAX_NUMBERS),
-        items: [0.0; MAX_NUMBERS],
-    };
-    for (slot, (&spec, text)) in values.items.iter_mut().zip(specs.iter().zip(texts)) {
-        *slot = parse_field(spec, text)?;
+fn parse_numbers(
+    specs: &[FieldSpec],
+    texts: &[&str],
+) -> Result<Fixed<f64, MAX_NUMBERS>, LinkError> {
+    let mut values = Fixed::new(0.0);
+    for (&spec, text) in specs.iter().zip(texts) {
+        values.push(parse_field(spec, text)?);
     }
     Ok(values)
-}
-
-/// Parsed numbers in wire order, without a heap allocation.
-struct Values {
-    len: usize,
-    items: [f64; MAX_NUMBERS],
-}
-
-impl Values {
-    fn as_slice(&self) -> &[f64] {
-        &self.items[..self.len]
-    }
 }
 
 /// Check that every byte is printable ASCII without space (0x21..=0x7E).
@@ -576,12 +585,11 @@ impl LinkMessage {
     /// The message with every field rounded to its wire precision (heading 360.00 becomes
     /// 0.00): what `parse(format(m))` returns for a valid `m`.
     pub fn rounded(&self) -> Self {
-        let fields = self.fields();
-        let mut values = [0.0; MAX_NUMBERS];
-        for (q, &(s, v)) in values.iter_mut().zip(fields.as_slice()) {
-            *q = quantize(s, v);
+        let mut rounded = Fixed::<f64, MAX_NUMBERS>::new(0.0);
+        for &(s, v) in self.fields().as_slice() {
+            rounded.push(quantize(s, v));
         }
-        let values = &values[..fields.len];
+        let values = rounded.as_slice();
         if let (
             Self::SlaveState { id, mode, gate, .. },
             &[t, lat_deg, lon_deg, heading_deg, speed_mps],
@@ -646,15 +654,13 @@ impl LinkMessage {
         let header_text = parts.next().unwrap_or_default();
         let (header, specs) = Self::specs_of(header_text)
             .ok_or_else(|| LinkError::UnknownHeader(header_text.to_owned()))?;
-        let mut fields = [""; MAX_FIELDS];
+        let mut kept = Fixed::<&str, MAX_FIELDS>::new("");
         let mut count = 0;
         for part in parts {
-            if let Some(slot) = fields.get_mut(count) {
-                *slot = part;
-            }
+            kept.push(part);
             count += 1;
         }
-        let fields = &fields[..count.min(MAX_FIELDS)];
+        let fields = kept.as_slice();
         if header == "V" {
             return Self::parse_slave_state(specs, fields, count);
         }

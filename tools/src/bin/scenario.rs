@@ -434,7 +434,7 @@ fn run(args: &Args) -> Result<(), String> {
     };
     // In process, the laws' runs are independent: one on each core (the same runs as one
     // after the other; printed and written in order below).
-    let mut embedded: Vec<Option<Result<(RunOutput, f64), String>>> = if args.iface.is_none() {
+    let embedded: Vec<Result<(RunOutput, f64), String>> = if args.iface.is_none() {
         use rayon::prelude::*;
         laws.par_iter()
             .map(|&(_, law)| {
@@ -444,11 +444,9 @@ fn run(args: &Args) -> Result<(), String> {
                     key: key.clone(),
                     ..RunOptions::default()
                 };
-                Some(
-                    run_embedded(&sc, &opts)
-                        .map(|out| (out, started.elapsed().as_secs_f64()))
-                        .map_err(|e| e.to_string()),
-                )
+                run_embedded(&sc, &opts)
+                    .map(|out| (out, started.elapsed().as_secs_f64()))
+                    .map_err(|e| e.to_string())
             })
             .collect()
     } else {
@@ -457,7 +455,8 @@ fn run(args: &Args) -> Result<(), String> {
     let mut rows = Vec::new();
     let mut series = Vec::new();
     let mut differ = Vec::new();
-    for (i, (name, law)) in laws.into_iter().enumerate() {
+    let mut embedded = embedded.into_iter();
+    for (name, law) in laws {
         let stem = match sc.command {
             Command::Follow { .. } => format!("{}-{name}{suffix}", sc.name),
             Command::Goto { .. } => format!("{}{suffix}", sc.name),
@@ -471,10 +470,7 @@ fn run(args: &Args) -> Result<(), String> {
                 }
                 (out, started.elapsed().as_secs_f64())
             }
-            None => embedded
-                .get_mut(i)
-                .and_then(Option::take)
-                .ok_or_else(|| format!("{stem}: no run"))??,
+            None => embedded.next().ok_or_else(|| format!("{stem}: no run"))??,
         };
         let s = samples(&sc, &out);
         let csv = args.out.join(format!("{stem}.csv"));
