@@ -27,8 +27,14 @@ pub enum Sync {
     },
     /// The plant finished step `step`.
     PlantDone(u32),
-    /// The gateway finished step `step`.
-    GatewayDone(u32),
+    /// The gateway finished step `step`, having sent `states` state broadcasts `V` so far
+    /// (issue 13: the fleet's bench clock relays them; 0 for a pair).
+    GatewayDone {
+        /// Step number.
+        step: u32,
+        /// State broadcasts sent up to and including this step (wrapping).
+        states: u16,
+    },
     /// The run is over.
     End(u32),
 }
@@ -39,7 +45,7 @@ impl Sync {
         let (kind, step, n) = match self {
             Sync::Tick { step, datagrams } => (0.0, step, datagrams),
             Sync::PlantDone(s) => (1.0, s, 0),
-            Sync::GatewayDone(s) => (2.0, s, 0),
+            Sync::GatewayDone { step, states } => (2.0, step, states),
             Sync::End(s) => (3.0, s, 0),
         };
         BenchSync {
@@ -58,7 +64,7 @@ impl Sync {
         match m.sync_kind.value()? as u8 {
             0 => Some(Sync::Tick { step, datagrams: n }),
             1 => Some(Sync::PlantDone(step)),
-            2 => Some(Sync::GatewayDone(step)),
+            2 => Some(Sync::GatewayDone { step, states: n }),
             3 => Some(Sync::End(step)),
             _ => None,
         }
@@ -77,7 +83,10 @@ mod tests {
                 datagrams: 401,
             },
             Sync::PlantDone(7),
-            Sync::GatewayDone(u32::MAX),
+            Sync::GatewayDone {
+                step: u32::MAX,
+                states: 65_535,
+            },
             Sync::End(3),
         ] {
             let f = s.to_frame(BENCH_ADDRESS).unwrap();

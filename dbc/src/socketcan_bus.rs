@@ -140,6 +140,13 @@ impl SocketCanBus {
     }
 }
 
+/// The socket, for `poll(2)` over several buses (a bench clock driving one bus per slave).
+impl std::os::fd::AsFd for SocketCanBus {
+    fn as_fd(&self) -> std::os::fd::BorrowedFd<'_> {
+        std::os::fd::AsFd::as_fd(&self.socket)
+    }
+}
+
 impl Bus for SocketCanBus {
     fn transmit(&mut self, frame: &Frame) -> Result<(), BusError> {
         let f = to_socketcan(frame)?;

@@ -45,6 +45,12 @@ pub struct GatewayNode {
     sync_frames: bool,
     /// The last step whose control period ran.
     done: Option<u32>,
+    /// Broadcast our state `V` at the end of each control period when due (a fleet).
+    broadcast_states: bool,
+    /// State broadcasts made so far (wrapping), as `GatewayDone` reports them.
+    states_sent: u16,
+    /// State broadcasts not yet taken by [`Self::drain_states`].
+    states: Vec<Datagram>,
 }
 
 /// Most answer frames held for the next control period.
@@ -70,6 +76,9 @@ impl GatewayNode {
             deferred: Vec::new(),
             sync_frames: true,
             done: None,
+            broadcast_states: false,
+            states_sent: 0,
+            states: Vec::new(),
         }
     }
 
@@ -79,6 +88,24 @@ impl GatewayNode {
     /// on a real bus.
     pub fn set_sync_frames(&mut self, on: bool) {
         self.sync_frames = on;
+    }
+
+    /// Make the state broadcast `V` part of the control period (a fleet, issue 13): when due
+    /// it is made right after the period, counted in `GatewayDone`, and handed out by
+    /// [`Self::drain_states`], so the bench clock knows how many to wait for and the same
+    /// step's state reaches the others on vcan as in process.
+    pub fn set_state_broadcast(&mut self, on: bool) {
+        self.broadcast_states = on;
+    }
+
+    /// State broadcasts made since the last call (drained; the buffer is kept).
+    pub fn drain_states(&mut self) -> std::vec::Drain<'_, Datagram> {
+        self.states.drain(..)
+    }
+
+    /// State broadcasts made so far (wrapping), as the last `GatewayDone` reported them.
+    pub fn states_sent(&self) -> u16 {
+        self.states_sent
     }
 
     /// The last step whose control period has run.
@@ -108,7 +135,7 @@ impl GatewayNode {
     /// GatewayDone), so a recorder logs it once.
     pub fn is_own_echo(&self, frame: &Frame) -> bool {
         self.slave.is_own_echo(frame)
-            || (matches!(Sync::from_frame(frame), Some(Sync::GatewayDone(_)))
+            || (matches!(Sync::from_frame(frame), Some(Sync::GatewayDone { .. }))
                 && dbc::j1939::J1939Id::from_raw(frame.id()).source == self.source)
     }
 
@@ -170,7 +197,7 @@ impl GatewayNode {
             Some(Sync::Tick { step, datagrams }) => self.on_tick_into(step, datagrams, out),
             Some(Sync::PlantDone(step)) => self.on_plant_done_into(step, out),
             Some(Sync::End(_)) => self.finished = true,
-            Some(Sync::GatewayDone(_)) => {}
+            Some(Sync::GatewayDone { .. }) => {}
             None => {
                 // Answers wait for the next control period, at most MAX_DEFERRED of them.
                 let held = self.deferred.len();
@@ -243,8 +270,18 @@ impl GatewayNode {
                 trace: self.slave.trace(),
             });
         }
+        if self.broadcast_states
+            && let Some(d) = self.slave.state_broadcast(self.t)
+        {
+            self.states.push(d);
+            self.states_sent = self.states_sent.wrapping_add(1);
+        }
         if self.sync_frames
-            && let Ok(f) = Sync::GatewayDone(step).to_frame(self.source)
+            && let Ok(f) = (Sync::GatewayDone {
+                step,
+                states: self.states_sent,
+            })
+            .to_frame(self.source)
         {
             out.push(f);
         }

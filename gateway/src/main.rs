@@ -345,6 +345,9 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
         dbc::bench_sync::BENCH_ADDRESS - 1,
         args.trace.is_some(),
     );
+    // A fleet: V is made at the end of the control period and counted in GatewayDone, so the
+    // bench clock (fleet-sim) relays every one at the same step as an in-process run.
+    node.set_state_broadcast(args.fleet_addr.is_some());
     let mut master_addr: Option<SocketAddr> = None;
     let mut buf = [0u8; 2048];
     let mut last_activity = Instant::now();
@@ -408,8 +411,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
             }
         }
         if let Some(addr) = args.fleet_addr {
-            let t = node.time();
-            if let Some(d) = node.slave_mut().state_broadcast(t) {
+            for d in node.drain_states() {
                 let _ = udp.send_to(d.as_bytes(), addr);
             }
         }

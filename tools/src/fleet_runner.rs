@@ -2,7 +2,9 @@
 //! embedded bus and its own gateway, exactly as in the pair's runner (`runner`), and every
 //! lane's bench clock steps together. The master drives one trajectory; each lane's copy of
 //! it broadcasts the same `M` and sends that lane's slave its own addressed command. Every
-//! slave's state broadcast `V` reaches every other slave after the link delay.
+//! slave's state broadcast `V` reaches every other slave after the link delay, relayed by the
+//! bench clock through the gateway's datagram path and counted in its tick, exactly as
+//! `fleet-sim` relays them between the processes of a vcan run.
 
 use crate::master::{MasterLink, MasterNode, MasterSim};
 use crate::runner::{
@@ -15,7 +17,8 @@ use dbc::bus::Bus;
 use dbc::embedded_bus::{EmbeddedBus, EmbeddedEndpoint};
 use dbc::geo::LocalTangentPlane;
 use dbc::profile::TractorProfile;
-use gateway::link::{Datagram, NodeId, Signer, Verifier};
+use gateway::config::{FollowLaw, GatewayConfig};
+use gateway::link::{Datagram, Key, NodeId, Signer, Verifier};
 use gateway::lockstep::GatewayNode;
 use gateway::slave::Slave;
 use plant_vcan::lockstep::PlantNode;
@@ -195,13 +198,17 @@ impl Lane {
         }
     }
 
-    /// Hand the state broadcasts due at `t` to the slave (between two control periods).
-    fn deliver_states(&mut self, t: f64) {
-        while self.inbox.front().is_some_and(|(at, _)| *at <= t + 1e-9) {
-            if let Some((_, d)) = self.inbox.pop_front() {
-                let _ = self.gw.slave_mut().on_datagram(d.as_bytes(), t);
+    /// Relay the state broadcasts due at `t` to the gateway, before the master's datagrams of
+    /// the step, and count them in its tick.
+    fn deliver_states(&mut self, t: f64) -> Result<(), RunError> {
+        let io = |e: dbc::bus::BusError| RunError::Setup(e.to_string());
+        while let Some(d) = pop_due(&mut self.inbox, t) {
+            self.master.count_relayed(1);
+            for f in self.gw.on_datagram(d.as_bytes()) {
+                self.g_ep.transmit(&f).map_err(io)?;
             }
         }
+        Ok(())
     }
 
     fn output(&mut self, frames: Vec<Frame>) -> RunOutput {
@@ -217,6 +224,72 @@ impl Lane {
             report: self.gw.slave().link_report(),
         }
     }
+}
+
+/// The first state broadcast of `inbox` due at `t` (arrival time at or before it), taken off.
+pub fn pop_due(inbox: &mut VecDeque<(f64, Datagram)>, t: f64) -> Option<Datagram> {
+    if inbox.front().is_some_and(|(at, _)| *at <= t + 1e-9) {
+        inbox.pop_front().map(|(_, d)| d)
+    } else {
+        None
+    }
+}
+
+/// What one lane of a fleet runs: its pair scenario, its gateway's configuration and its
+/// copy of the master (the bench clock of its bus), shared by [`run_fleet`] and `fleet-sim`.
+#[derive(Debug)]
+pub struct LaneSetup {
+    /// The slave's id.
+    pub id: NodeId,
+    /// The lane as a pair scenario (same master, this slave's start and command).
+    pub scenario: Scenario,
+    /// The gateway's configuration (`link.slave_id` and `link.fleet_slave_ids` set).
+    pub config: GatewayConfig,
+    /// The master's copy for this lane: it addresses its commands to this slave only.
+    pub master: MasterNode,
+}
+
+/// Set up every lane of `sc`, signing with `key`.
+pub fn lane_setups(
+    sc: &FleetScenario,
+    base: &GatewayConfig,
+    law: FollowLaw,
+    key: &Key,
+) -> Result<Vec<LaneSetup>, RunError> {
+    let ids: Vec<String> = sc.slaves.iter().map(|s| s.id.clone()).collect();
+    let setup = |e: String| RunError::Setup(e);
+    let mut out = Vec::with_capacity(sc.slaves.len());
+    for s in &sc.slaves {
+        let lane_sc = sc.lane(s);
+        let mut cfg = gateway_config(&lane_sc, base, law);
+        cfg.link.slave_id.clone_from(&s.id);
+        cfg.link.fleet_slave_ids.clone_from(&ids);
+        let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)
+            .map_err(|e| setup(e.to_string()))?;
+        let mut sim = MasterSim::new(&lane_sc, ltp);
+        sim.set_reply_verifier(
+            Verifier::with_allowed_senders(key.clone(), &[s.id.as_str()])
+                .map_err(|e| setup(e.to_string()))?,
+        );
+        let master_signer =
+            Signer::new("master1", key.clone(), 1).map_err(|e| setup(e.to_string()))?;
+        let mut master = MasterNode::new(sim, MasterLink::Signed(master_signer), sc.dt_s);
+        let id = NodeId::new(&s.id).map_err(|e| setup(e.to_string()))?;
+        master.set_recipient(Some(id));
+        out.push(LaneSetup {
+            id,
+            scenario: lane_sc,
+            config: cfg,
+            master,
+        });
+    }
+    Ok(out)
+}
+
+/// The bench clock's steps of `sc`: 0 ..= this.
+pub fn fleet_steps(sc: &FleetScenario) -> u32 {
+    let steps = (sc.duration_s + sc.command_at_s) / sc.dt_s;
+    steps.round().clamp(0.0, f64::from(u32::MAX - 1)) as u32
 }
 
 /// Everything a fleet run produced: one pair's output per slave (its master truth is the
@@ -239,14 +312,10 @@ pub fn run_fleet(sc: &FleetScenario, opts: &RunOptions) -> Result<FleetOutput, R
     let ids: Vec<String> = sc.slaves.iter().map(|s| s.id.clone()).collect();
     let setup = |e: String| RunError::Setup(e);
     let mut lanes = Vec::with_capacity(sc.slaves.len());
-    for s in &sc.slaves {
-        let lane_sc = sc.lane(s);
-        let mut cfg = gateway_config(&lane_sc, &opts.config, opts.law);
-        cfg.link.slave_id.clone_from(&s.id);
-        cfg.link.fleet_slave_ids.clone_from(&ids);
-        let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)
-            .map_err(|e| setup(e.to_string()))?;
-        let signer = Signer::new(&s.id, key.clone(), 1).map_err(|e| setup(e.to_string()))?;
+    for ls in lane_setups(sc, &opts.config, opts.law, &key)? {
+        let cfg = ls.config;
+        let signer =
+            Signer::new(ls.id.as_str(), key.clone(), 1).map_err(|e| setup(e.to_string()))?;
         let slave = Slave::new(
             cfg.clone(),
             profile.clone(),
@@ -254,7 +323,7 @@ pub fn run_fleet(sc: &FleetScenario, opts: &RunOptions) -> Result<FleetOutput, R
             Some(signer),
         )
         .map_err(|e| setup(e.to_string()))?;
-        let plant = plant_for(&lane_sc, &profile, &cfg, opts.faults)?;
+        let plant = plant_for(&ls.scenario, &profile, &cfg, opts.faults)?;
         let bus = EmbeddedBus::new();
         if opts.capture {
             bus.start_capture();
@@ -263,21 +332,13 @@ pub fn run_fleet(sc: &FleetScenario, opts: &RunOptions) -> Result<FleetOutput, R
         let p_ep = bus.endpoint();
         let mut g_ep = bus.endpoint();
         g_ep.set_receive_own(true);
-        let mut sim = MasterSim::new(&lane_sc, ltp);
-        sim.set_reply_verifier(
-            Verifier::with_allowed_senders(key.clone(), &[s.id.as_str()])
-                .map_err(|e| setup(e.to_string()))?,
-        );
-        let master_signer =
-            Signer::new("master1", key.clone(), 1).map_err(|e| setup(e.to_string()))?;
-        let mut master = MasterNode::new(sim, MasterLink::Signed(master_signer), sc.dt_s);
-        let id = NodeId::new(&s.id).map_err(|e| setup(e.to_string()))?;
-        master.set_recipient(Some(id));
+        let mut gw = GatewayNode::new(slave, sc.dt_s, GATEWAY_SYNC_SA, true);
+        gw.set_state_broadcast(true);
         lanes.push(Lane {
-            id,
-            master,
+            id: ls.id,
+            master: ls.master,
             plant: PlantNode::new(plant, sc.dt_s, PLANT_SYNC_SA, true),
-            gw: GatewayNode::new(slave, sc.dt_s, GATEWAY_SYNC_SA, true),
+            gw,
             bus,
             m_ep,
             p_ep,
@@ -285,21 +346,19 @@ pub fn run_fleet(sc: &FleetScenario, opts: &RunOptions) -> Result<FleetOutput, R
             inbox: VecDeque::new(),
         });
     }
-    let steps = (sc.duration_s + sc.command_at_s) / sc.dt_s;
-    let steps = steps.round().clamp(0.0, f64::from(u32::MAX - 1)) as u32;
+    let steps = fleet_steps(sc);
     let mut outbox: Vec<(NodeId, Datagram)> = Vec::new();
     for k in 0..=steps {
         let t = f64::from(k) * sc.dt_s;
         for lane in &mut lanes {
-            lane.deliver_states(t);
+            lane.deliver_states(t)?;
             lane.step(k)?;
         }
-        // Every slave's V, when due, to every other slave after the link delay.
+        // Every slave's V of this step, to every other slave after the link delay.
         outbox.clear();
         for lane in &mut lanes {
-            if let Some(d) = lane.gw.slave_mut().state_broadcast(t) {
-                outbox.push((lane.id, d));
-            }
+            let id = lane.id;
+            outbox.extend(lane.gw.drain_states().map(|d| (id, d)));
         }
         for lane in &mut lanes {
             for (from, d) in &outbox {

@@ -381,6 +381,13 @@ impl MasterNode {
         self.recipient = to;
     }
 
+    /// Count `n` datagrams the bench clock relays to this lane's gateway before the next
+    /// [`Self::begin_step`] (the other slaves' state broadcasts in a fleet), so its tick waits
+    /// for them too.
+    pub fn count_relayed(&mut self, n: u16) {
+        self.sent = self.sent.wrapping_add(n);
+    }
+
     /// Start step `k`: the datagrams to send now, then the tick frame to put on the bus.
     pub fn begin_step(&mut self, k: u32) -> (&[Datagram], Option<Frame>) {
         self.begin_step_with(k, &[], false)
@@ -429,7 +436,7 @@ impl MasterNode {
     /// A frame from the bus; true when it completes the step being awaited.
     pub fn on_frame(&mut self, f: &Frame) -> bool {
         match Sync::from_frame(f) {
-            Some(Sync::GatewayDone(s)) => self.on_gateway_done(s),
+            Some(Sync::GatewayDone { step, .. }) => self.on_gateway_done(step),
             _ => false,
         }
     }

@@ -86,9 +86,13 @@ while read -r mod; do
 	insmod "/lib/modules/vcan-run/$mod" || fail "insmod $mod"
 done </vcan-run/modules
 
-busybox ip link add dev vcan0 type vcan || fail "ip link add dev vcan0 type vcan"
-busybox ip link set vcan0 qlen "$VCAN_RUN_QLEN" || fail "ip link set vcan0 qlen $VCAN_RUN_QLEN"
-busybox ip link set up vcan0 || fail "ip link set up vcan0"
+# vcan0 for the pair; vcan1..vcan3 for the fleet's other slaves (issue 13: each slave on its own
+# bus, as on real tractors).
+for n in 0 1 2 3; do
+	busybox ip link add dev "vcan$n" type vcan || fail "ip link add dev vcan$n type vcan"
+	busybox ip link set "vcan$n" qlen "$VCAN_RUN_QLEN" || fail "ip link set vcan$n qlen $VCAN_RUN_QLEN"
+	busybox ip link set up "vcan$n" || fail "ip link set up vcan$n"
+done
 
 mkdir -p "$VCAN_RUN_CWD" && cd "$VCAN_RUN_CWD" || fail "cannot cd to $VCAN_RUN_CWD"
 
