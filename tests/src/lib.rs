@@ -22,6 +22,7 @@ pub use tools::processes::{can_receivers, first_difference, law_arg, tail, udp_b
 use tools::runner::{RunOptions, RunOutput, gateway_config, run_embedded};
 use tools::scenario::Scenario;
 
+pub mod fleet;
 pub mod stall_probe;
 
 /// The interface every test uses.
@@ -483,6 +484,11 @@ impl Capture {
     /// in the capture). Each capture in `dir` gets its own file (`candump.out`, `candump-2.out`,
     /// ...): two candumps writing one file overwrite each other's lines.
     pub fn start(dir: &Path) -> Capture {
+        Self::start_on(dir, IFACE)
+    }
+
+    /// [`Self::start`] on `iface` (a fleet's other buses).
+    pub fn start_on(dir: &Path, iface: &str) -> Capture {
         let name = (1..)
             .map(|n| {
                 if n == 1 {
@@ -493,19 +499,23 @@ impl Capture {
             })
             .find(|n| !dir.join(format!("{n}.out")).exists())
             .expect("a free capture file name");
-        let base = can_receivers(IFACE);
+        let base = can_receivers(iface);
         let proc = Proc::spawn(
             &name,
             dir,
             Path::new("candump"),
-            &["-L", "-D", "-r", "4194304", IFACE],
+            &["-L", "-D", "-r", "4194304", iface],
         );
         let path = proc.out.clone();
         let mut c = Capture { proc, path };
-        wait_until("candump to open vcan0", Duration::from_secs(20), || {
-            assert!(c.proc.running(), "candump exited: {}", c.proc.stderr());
-            can_receivers(IFACE) > base
-        });
+        wait_until(
+            &format!("candump to open {iface}"),
+            Duration::from_secs(20),
+            || {
+                assert!(c.proc.running(), "candump exited: {}", c.proc.stderr());
+                can_receivers(iface) > base
+            },
+        );
         c
     }
 

@@ -13,12 +13,9 @@ use std::path::Path;
 use std::time::Duration;
 use tools::fleet_runner::{FleetScenario, lane_setups, min_pairwise, run_fleet};
 use tools::master::master_csv;
-use tools::processes::plant_args;
 use tools::runner::RunOptions;
-use vcan_tests::{
-    Proc, bin, bus_lock, can_receivers, first_difference, free_udp_port, law_arg, make_key,
-    udp_bound, wait_until, work_dir,
-};
+use vcan_tests::fleet::{FleetLanes, start_fleet_lanes};
+use vcan_tests::{Proc, bin, bus_lock, first_difference, make_key, work_dir};
 
 /// Shortest fleet run: the command at 1 s and the formation closing up after it.
 const MIN_FLEET_DURATION_S: f64 = 20.0;
@@ -40,14 +37,6 @@ fn fleet_duration() -> f64 {
     d
 }
 
-fn wait_receivers(iface: &str, n: usize, what: &str) {
-    wait_until(
-        &format!("{what} to open {iface}"),
-        Duration::from_secs(20),
-        || can_receivers(iface) >= n,
-    );
-}
-
 fn read(dir: &Path, f: &str) -> String {
     std::fs::read_to_string(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"))
 }
@@ -56,12 +45,6 @@ fn read(dir: &Path, f: &str) -> String {
 /// compare everything with the in-process run.
 fn same_as_in_process(test: &str, scenario: &str, ifaces: &[&str]) {
     let _bus = bus_lock();
-    for i in ifaces {
-        assert!(
-            Path::new("/sys/class/net").join(i).exists(),
-            "{i} does not exist: the fleet test needs vcan0..vcan3 (tools/vcan-run creates them)"
-        );
-    }
     let dir = work_dir(test);
     let key_path = make_key(&dir);
     let key = Key::load(&key_path).expect("load key");
@@ -74,60 +57,13 @@ fn same_as_in_process(test: &str, scenario: &str, ifaces: &[&str]) {
     );
     let law = FollowLaw::Smc;
     let setups = lane_setups(&sc, &GatewayConfig::default(), law, &key).expect("lane setups");
-    let relay = free_udp_port();
-    let mut plants = Vec::new();
-    let mut gateways = Vec::new();
-    let mut lane_args = Vec::new();
-    for (ls, iface) in setups.iter().zip(ifaces) {
-        let id = ls.id.as_str();
-        let cfg = dir.join(format!("{id}.toml"));
-        std::fs::write(&cfg, toml::to_string(&ls.config).expect("config TOML")).expect("write");
-        let base = can_receivers(iface);
-        let pargs = plant_args(
-            &ls.scenario,
-            iface,
-            "lockstep",
-            &dir.join(format!("{id}-plant.csv")),
-        );
-        plants.push(Proc::spawn(
-            &format!("plant-{id}"),
-            &dir,
-            &bin("plant-vcan"),
-            &pargs,
-        ));
-        wait_receivers(iface, base + 1, &format!("plant-vcan of {id}"));
-        let port = free_udp_port();
-        let gargs: Vec<String> = vec![
-            "--iface".into(),
-            (*iface).into(),
-            format!("--listen=127.0.0.1:{port}"),
-            "--key".into(),
-            key_path.display().to_string(),
-            "--clock".into(),
-            "lockstep".into(),
-            "--controller".into(),
-            law_arg(law).into(),
-            "--config".into(),
-            cfg.display().to_string(),
-            format!("--period={}", sc.dt_s),
-            "--trace".into(),
-            dir.join(format!("{id}-gateway.csv")).display().to_string(),
-            format!("--fleet-addr=127.0.0.1:{relay}"),
-        ];
-        gateways.push(Proc::spawn(
-            &format!("gateway-{id}"),
-            &dir,
-            &bin("gateway"),
-            &gargs,
-        ));
-        wait_receivers(iface, base + 2, &format!("the gateway of {id}"));
-        wait_until(
-            &format!("the UDP socket of {id}'s gateway"),
-            Duration::from_secs(20),
-            || udp_bound(port),
-        );
-        lane_args.push(format!("--lane={iface}=127.0.0.1:{port}"));
-    }
+    let lanes = start_fleet_lanes(&dir, &setups, ifaces, "lockstep", &key_path, law, &[], &[]);
+    let FleetLanes {
+        mut plants,
+        mut gateways,
+        lane_args,
+        relay,
+    } = lanes;
     let mut fargs: Vec<String> = vec![
         scenario.into(),
         "--key".into(),

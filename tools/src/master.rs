@@ -433,6 +433,23 @@ impl MasterNode {
         (&self.dgs, tick)
     }
 
+    /// Realtime (no bench clock): the datagrams due at `t`, s on the scenario's clock, addressed
+    /// as [`Self::begin_step`]'s are; replies are then taken at `t` ([`Self::on_reply`]).
+    pub fn due_datagrams(&mut self, t: f64) -> &[Datagram] {
+        self.t = t;
+        self.sim.advance(t);
+        self.msgs.clear();
+        self.sim.due_into(t, &mut self.msgs);
+        let to = self.recipient;
+        self.dgs.clear();
+        for m in &self.msgs {
+            if let Some(d) = self.link.encode_to(to, m) {
+                self.dgs.push(d);
+            }
+        }
+        &self.dgs
+    }
+
     /// A frame from the bus; true when it completes the step being awaited.
     pub fn on_frame(&mut self, f: &Frame) -> bool {
         match Sync::from_frame(f) {

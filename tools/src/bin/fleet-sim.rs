@@ -4,9 +4,12 @@
 //! is the radio between the slaves: each gateway's state broadcast `V` (sent to
 //! `--bind`, the gateways' `--fleet-addr`) reaches every other gateway after the link delay.
 //!
-//! Per step, exactly as `tools::fleet_runner::run_fleet` does in process: for each lane the
-//! relayed `V` due, then the master's datagrams, then the Tick on its bus; then it waits for
-//! every lane's `GatewayDone(step, states)` and for the `states` broadcasts it announces.
+//! Lockstep (`--clock lockstep`, the default), per step exactly as
+//! `tools::fleet_runner::run_fleet` does in process: for each lane the relayed `V` due, then
+//! the master's datagrams, then the Tick on its bus; then it waits for every lane's
+//! `GatewayDone(step, states)` and for the `states` broadcasts it announces. Realtime
+//! (`--clock realtime`): every 10 ms of wall clock, messages stamped in Unix (GNSS) time as
+//! master-sim's are, each `V` relayed to the others as soon as it arrives.
 
 use clap::Parser;
 use dbc::bench_sync::Sync;
@@ -25,6 +28,8 @@ use std::time::{Duration, Instant};
 use tools::fleet_runner::{FleetScenario, LaneSetup, fleet_steps, lane_setups, pop_due};
 use tools::master::{MasterNode, master_csv};
 
+/// Realtime period of the master's loop, s.
+const REALTIME_PERIOD_S: f64 = 0.01;
 /// Longest wall-clock wait for every gateway to finish a step and announce its broadcasts.
 const STEP_TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -55,6 +60,13 @@ struct Args {
     /// FOLLOW law of the gateways' configurations (--print-setup).
     #[arg(long, default_value = "smc", value_parser = ["smc", "pd"])]
     controller: String,
+    /// lockstep (bench clock on each lane's bus) or realtime (wall clock; the gateways and
+    /// plants run with --clock realtime).
+    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
+    clock: String,
+    /// Realtime: Unix time, s, at which the scenario's clock reads 0 (default: now).
+    #[arg(long, value_name = "UNIX_S")]
+    epoch: Option<f64>,
     /// Override the scenario's duration after the command, s.
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
@@ -199,6 +211,9 @@ fn run(args: &Args) -> Result<(), FleetSimError> {
             states_verifier,
         });
     }
+    if args.clock == "realtime" {
+        return run_realtime(args, &sc, &mut lanes, &udp);
+    }
     // Datagrams before their Tick on every receiver (see dbc::realtime::pin_to_current_cpu).
     dbc::realtime::pin_for_lockstep();
     let mut truth = match &args.truth {
@@ -261,6 +276,73 @@ fn run(args: &Args) -> Result<(), FleetSimError> {
         f64::from(steps) * sc.dt_s,
         wall,
         f64::from(steps) * sc.dt_s / wall.max(1e-9)
+    );
+    Ok(())
+}
+
+fn unix_now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// The realtime run: every lane's master every 10 ms, and the radio between the slaves.
+fn run_realtime(
+    args: &Args,
+    sc: &FleetScenario,
+    lanes: &mut [Lane],
+    udp: &UdpSocket,
+) -> Result<(), FleetSimError> {
+    if let Some(e) = args.epoch {
+        gateway::config::within("--epoch", e, 0.0, 1e10).map_err(setup)?;
+    }
+    let epoch = args.epoch.unwrap_or_else(unix_now);
+    for lane in lanes.iter_mut() {
+        // The gateways run on Unix (GNSS) time: stamp the messages on it.
+        lane.master.sim.set_epoch(epoch);
+    }
+    let end = sc.command_at_s + sc.duration_s;
+    let period = Duration::from_secs_f64(REALTIME_PERIOD_S);
+    let mut next = Instant::now();
+    let mut relayed: u64 = 0;
+    let mut loops: u64 = 0;
+    loop {
+        let t = unix_now() - epoch;
+        if t >= end {
+            break;
+        }
+        for lane in lanes.iter_mut() {
+            let target = lane.target;
+            for d in lane.master.due_datagrams(t) {
+                send(udp, target, d.as_bytes())?;
+            }
+        }
+        drain_udp(lanes, udp)?;
+        // The radio: each V to every other slave at once.
+        for i in 0..lanes.len() {
+            let states = std::mem::take(&mut lanes[i].states);
+            for d in &states {
+                for (j, other) in lanes.iter().enumerate() {
+                    if j != i {
+                        relayed += 1;
+                        send(udp, other.target, d.as_bytes())?;
+                    }
+                }
+            }
+        }
+        loops += 1;
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else if now - next > Duration::from_millis(100) {
+            next = now; // far behind (a stalled host): skip ahead rather than burst
+        }
+    }
+    let replies: u64 = lanes.iter().map(|l| l.master.replies()).sum();
+    eprintln!(
+        "fleet-sim: realtime {} lanes, {loops} loops over {end:.1} s; {relayed} state broadcasts relayed, {replies} replies",
+        lanes.len()
     );
     Ok(())
 }
