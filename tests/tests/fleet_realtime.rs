@@ -21,7 +21,7 @@ const RUN_S: f64 = 20.0;
 const STALL_THRESHOLD: Duration = Duration::from_millis(20);
 
 #[test]
-fn realtime_formation_on_vcan1_to_vcan3_keeps_every_bus_rate() {
+fn fleet_realtime_formation_on_vcan1_to_vcan3_keeps_every_bus_rate() {
     let _bus = bus_lock();
     let ifaces = ["vcan1", "vcan2", "vcan3"];
     let dir = work_dir("fleet_realtime");
