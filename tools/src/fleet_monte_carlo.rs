@@ -182,6 +182,8 @@ fn draw(rng: &mut ChaCha8Rng, seed: u64, n: usize) -> Option<FleetScenario> {
                     y: t.1,
                     heading_deg,
                 },
+                command_at_s: None,
+                leave: None,
                 cruise_mps: Some(cruise),
             }
         })
@@ -212,13 +214,13 @@ fn draw(rng: &mut ChaCha8Rng, seed: u64, n: usize) -> Option<FleetScenario> {
 }
 
 /// How many slaves engaged, and how many released on arrival within [`ARRIVED_WITHIN_M`] of
-/// their target (from the plant's truth and the gates' transitions).
+/// their (final) target (from the plant's truth and the gates' transitions).
 pub fn arrivals(sc: &FleetScenario, out: &FleetOutput) -> (usize, usize) {
     let mut engaged = 0;
     let mut arrived = 0;
     for (s, o) in sc.slaves.iter().zip(&out.lanes) {
         engaged += usize::from(o.gateway.iter().any(|g| g.engaged));
-        let Command::Goto { x, y, .. } = s.command else {
+        let Command::Goto { x, y, .. } = s.final_command() else {
             continue;
         };
         let logged = o

@@ -4,14 +4,16 @@
 //! it broadcasts the same `M` and sends that lane's slave its own addressed command. Every
 //! slave's state broadcast `V` reaches every other slave after the link delay, relayed by the
 //! bench clock through the gateway's datagram path and counted in its tick, exactly as
-//! `fleet-sim` relays them between the processes of a vcan run.
+//! `fleet-sim` relays them between the processes of a vcan run. A slave may join later (its
+//! own `command_at_s`) and leave or change slot (`leave`: a second command), each command sent
+//! by its lane's master copy.
 
 use crate::master::{MasterLink, MasterNode, MasterSim};
 use crate::runner::{
     GATEWAY_SYNC_SA, PLANT_SYNC_SA, RunError, RunOptions, RunOutput, bench_key, gateway_config,
     plant_for,
 };
-use crate::scenario::{Command, GotoSpec, MasterSpec, Scenario, SlaveSpec};
+use crate::scenario::{Command, GotoSpec, Leave, MasterSpec, Scenario, SlaveSpec};
 use dbc::Frame;
 use dbc::bus::Bus;
 use dbc::embedded_bus::{EmbeddedBus, EmbeddedEndpoint};
@@ -36,6 +38,13 @@ pub struct FleetSlave {
     pub start: SlaveSpec,
     /// Its command.
     pub command: Command,
+    /// When the master sends it its command, s after the start (default: the scenario's
+    /// `command_at_s`; a slave joining later).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_at_s: Option<f64>,
+    /// Its second command (leaving the formation, or another slot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub leave: Option<Leave>,
     /// Its GOTO cruise speed, m/s (default: the scenario's `goto.cruise_mps`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cruise_mps: Option<f64>,
@@ -70,6 +79,13 @@ pub struct FleetScenario {
     pub goto: GotoSpec,
 }
 
+impl FleetSlave {
+    /// The command in force at the end of the run (its second one, if any).
+    pub fn final_command(&self) -> Command {
+        self.leave.map_or(self.command, |l| l.command)
+    }
+}
+
 /// The built-in fleet scenarios.
 pub const BUILTIN_FLEET: [(&str, &str); 2] = [
     ("formation", include_str!("../scenarios/formation.toml")),
@@ -99,7 +115,8 @@ impl FleetScenario {
         Ok(sc)
     }
 
-    /// Errors unless it has 1 to 64 slaves of distinct ids and every lane is a valid scenario.
+    /// Errors unless it has 1 to 64 slaves of distinct ids and every lane is a valid scenario
+    /// (its commands within the run, the second after the first).
     pub fn validate(&self) -> Result<(), String> {
         if self.slaves.is_empty() || self.slaves.len() > 64 {
             return Err(format!("1 to 64 slaves, not {}", self.slaves.len()));
@@ -116,7 +133,7 @@ impl FleetScenario {
         Ok(())
     }
 
-    /// The pair's scenario of one slave (same master, its start and command).
+    /// The pair's scenario of one slave (same master, its start and commands).
     pub fn lane(&self, s: &FleetSlave) -> Scenario {
         Scenario {
             name: format!("{}/{}", self.name, s.id),
@@ -130,6 +147,8 @@ impl FleetScenario {
             master: self.master,
             slave: s.start,
             command: s.command,
+            command_sent_at_s: s.command_at_s,
+            leave: s.leave,
             goto: GotoSpec {
                 cruise_mps: s.cruise_mps.unwrap_or(self.goto.cruise_mps),
                 ..self.goto
@@ -406,4 +425,117 @@ pub fn min_pairwise(out: &FleetOutput, from_s: f64) -> Option<(f64, f64, String,
         }
     }
     best
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
+mod tests {
+    use super::*;
+
+    const PARK: Command = Command::Goto {
+        x: 20.0,
+        y: 0.0,
+        heading_deg: 0.0,
+    };
+
+    /// `formation` with slave3 commanded at 25 s and leaving at `leave_at_s`.
+    fn joining(leave_at_s: f64) -> FleetScenario {
+        let mut sc = FleetScenario::load("formation").unwrap();
+        sc.slaves[2].command_at_s = Some(25.0);
+        sc.slaves[2].leave = Some(Leave {
+            at_s: leave_at_s,
+            command: PARK,
+        });
+        sc
+    }
+
+    #[test]
+    fn a_slaves_own_command_time_and_second_command_reach_its_lane() {
+        let sc = joining(80.0);
+        sc.validate().unwrap();
+        let lane = sc.lane(&sc.slaves[2]);
+        assert_eq!(
+            lane.command_at_s, sc.command_at_s,
+            "the master starts as before"
+        );
+        assert_eq!(lane.command_sent_at_s, Some(25.0));
+        assert_eq!(lane.command_time_s(), 25.0);
+        assert_eq!(lane.leave, sc.slaves[2].leave);
+        assert_eq!(lane.final_command(), PARK);
+        assert_eq!(sc.slaves[2].final_command(), PARK);
+        // Without them a lane is the scenario it was (no new keys in its TOML either).
+        for name in ["formation", "fleet-crossing"] {
+            let sc = FleetScenario::load(name).unwrap();
+            for s in &sc.slaves {
+                let lane = sc.lane(s);
+                assert_eq!((lane.command_sent_at_s, lane.leave), (None, None));
+                let text = toml::to_string(&lane).unwrap();
+                assert!(!text.contains("leave") && !text.contains("command_sent_at_s"));
+                assert_eq!(s.final_command(), s.command);
+            }
+        }
+    }
+
+    #[test]
+    fn commands_outside_the_run_or_in_the_wrong_order_are_refused() {
+        let ok = joining(80.0);
+        let end = ok.command_at_s + ok.duration_s;
+        let refused = |f: &dyn Fn(&mut FleetSlave), field: &str| {
+            let mut bad = ok.clone();
+            f(&mut bad.slaves[2]);
+            let e = bad.validate().unwrap_err();
+            assert!(e.starts_with(field), "{field}: {e}");
+        };
+        for at in [f64::NAN, -1.0, end + 1.0] {
+            refused(&|s| s.command_at_s = Some(at), "command_sent_at_s");
+        }
+        // slave3's command goes out at 25 s: a second one must follow it, within the run.
+        for at in [25.0, 24.0, end + 1.0, f64::INFINITY] {
+            refused(
+                &|s| {
+                    s.leave = Some(Leave {
+                        at_s: at,
+                        command: PARK,
+                    });
+                },
+                "leave.at_s",
+            );
+        }
+        refused(
+            &|s| {
+                s.leave = Some(Leave {
+                    at_s: 50.0,
+                    command: Command::Follow {
+                        distance_m: 5.0,
+                        angle_deg: 270.0,
+                    },
+                });
+            },
+            "leave.command.angle_deg",
+        );
+        // One step after the first is enough.
+        joining(25.01).validate().unwrap();
+    }
+
+    #[test]
+    fn a_second_command_is_read_from_the_file_and_unknown_keys_refused() {
+        let with = |leave: &str| {
+            include_str!("../scenarios/formation.toml").replace(
+                "command = { kind = \"follow\", distance_m = 8.0, angle_deg = 0.0 }",
+                &format!(
+                    "command = {{ kind = \"follow\", distance_m = 8.0, angle_deg = 0.0 }}\n{leave}"
+                ),
+            )
+        };
+        let text = with(
+            "command_at_s = 25.0\nleave = { at_s = 80.0, command = { kind = \"goto\", x = 20.0, y = 0.0, heading_deg = 0.0 } }",
+        );
+        let sc: FleetScenario = toml::from_str(&text).unwrap();
+        assert_eq!(sc, joining(80.0));
+        let text = with(
+            "leave = { at_s = 80.0, when = 3.0, command = { kind = \"goto\", x = 20.0, y = 0.0, heading_deg = 0.0 } }",
+        );
+        let e = toml::from_str::<FleetScenario>(&text).unwrap_err();
+        assert!(e.to_string().contains("when"), "{e}");
+    }
 }

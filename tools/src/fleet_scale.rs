@@ -33,6 +33,8 @@ pub fn scale_scenario(n: usize, duration_s: f64) -> FleetScenario {
                     y: 1000.0,
                     heading_deg: 0.0,
                 },
+                command_at_s: None,
+                leave: None,
                 cruise_mps: None,
             }
         })

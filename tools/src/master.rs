@@ -1,6 +1,7 @@
 //! The master tractor as the bench sees it: it drives its straight path on its speed schedule,
-//! broadcasts its state (`M`) every status period, sends the scenario's command, asks for the
-//! slave's situation (`R`) now and then, and all of it reaches the slave after the link delay.
+//! broadcasts its state (`M`) every status period, sends the scenario's command (and its second
+//! one, `leave`, issue 13), asks for the slave's situation (`R`) now and then, and all of it
+//! reaches the slave after the link delay.
 //! In lockstep it is also the bench clock (see `dbc::bench_sync`).
 
 use crate::scenario::{Command, Scenario};
@@ -68,6 +69,8 @@ pub struct MasterSim {
     next_status: f64,
     next_situation: f64,
     command_sent: bool,
+    /// The second command (`Scenario::leave`) has gone out: it is the one in force.
+    leave_sent: bool,
     in_flight: VecDeque<(f64, LinkMessage)>,
     epoch_s: f64,
     stopped: bool,
@@ -90,6 +93,7 @@ impl MasterSim {
             next_status: 0.0,
             next_situation: sc.command_at_s + SITUATION_PERIOD_S,
             command_sent: false,
+            leave_sent: false,
             // Room for every message a link delay can hold in flight at once (a step then
             // allocates nothing; more would only grow it).
             in_flight: VecDeque::with_capacity(16),
@@ -131,9 +135,17 @@ impl MasterSim {
         self.reissued
     }
 
-    /// The scenario's command, stamped `t`.
+    /// The command in force: the scenario's second one once sent, else its first.
+    pub fn command_in_force(&self) -> Command {
+        match self.sc.leave {
+            Some(l) if self.leave_sent => l.command,
+            _ => self.sc.command,
+        }
+    }
+
+    /// The command in force, stamped `t`.
     fn command(&self, t: f64) -> LinkMessage {
-        match self.sc.command {
+        match self.command_in_force() {
             Command::Follow {
                 distance_m,
                 angle_deg,
@@ -183,7 +195,7 @@ impl MasterSim {
     }
 
     /// A reply datagram from the slave at `t`. An SS the master did not ask for (it sent no
-    /// CS) means the slave stopped on a link timeout: the master re-issues its command, at
+    /// CS) means the slave stopped on a link timeout: the master re-issues the command in force, at
     /// most once per status period. After the master's own CS nothing is re-issued.
     /// Returns true when the reply was authentic and well formed.
     pub fn on_reply(&mut self, bytes: &[u8], t: f64) -> bool {
@@ -272,8 +284,17 @@ impl MasterSim {
             self.send(self.next_status, msg);
             self.next_status += self.sc.status_period_s;
         }
-        if !self.command_sent && t + 1e-9 >= self.sc.command_at_s {
+        if !self.command_sent && t + 1e-9 >= self.sc.command_time_s() {
             self.command_sent = true;
+            let msg = self.command(t);
+            self.send(t, msg);
+        }
+        if let Some(l) = self.sc.leave
+            && self.command_sent
+            && !self.leave_sent
+            && t + 1e-9 >= l.at_s
+        {
+            self.leave_sent = true;
             let msg = self.command(t);
             self.send(t, msg);
         }
@@ -564,5 +585,56 @@ mod tests {
             })
         );
         assert_eq!(n.truth().len(), 4);
+    }
+
+    #[test]
+    fn the_second_command_goes_out_at_its_time_addressed_as_the_first_and_is_reissued() {
+        use crate::scenario::Leave;
+        use gateway::link::Addressed;
+        let mut sc = Scenario::load("follow").unwrap();
+        sc.command_sent_at_s = Some(5.0);
+        sc.leave = Some(Leave {
+            at_s: 20.0,
+            command: Command::Goto {
+                x: 10.0,
+                y: 0.0,
+                heading_deg: 90.0,
+            },
+        });
+        let ltp = LocalTangentPlane::new(45.0, 7.0, 0.0).unwrap();
+        let to = NodeId::new("slave2").unwrap();
+        let mut n = MasterNode::new(MasterSim::new(&sc, ltp), MasterLink::Plain, sc.dt_s);
+        n.set_recipient(Some(to));
+        n.sim.accept_plain_replies();
+        // Every CF and CG delivered up to 25 s: (step, recipient, header), after the link
+        // delay (the situation requests R are addressed too).
+        let mut commands = Vec::new();
+        for k in 0..2500 {
+            let (dgs, _) = n.begin_step(k);
+            for d in dgs {
+                let a = Addressed::parse(d.as_bytes()).unwrap();
+                if matches!(a.message.header(), "CF" | "CG") {
+                    commands.push((k, a.to, a.message.header()));
+                }
+            }
+        }
+        assert_eq!(
+            commands,
+            [(510, Some(to), "CF"), (2010, Some(to), "CG")],
+            "the first at 5 s (not the master's start, 1 s), the second at 20 s"
+        );
+        assert_eq!(n.sim.command_in_force(), sc.final_command());
+        // A stop status the master did not ask for: the command in force goes out again.
+        let ss = LinkMessage::StopStatus { t: 25.0 }.format().unwrap();
+        assert!(n.sim.on_reply(ss.as_bytes(), 25.0));
+        assert_eq!(n.sim.reissued(), 1);
+        let (dgs, _) = n.begin_step(2510);
+        let again: Vec<_> = dgs
+            .iter()
+            .map(|d| Addressed::parse(d.as_bytes()).unwrap())
+            .filter(|a| matches!(a.message.header(), "CF" | "CG"))
+            .map(|a| (a.to, a.message.header()))
+            .collect();
+        assert_eq!(again, [(Some(to), "CG")]);
     }
 }

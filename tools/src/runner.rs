@@ -105,7 +105,9 @@ pub fn gateway_config(sc: &Scenario, base: &GatewayConfig, law: FollowLaw) -> Ga
     cfg.link_latency_s = sc.link_delay_s;
     cfg.command_profile = sc.command_profile;
     cfg.follow.law = law;
-    if let Command::Goto { .. } = sc.command {
+    // GOTO settings for a GOTO, first or second (`leave`, issue 13).
+    let goto = |c: &Command| matches!(c, Command::Goto { .. });
+    if goto(&sc.command) || sc.leave.is_some_and(|l| goto(&l.command)) {
         cfg.goto.cruise_speed_mps = sc.goto.cruise_mps;
         cfg.goto.risk.sigma_x_m = sc.goto.sigma_x_m;
         cfg.goto.risk.sigma_y_m = sc.goto.sigma_y_m;

@@ -26,6 +26,17 @@ pub enum Command {
     },
 }
 
+/// A second command to a fleet's slave (issue 13, joining and leaving a formation): a GOTO
+/// out of it, or a FOLLOW in another slot.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Leave {
+    /// When the master sends it, s after the start (after the first command).
+    pub at_s: f64,
+    /// The command.
+    pub command: Command,
+}
+
 /// The master's speed schedule.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -145,6 +156,13 @@ pub struct Scenario {
     pub slave: SlaveSpec,
     /// The command.
     pub command: Command,
+    /// When the master sends the command, s after the start, if not at `command_at_s` (a
+    /// fleet's slave joining later, issue 13); the master still starts at `command_at_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_sent_at_s: Option<f64>,
+    /// A second command, sent after the first (a fleet's slave leaving or changing slot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub leave: Option<Leave>,
     /// GOTO settings.
     #[serde(default)]
     pub goto: GotoSpec,
@@ -153,6 +171,42 @@ pub struct Scenario {
     /// scenario runs in both (`scenario --command-profile`).
     #[serde(default)]
     pub command_profile: gateway::command_profile::CommandProfile,
+}
+
+/// Every number of a command within its range (`leave`: the second command's field names).
+fn validate_command(c: &Command, leave: bool) -> Result<(), gateway::error::GatewayError> {
+    use gateway::config::within;
+    let name = |first: &'static str, second: &'static str| if leave { second } else { first };
+    match *c {
+        Command::Follow {
+            distance_m,
+            angle_deg,
+        } => {
+            within(
+                name("command.distance_m", "leave.command.distance_m"),
+                distance_m,
+                0.1,
+                100.0,
+            )?;
+            within(
+                name("command.angle_deg", "leave.command.angle_deg"),
+                angle_deg,
+                -180.0,
+                180.0,
+            )?;
+        }
+        Command::Goto { x, y, heading_deg } => {
+            within(name("command.x", "leave.command.x"), x, -1e5, 1e5)?;
+            within(name("command.y", "leave.command.y"), y, -1e5, 1e5)?;
+            within(
+                name("command.heading_deg", "leave.command.heading_deg"),
+                heading_deg,
+                -360.0,
+                360.0,
+            )?;
+        }
+    }
+    Ok(())
 }
 
 /// The built-in scenarios, by name.
@@ -246,21 +300,27 @@ impl Scenario {
                 within("master.speed.period_s", period_s, 0.1, 1e4)?;
             }
         }
-        match self.command {
-            Command::Follow {
-                distance_m,
-                angle_deg,
-            } => {
-                within("command.distance_m", distance_m, 0.1, 100.0)?;
-                within("command.angle_deg", angle_deg, -180.0, 180.0)?;
-            }
-            Command::Goto { x, y, heading_deg } => {
-                within("command.x", x, -1e5, 1e5)?;
-                within("command.y", y, -1e5, 1e5)?;
-                within("command.heading_deg", heading_deg, -360.0, 360.0)?;
-            }
+        validate_command(&self.command, false)?;
+        // The commands go out within the run, the second at least a step after the first.
+        let end = self.command_at_s + self.duration_s;
+        if let Some(at) = self.command_sent_at_s {
+            within("command_sent_at_s", at, 0.0, end)?;
+        }
+        if let Some(l) = &self.leave {
+            within("leave.at_s", l.at_s, self.command_time_s() + self.dt_s, end)?;
+            validate_command(&l.command, true)?;
         }
         Ok(())
+    }
+
+    /// When the master sends the (first) command, s after the start.
+    pub fn command_time_s(&self) -> f64 {
+        self.command_sent_at_s.unwrap_or(self.command_at_s)
+    }
+
+    /// The command in force at the end of the run (the second one, if any).
+    pub fn final_command(&self) -> Command {
+        self.leave.map_or(self.command, |l| l.command)
     }
 
     /// Number of lockstep steps in the whole run.
@@ -291,5 +351,92 @@ mod tests {
         }
         sc.status_period_s = 0.0;
         assert!(sc.validate().is_err());
+    }
+
+    #[test]
+    fn the_commands_go_out_within_the_run_the_second_after_the_first() {
+        let sc = Scenario::load("follow").unwrap();
+        assert_eq!((sc.command_sent_at_s, sc.leave), (None, None));
+        assert_eq!(sc.command_time_s(), sc.command_at_s);
+        assert_eq!(sc.final_command(), sc.command);
+        // Without them a scenario writes exactly what it did before (no new keys).
+        let text = toml::to_string(&sc).unwrap();
+        assert!(
+            !text.contains("command_sent_at_s") && !text.contains("leave"),
+            "{text}"
+        );
+        let end = sc.command_at_s + sc.duration_s;
+        let park = Command::Goto {
+            x: 20.0,
+            y: 0.0,
+            heading_deg: 90.0,
+        };
+        let ok = Scenario {
+            command_sent_at_s: Some(10.0),
+            leave: Some(Leave {
+                at_s: 10.0 + sc.dt_s,
+                command: park,
+            }),
+            ..sc.clone()
+        };
+        ok.validate().unwrap();
+        assert_eq!(ok.command_time_s(), 10.0);
+        assert_eq!(ok.final_command(), park);
+        let refused = |bad: Scenario, field: &str| {
+            let e = bad.validate().unwrap_err().to_string();
+            assert!(e.starts_with(field), "{field}: {e}");
+        };
+        for at in [f64::NAN, f64::INFINITY, -1.0, end + 0.1] {
+            let bad = Scenario {
+                command_sent_at_s: Some(at),
+                leave: None,
+                ..ok.clone()
+            };
+            refused(bad, "command_sent_at_s");
+        }
+        // Not after the first command, after the run, or not a number.
+        for at in [10.0, 5.0, end + 0.1, f64::NAN] {
+            let bad = Scenario {
+                leave: Some(Leave {
+                    at_s: at,
+                    command: park,
+                }),
+                ..ok.clone()
+            };
+            refused(bad, "leave.at_s");
+        }
+        // Before the scenario's own command time when none is given.
+        let bad = Scenario {
+            command_sent_at_s: None,
+            leave: Some(Leave {
+                at_s: sc.command_at_s,
+                command: park,
+            }),
+            ..ok.clone()
+        };
+        refused(bad, "leave.at_s");
+        let bad = Scenario {
+            leave: Some(Leave {
+                at_s: 20.0,
+                command: Command::Goto {
+                    x: f64::NAN,
+                    y: 0.0,
+                    heading_deg: 0.0,
+                },
+            }),
+            ..ok.clone()
+        };
+        refused(bad, "leave.command.x");
+        let bad = Scenario {
+            leave: Some(Leave {
+                at_s: 20.0,
+                command: Command::Follow {
+                    distance_m: 0.0,
+                    angle_deg: 0.0,
+                },
+            }),
+            ..ok
+        };
+        refused(bad, "leave.command.distance_m");
     }
 }
