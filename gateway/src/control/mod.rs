@@ -7,7 +7,8 @@
 //! (Eqs. 29-30) the control laws, [`follow_controller`] the common trait.
 //! [`master_predictor`] dead-reckons the master between its 2 Hz statuses; [`fleet_risk`] picks
 //! the most dangerous of the master and the other slaves of a fleet, [`right_of_way`] says
-//! which of two slaves yields.
+//! which of two slaves yields, [`slot_way`] what a FOLLOW slave on its way to its slot yields
+//! to.
 //!
 //! Conventions: X east, Y north, heading from north clockwise (rad); steering > 0 turns right;
 //! lateral errors > 0 = right of the reference line.
@@ -25,6 +26,7 @@ pub mod pose;
 pub mod right_of_way;
 pub mod risk_index;
 pub mod sliding_mode;
+pub mod slot_way;
 pub mod spline_path;
 pub mod vehicle;
 
@@ -46,5 +48,6 @@ pub use point_follower::FollowErrors;
 pub use pose::{Pose, wrap_angle};
 pub use risk_index::RiskParams;
 pub use sliding_mode::{LateralSmcGains, SpacingSmcGains};
+pub use slot_way::slot_way_threat;
 pub use spline_path::{PathProjection, SplinePath};
 pub use vehicle::{VehicleGeometry, VehicleMotion};

@@ -32,6 +32,9 @@
 //!    vehicle decides this from the master's and the other's states), so a slave that would
 //!    cut across its path yields to it instead of blocking it on the line.
 //!
+//! FOLLOW applies rules 2-5 only to the slaves on its way to its slot (`slot_way`, issue 13):
+//! in its slot a slave of a formation yields to no one.
+//!
 //! Why it cannot touch: two vehicles only close on each other while at least one has the other
 //! ahead of it; the one with the right of way stops for anything in its corridor, the one
 //! without it slows to a stop on Eq. 26 (1.6 x risk >= 1 within ~9.7 m ahead and ~4.8 m beside

@@ -3,10 +3,13 @@
 
 use super::{ControlTrace, Slave};
 use crate::config::FollowLaw;
+use crate::control::avoidance::slow_down_speed;
+use crate::control::point_follower::target_point;
 use crate::control::right_of_way::{CLEARING_CORRIDOR_LENGTH_M, Corridor, Priority};
 use crate::control::{
     ControlError, FollowController, FollowInput, GotoController, MasterLine, PdFollow, Pose,
     SlidingModeFollow, Threat, Vehicle, VehicleGeometry, VehicleMotion, most_dangerous,
+    slot_way_threat,
 };
 use crate::safety_gate::{Reason, Wish};
 
@@ -217,19 +220,36 @@ impl Slave {
                 };
                 let out = controller.step(&input, dt);
                 // The formation's geometry keeps the spacing to the master; of the other
-                // slaves, a stale one within range stops us until it is seen again.
+                // slaves, a stale one within range stops us until it is seen again, and one
+                // on our way to the slot slows or stops us (control::slot_way, issue 13).
                 let others = self.vehicles.get(masters..).unwrap_or_default();
                 let hold = match threat(others, false) {
                     Ok(t) => matches!(t, Threat::StaleInRange { .. }),
                     Err(e) => return ModeOutcome::Fault(e),
                 };
-                (
-                    out.steer_rad,
-                    if hold { 0.0 } else { out.speed_mps },
-                    if hold { 1.0 } else { 0.0 },
-                    out.lateral_error,
-                    out.spacing_error,
-                )
+                let avoid = &self.cfg.goto.avoidance;
+                let slot = target_point(&m.pose, *d_m, *gamma_rad);
+                let way = match slot_way_threat(
+                    &risk_params,
+                    &pose,
+                    slot,
+                    others,
+                    avoid.yield_clearance_m,
+                    &corridor,
+                ) {
+                    Ok(w) => w,
+                    Err(e) => return ModeOutcome::Fault(e),
+                };
+                let (v, risk) = match way {
+                    _ if hold => (0.0, 1.0),
+                    Threat::Vehicle { risk, .. } => (
+                        slow_down_speed(out.speed_mps, risk, avoid.slow_down_slope),
+                        risk,
+                    ),
+                    Threat::Blocked { .. } | Threat::StaleInRange { .. } => (0.0, 1.0),
+                    Threat::Clear => (out.speed_mps, 0.0),
+                };
+                (out.steer_rad, v, risk, out.lateral_error, out.spacing_error)
             }
         };
         let current_gear = self.feedback.current_gear.unwrap_or(0);

@@ -48,7 +48,7 @@ pub struct ControlTrace {
     pub steer_rad: f64,
     /// Wished speed, m/s.
     pub speed_mps: f64,
-    /// Risk index (GOTO).
+    /// Risk index (GOTO; FOLLOW: of a slave on the way to the slot, 1 while stopped).
     pub risk: f64,
     /// Controller's lateral error, m.
     pub lateral_error: f64,
