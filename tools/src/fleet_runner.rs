@@ -87,11 +87,15 @@ impl FleetSlave {
 }
 
 /// The built-in fleet scenarios.
-pub const BUILTIN_FLEET: [(&str, &str); 2] = [
+pub const BUILTIN_FLEET: [(&str, &str); 3] = [
     ("formation", include_str!("../scenarios/formation.toml")),
     (
         "fleet-crossing",
         include_str!("../scenarios/fleet-crossing.toml"),
+    ),
+    (
+        "formation-join-leave",
+        include_str!("../scenarios/formation-join-leave.toml"),
     ),
 ];
 
@@ -104,7 +108,7 @@ impl FleetScenario {
                 .map_err(|e| RunError::Setup(format!("{name_or_path}: {e}")))?,
             None => {
                 return Err(RunError::Setup(format!(
-                    "no fleet scenario {name_or_path:?} (built-in: formation, fleet-crossing)"
+                    "no fleet scenario {name_or_path:?} (built-in: formation, fleet-crossing, formation-join-leave)"
                 )));
             }
         };

@@ -4,7 +4,7 @@
 use crate::master::MasterRow;
 use crate::runner::RunOutput;
 use crate::scenario::{Command, Scenario};
-use gateway::control::point_follower::follow_errors;
+use gateway::control::point_follower::{follow_errors, target_point};
 use gateway::control::risk_index::risk_index;
 use gateway::control::{Pose, RiskParams, VehicleMotion};
 use plant_vcan::lockstep::TruthRow;
@@ -182,6 +182,18 @@ fn rms(v: impl Iterator<Item = f64>) -> f64 {
     } else {
         (s / n as f64).sqrt()
     }
+}
+
+/// Distance of a slave at `(x, y)` from its FOLLOW slot (Eq. 5's target point, `distance_m` at
+/// `angle_deg` from the master `m`), m.
+pub fn slot_distance_m(m: &MasterRow, x: f64, y: f64, distance_m: f64, angle_deg: f64) -> f64 {
+    let master = Pose {
+        x: m.x,
+        y: m.y,
+        heading: m.heading,
+    };
+    let slot = target_point(&master, distance_m, angle_deg.to_radians());
+    (slot.x - x).hypot(slot.y - y)
 }
 
 /// FOLLOW figures from the samples.

@@ -1,14 +1,15 @@
 //! The fleet's scenarios, asserted from the runner's own output (issue 13): no two vehicles
-//! ever closer than the contact distance, and in formation each slave, started with the
-//! pair's 2 m / 5 deg error, within 1.1 x the pair's RMS figures.
+//! ever closer than the contact distance, in formation each slave, started with the pair's
+//! 2 m / 5 deg error, within 1.1 x the pair's RMS figures, and slaves joining and leaving a
+//! formation each where its commands send it.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use tools::fleet_monte_carlo::{arrivals, run_many_on, run_one, summarise};
-use tools::fleet_runner::{FleetScenario, min_pairwise, run_fleet};
-use tools::metrics::{follow_metrics, samples};
+use tools::fleet_monte_carlo::{ARRIVED_WITHIN_M, arrivals, run_many_on, run_one, summarise};
+use tools::fleet_runner::{FleetOutput, FleetScenario, min_pairwise, run_fleet};
+use tools::metrics::{follow_metrics, samples, slot_distance_m};
 use tools::monte_carlo::CONTACT_M;
 use tools::runner::{RunOptions, run_embedded};
-use tools::scenario::Scenario;
+use tools::scenario::{Command, Scenario};
 
 #[test]
 fn formation_of_three_keeps_the_pairs_figures_and_its_distance() {
@@ -148,4 +149,111 @@ fn fleet_monte_carlo_seeds_that_touched_the_master_keep_clear_of_it() {
         assert!(r.closest_m > CONTACT_M, "seed {seed}: {r:?}");
         assert_eq!(r.engaged, r.vehicles - 1, "seed {seed}: {r:?}");
     }
+}
+
+/// How far slave `i` is from its FOLLOW slot `command` at step `k`.
+fn off_slot(out: &FleetOutput, i: usize, k: usize, command: Command) -> f64 {
+    let Command::Follow {
+        distance_m,
+        angle_deg,
+    } = command
+    else {
+        panic!("{command:?} is no slot")
+    };
+    let lane = &out.lanes[i];
+    let s = lane.plant[k].state;
+    slot_distance_m(&lane.master[k], s.x, s.y, distance_m, angle_deg)
+}
+
+/// The step at time `t`.
+fn step_at(sc: &FleetScenario, t: f64) -> usize {
+    (t / sc.dt_s).round() as usize
+}
+
+#[test]
+fn slaves_join_leave_and_change_slot_without_coming_within_the_contact_distance() {
+    // tools/scenarios/formation-join-leave.toml: slave1 joins at 1 s, slave2 at 15 s, slave3
+    // at 25 s; slave1 leaves by a GOTO at 80 s, slave2 takes its slot at 140 s.
+    let sc = FleetScenario::load("formation-join-leave").unwrap();
+    let out = run_fleet(&sc, &RunOptions::default()).unwrap();
+    let (d, t, a, b) = min_pairwise(&out, 0.0).unwrap();
+    println!("closest approach {d:.2} m at {t:.2} s ({a} - {b})");
+    for (id, lane) in out.ids.iter().zip(&out.lanes) {
+        println!("{id}: {:?}", lane.transitions);
+    }
+    // Each engaged once its own command arrived (0.1 s link delay), not before.
+    for (s, lane) in sc.slaves.iter().zip(&out.lanes) {
+        let at = s.command_at_s.unwrap_or(sc.command_at_s);
+        let first = lane.transitions.first().unwrap();
+        assert_eq!(first.1, "engaged", "{}: {:?}", s.id, lane.transitions);
+        assert!(
+            (first.0 - (at + sc.link_delay_s)).abs() < 1e-6,
+            "{}: {first:?}",
+            s.id
+        );
+    }
+    // All three in their slots before slave1 leaves at 80 s.
+    let k = step_at(&sc, 79.0);
+    for (i, s) in sc.slaves.iter().enumerate() {
+        let e = off_slot(&out, i, k, s.command);
+        println!("{} at 79 s: {e:.3} m off its slot", s.id);
+        assert!(e < 0.5, "{}: {e} m off its slot at 79 s", s.id);
+    }
+    // slave1 released on arrival at its spot, after leaving at 80 s.
+    let s1 = &out.lanes[0];
+    assert_eq!(s1.transitions.len(), 2, "{:?}", s1.transitions);
+    let (arrived_t, text) = &s1.transitions[1];
+    assert_eq!(text, "disengaged: GOTO target reached");
+    assert!(*arrived_t > 80.0, "{arrived_t}");
+    let end = s1.plant.last().unwrap().state;
+    let Command::Goto { x, y, .. } = sc.slaves[0].final_command() else {
+        panic!("slave1 leaves by GOTO")
+    };
+    let parked = (end.x - x).hypot(end.y - y);
+    println!("slave1 arrived at {arrived_t:.2} s, {parked:.2} m from its spot");
+    assert!(parked < ARRIVED_WITHIN_M, "{parked}");
+    assert_eq!(arrivals(&sc, &out), (3, 1));
+    // slave2 and slave3 engaged to the end (FOLLOW never ends by itself), each in the slot
+    // of its last command: slave2 in the right slot slave1 left.
+    let last = out.lanes[0].plant.len() - 1;
+    for i in [1, 2] {
+        let lane = &out.lanes[i];
+        assert_eq!(lane.transitions.len(), 1, "{:?}", lane.transitions);
+        assert!(lane.gateway.last().unwrap().engaged);
+        let e = off_slot(&out, i, last, sc.slaves[i].final_command());
+        println!("{} at the end: {e:.3} m off its slot", sc.slaves[i].id);
+        assert!(e < 0.5, "{}: {e} m off its slot", sc.slaves[i].id);
+    }
+    // No two vehicles closer than the footprints' contact distance, master included.
+    assert!(d > sc.contact_m, "{a} and {b} at {d} m at {t} s");
+    assert!(
+        d > CONTACT_M,
+        "footprints may touch: {a} and {b} at {d} m at {t} s"
+    );
+}
+
+#[test]
+fn without_its_second_command_a_slave_stays_in_formation() {
+    // The second command is what makes them leave: without it slave1 never disengages and
+    // slave2 stays behind the master, in the slots of their first commands.
+    let mut sc = FleetScenario::load("formation-join-leave").unwrap();
+    for s in &mut sc.slaves {
+        s.leave = None;
+    }
+    let out = run_fleet(&sc, &RunOptions::default()).unwrap();
+    let last = out.lanes[0].plant.len() - 1;
+    for (i, (s, lane)) in sc.slaves.iter().zip(&out.lanes).enumerate() {
+        assert_eq!(
+            lane.transitions.len(),
+            1,
+            "{}: {:?}",
+            s.id,
+            lane.transitions
+        );
+        assert!(lane.gateway.last().unwrap().engaged, "{}", s.id);
+        let e = off_slot(&out, i, last, s.command);
+        assert!(e < 0.5, "{}: {e} m off its slot", s.id);
+    }
+    let (d, t, a, b) = min_pairwise(&out, 0.0).unwrap();
+    assert!(d > CONTACT_M, "{a} and {b} at {d} m at {t} s");
 }
