@@ -1,6 +1,6 @@
 //! `fleet-sim`: the fleet's master as a process (issue 13). It is the lockstep bench clock of
 //! one CAN bus per slave (vcan0 … vcan3, each with its own plant-vcan and gateway, as on real
-//! tractors), sends every slave the master's state and that slave's addressed command, and
+//! tractors), sends every slave the master's state and that slave's addressed commands, and
 //! is the radio between the slaves: each gateway's state broadcast `V` (sent to
 //! `--bind`, the gateways' `--fleet-addr`) reaches every other gateway after the link delay.
 //!
@@ -30,7 +30,7 @@ const STEP_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The fleet's master for bench runs: one bench clock per slave's bus, and the slaves' radio.
 ///
-/// Scenarios: formation, fleet-crossing, or a fleet scenario TOML file. `--print-setup DIR`
+/// Scenarios: formation, fleet-crossing, formation-join-leave, or a fleet scenario TOML file. `--print-setup DIR`
 /// writes each lane's gateway configuration and prints the plant-vcan and gateway commands
 /// that go with it.
 #[derive(Debug, Parser)]
@@ -61,7 +61,7 @@ struct Args {
     /// Write the master's truth CSV here (step,t,x,y,heading,speed).
     #[arg(long, value_name = "FILE.csv")]
     truth: Option<PathBuf>,
-    /// Write each lane's gateway configuration to DIR/<slave id>.toml, print the commands of
+    /// Write each lane's gateway configuration to `DIR/<slave id>.toml`, print the commands of
     /// a vcan run (vcan0, vcan1, … and ports 47800, 47801, …) and exit.
     #[arg(long, value_name = "DIR")]
     print_setup: Option<PathBuf>,

@@ -15,7 +15,7 @@ use tools::fleet_monte_carlo::{self as fleet_mc, arrivals};
 use tools::fleet_runner::{BUILTIN_FLEET, FleetScenario, min_pairwise, run_fleet};
 use tools::fleet_scale;
 use tools::master::master_csv;
-use tools::metrics::{follow_metrics, goto_metrics, samples};
+use tools::metrics::{follow_metrics, goto_metrics, samples, slot_distance_m};
 use tools::monte_carlo::{randomised, run_many, summarise};
 use tools::plot::{follow_plots, goto_plots};
 use tools::processes::{
@@ -40,7 +40,8 @@ enum Law {
 ///
 /// Scenarios: follow (Fig. 13), goto-static (Fig. 8), goto-slowdown (Fig. 10),
 /// goto-pathchange (Fig. 12), or a scenario TOML file; `monte-carlo` (the pair's crossings).
-/// The fleet (issue 13): formation, fleet-crossing (or a fleet TOML file with `[[slaves]]`),
+/// The fleet (issue 13): formation, fleet-crossing, formation-join-leave (or a fleet TOML file
+/// with `[[slaves]]`),
 /// `fleet-monte-carlo` (randomised runs of 3-5 vehicles), `fleet-scale` (wall time per
 /// simulated second for N slaves).
 #[derive(Debug, Parser)]
@@ -140,6 +141,10 @@ fn fleet(args: &Args) -> Result<(), String> {
     }
     for (s, lane) in sc.slaves.iter().zip(&out.lanes) {
         let m_sc = sc.lane(s);
+        if s.command_at_s.is_some() || s.leave.is_some() {
+            println!("{}", joined_and_left(&m_sc, lane));
+            continue;
+        }
         let smp = samples(&m_sc, lane);
         match s.command {
             Command::Follow { .. } => {
@@ -177,6 +182,92 @@ fn fleet(args: &Args) -> Result<(), String> {
         n = sc.slaves.len()
     );
     Ok(())
+}
+
+/// Within this of its slot a joining slave counts as in it, m.
+const IN_SLOT_M: f64 = 0.5;
+
+/// The first time from step `from` on at which the slave of `lane` is within [`IN_SLOT_M`] of
+/// the slot of `command` (a FOLLOW), s after the start.
+fn in_slot_at(lane: &RunOutput, from: usize, command: Command) -> Option<f64> {
+    let Command::Follow {
+        distance_m,
+        angle_deg,
+    } = command
+    else {
+        return None;
+    };
+    lane.master
+        .iter()
+        .zip(&lane.plant)
+        .skip(from)
+        .find(|(m, p)| slot_distance_m(m, p.state.x, p.state.y, distance_m, angle_deg) < IN_SLOT_M)
+        .map(|(m, _)| m.t)
+}
+
+/// What a slave that joined later or left did (times after the start): when it engaged and
+/// was in its slot, its FOLLOW figures from then while its first command was in force, and
+/// where its second left it.
+fn joined_and_left(sc: &Scenario, lane: &RunOutput) -> String {
+    let id = sc.name.rsplit('/').next().unwrap_or_default();
+    let step = |t: f64| (t / sc.dt_s).round() as usize;
+    let mut text = match lane.transitions.iter().find(|(_, t)| t == "engaged") {
+        Some((t, _)) => format!("{id}: engaged at {t:.1} s"),
+        None => return format!("{id}: never engaged"),
+    };
+    let until = sc.leave.map_or(f64::INFINITY, |l| l.at_s);
+    if let Some(t_in) =
+        in_slot_at(lane, step(sc.command_time_s()), sc.command).filter(|t| *t < until)
+    {
+        let t0 = sc.command_at_s;
+        let smp: Vec<_> = samples(sc, lane)
+            .into_iter()
+            .filter(|x| x.t + t0 >= t_in && x.t + t0 < until)
+            .collect();
+        let m = follow_metrics(&smp);
+        text.push_str(&format!(
+            ", in its slot at {t_in:.1} s (within {IN_SLOT_M} m); from then RMS lateral {:.3} m, RMS spacing {:.3} m",
+            m.rms_lateral_m, m.rms_spacing_m
+        ));
+    }
+    let Some(leave) = sc.leave else { return text };
+    text.push_str(&format!("; second command at {:.1} s: ", leave.at_s));
+    match leave.command {
+        Command::Goto { x, y, .. } => {
+            let arrived = lane
+                .transitions
+                .iter()
+                .find(|(_, t)| t == "disengaged: GOTO target reached");
+            let end = lane.plant.last().map(|p| p.state);
+            match (arrived, end) {
+                (Some((t, _)), Some(e)) => text.push_str(&format!(
+                    "GOTO, arrived at {t:.1} s, {:.2} m from its spot",
+                    (e.x - x).hypot(e.y - y)
+                )),
+                _ => text.push_str("GOTO, not arrived"),
+            }
+        }
+        Command::Follow {
+            distance_m,
+            angle_deg,
+        } => {
+            let t_in = in_slot_at(lane, step(leave.at_s), leave.command)
+                .map_or("never in that slot".to_owned(), |t| {
+                    format!("in that slot at {t:.1} s")
+                });
+            let off = lane
+                .master
+                .last()
+                .zip(lane.plant.last())
+                .map_or(f64::NAN, |(m, p)| {
+                    slot_distance_m(m, p.state.x, p.state.y, distance_m, angle_deg)
+                });
+            text.push_str(&format!(
+                "FOLLOW {distance_m} m at {angle_deg} deg, {t_in}, {off:.3} m off it at the end"
+            ));
+        }
+    }
+    text
 }
 
 fn fleet_monte_carlo(args: &Args) -> Result<(), String> {
@@ -550,6 +641,7 @@ mod tests {
     #[test]
     fn fleet_names_are_fleets_and_scale_takes_a_list() {
         assert!(is_fleet("formation") && is_fleet("fleet-crossing"));
+        assert!(is_fleet("formation-join-leave"));
         assert!(!is_fleet("follow") && !is_fleet("monte-carlo"));
         let a = parse(&["fleet-scale", "--slaves", "1,4,9"]).unwrap();
         assert_eq!(a.slaves, [1, 4, 9]);
