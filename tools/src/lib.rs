@@ -2,6 +2,7 @@
 //! bench helpers. `scenario` and `master` describe a run; `runner` closes the loop over the
 //! embedded bus; `metrics` turns the ground truth into the paper's figures.
 
+pub mod bench_send;
 pub mod dbc_file;
 pub mod fleet_files;
 pub mod fleet_monte_carlo;

@@ -13,7 +13,7 @@
 
 use clap::Parser;
 use dbc::bench_sync::Sync;
-use dbc::bus::{Bus, BusError};
+use dbc::bus::BusError;
 use dbc::socketcan_bus::SocketCanBus;
 use gateway::config::{FollowLaw, GatewayConfig};
 use gateway::link::{Datagram, Key, LinkMessage, Verifier};
@@ -449,30 +449,14 @@ fn drain_udp(lanes: &mut [Lane], udp: &UdpSocket) -> Result<(), FleetSimError> {
 }
 
 fn send(udp: &UdpSocket, to: SocketAddr, d: &[u8]) -> Result<(), FleetSimError> {
-    match udp.send_to(d, to) {
-        Ok(_) => Ok(()),
-        Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => Ok(()),
-        Err(e) => Err(FleetSimError::Udp(e)),
-    }
+    tools::bench_send::send_datagram(udp, to, d).map_err(FleetSimError::Udp)
 }
 
-/// Transmit, retrying a full queue a bounded number of times (a lockstep frame must not be lost).
+/// Transmit a lockstep frame (retried on a full queue: it must not be lost).
 fn send_frame(bus: &mut SocketCanBus, iface: &str, f: &dbc::Frame) -> Result<(), FleetSimError> {
-    for _ in 0..2000 {
-        match bus.transmit(f) {
-            Ok(()) => return Ok(()),
-            Err(BusError::QueueFull) => std::thread::sleep(Duration::from_micros(250)),
-            Err(source) => {
-                return Err(FleetSimError::Can {
-                    iface: iface.to_string(),
-                    source,
-                });
-            }
-        }
-    }
-    Err(FleetSimError::Can {
+    tools::bench_send::transmit_insisting(bus, f).map_err(|source| FleetSimError::Can {
         iface: iface.to_string(),
-        source: BusError::QueueFull,
+        source,
     })
 }
 

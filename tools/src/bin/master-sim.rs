@@ -7,7 +7,7 @@
 //! datagrams first, then the Tick frame, then it waits for the gateway's `GatewayDone`.
 
 use clap::{Parser, ValueEnum};
-use dbc::bus::{Bus, BusError};
+use dbc::bus::BusError;
 use dbc::geo::LocalTangentPlane;
 use dbc::socketcan_bus::SocketCanBus;
 use gateway::config::GatewayConfig;
@@ -430,12 +430,7 @@ fn drain_replies(udp: &UdpSocket, mut each: impl FnMut(&[u8])) -> Result<u64, Ma
 }
 
 fn send(udp: &UdpSocket, to: SocketAddr, d: &str) -> Result<(), MasterSimError> {
-    match udp.send_to(d.as_bytes(), to) {
-        Ok(_) => Ok(()),
-        // Nobody listening yet (realtime start-up, or a gateway that died): keep going.
-        Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => Ok(()),
-        Err(e) => Err(MasterSimError::Udp(e)),
-    }
+    tools::bench_send::send_datagram(udp, to, d.as_bytes()).map_err(MasterSimError::Udp)
 }
 
 fn run_realtime(
@@ -523,23 +518,11 @@ fn run_realtime(
     Ok((step, replies))
 }
 
-/// Transmit, retrying a full queue a bounded number of times (a lockstep frame must not be lost).
+/// Transmit a lockstep frame (retried on a full queue: it must not be lost).
 fn send_frame(bus: &mut SocketCanBus, f: &dbc::Frame) -> Result<(), MasterSimError> {
-    for _ in 0..2000 {
-        match bus.transmit(f) {
-            Ok(()) => return Ok(()),
-            Err(BusError::QueueFull) => std::thread::sleep(Duration::from_micros(250)),
-            Err(source) => {
-                return Err(MasterSimError::Can {
-                    iface: bus.iface().to_string(),
-                    source,
-                });
-            }
-        }
-    }
-    Err(MasterSimError::Can {
+    tools::bench_send::transmit_insisting(bus, f).map_err(|source| MasterSimError::Can {
         iface: bus.iface().to_string(),
-        source: BusError::QueueFull,
+        source,
     })
 }
 
