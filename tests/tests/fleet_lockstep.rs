@@ -50,6 +50,16 @@ fn same_as_in_process(test: &str, scenario: &str, ifaces: &[&str]) {
     let key = Key::load(&key_path).expect("load key");
     let mut sc = FleetScenario::load(scenario).expect("fleet scenario");
     sc.duration_s = fleet_duration();
+    // A second command after the shortened end is dropped (fleet-sim runs this very file).
+    let end = sc.command_at_s + sc.duration_s;
+    for s in &mut sc.slaves {
+        if s.leave.as_ref().is_some_and(|l| l.at_s >= end) {
+            s.leave = None;
+        }
+    }
+    sc.validate().expect("the shortened scenario");
+    let sc_path = dir.join("scenario.toml");
+    std::fs::write(&sc_path, toml::to_string(&sc).expect("scenario TOML")).expect("write");
     assert_eq!(
         sc.slaves.len(),
         ifaces.len(),
@@ -65,11 +75,10 @@ fn same_as_in_process(test: &str, scenario: &str, ifaces: &[&str]) {
         relay,
     } = lanes;
     let mut fargs: Vec<String> = vec![
-        scenario.into(),
+        sc_path.display().to_string(),
         "--key".into(),
         key_path.display().to_string(),
         format!("--bind=127.0.0.1:{relay}"),
-        format!("--duration={}", sc.duration_s),
         "--truth".into(),
         dir.join("master-truth.csv").display().to_string(),
     ];
@@ -166,10 +175,12 @@ fn same_as_in_process(test: &str, scenario: &str, ifaces: &[&str]) {
 }
 
 #[test]
-fn fleet_lockstep_formation_on_vcan0_to_vcan2() {
+fn fleet_lockstep_join_leave_on_vcan0_to_vcan2() {
+    // The formation's slots joined one after the other, with the guard on the way to a slot
+    // (slot_way.rs) rating the others' V: their timing shows in the traces.
     same_as_in_process(
-        "fleet_lockstep_formation",
-        "formation",
+        "fleet_lockstep_join_leave",
+        "formation-join-leave",
         &["vcan0", "vcan1", "vcan2"],
     );
 }
