@@ -64,6 +64,10 @@ struct Args {
     /// plants run with --clock realtime).
     #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
     clock: String,
+    /// Realtime clock: send with SCHED_FIFO at this priority (1..=99) and locked memory;
+    /// 0 = normal scheduling (a warning where the OS refuses).
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
+    realtime_priority: u8,
     /// Realtime: Unix time, s, at which the scenario's clock reads 0 (default: now).
     #[arg(long, value_name = "UNIX_S")]
     epoch: Option<f64>,
@@ -295,6 +299,12 @@ fn run_realtime(
 ) -> Result<(), FleetSimError> {
     if let Some(e) = args.epoch {
         gateway::config::within("--epoch", e, 0.0, 1e10).map_err(setup)?;
+    }
+    let rt = dbc::realtime::request_realtime(args.realtime_priority);
+    match &rt {
+        dbc::realtime::RealtimeOutcome::NotPermitted { .. } => tracing::warn!("{rt}"),
+        dbc::realtime::RealtimeOutcome::Fifo { .. } => tracing::info!("{rt}"),
+        dbc::realtime::RealtimeOutcome::NotRequested => {}
     }
     let epoch = args.epoch.unwrap_or_else(unix_now);
     for lane in lanes.iter_mut() {
