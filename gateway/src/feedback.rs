@@ -189,9 +189,14 @@ impl Feedback {
         self.kinds().find(|k| self.is_stale(*k, t, periods))
     }
 
+    /// The age beyond which `kind` is stale: `periods` x its period, s.
+    pub fn stale_limit_s(&self, kind: FeedbackKind, periods: f64) -> f64 {
+        periods * f64::from(kind.def().cycle_ms) / 1000.0
+    }
+
     /// Whether `kind` is missing or older than `periods` x its period at time `t`.
     pub fn is_stale(&self, kind: FeedbackKind, t: f64, periods: f64) -> bool {
-        let limit = periods * f64::from(kind.def().cycle_ms) / 1000.0;
+        let limit = Self::stale_limit_s(self, kind, periods);
         self.last_seen(kind)
             .is_none_or(|seen| t - seen > limit + 1e-9)
     }

@@ -44,6 +44,10 @@ pub enum Reason {
     FeedbackStale {
         /// Message name.
         message: &'static str,
+        /// Time since it last arrived, s (infinite if it never did).
+        age_s: f64,
+        /// The limit it passed: 3x its period, s.
+        limit_s: f64,
     },
     /// A feedback frame came from a source other than the ECU that claimed that role.
     WrongSource {
@@ -88,7 +92,16 @@ impl fmt::Display for Reason {
             Reason::StopCommand => write!(f, "stop command (CS) from the master"),
             Reason::Arrived => write!(f, "GOTO target reached"),
             Reason::MasterTimeout { age_s } => write!(f, "master status {age_s:.2} s old"),
-            Reason::FeedbackStale { message } => write!(f, "feedback {message} stale"),
+            Reason::FeedbackStale {
+                message,
+                age_s,
+                limit_s,
+            } => write!(
+                f,
+                "feedback {message} stale: newest {:.1} ms old, limit {:.1} ms",
+                age_s * 1e3,
+                limit_s * 1e3
+            ),
             Reason::WrongSource { message, source } => {
                 write!(f, "{message} from unexpected source address 0x{source:02X}")
             }

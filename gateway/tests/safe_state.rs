@@ -97,7 +97,30 @@ fn stale(role: EcuRole, pgns: &[(u32, u32, &'static str)]) {
         .fold((f64::INFINITY, ""), |a, b| if b.0 < a.0 { b } else { a });
     assert!(t_stale < T_TRIGGER + 0.5);
     assert_safe_within_one_period(&rig, t_stale);
-    assert_logged(&rig, &Reason::FeedbackStale { message: name });
+    // The reason names the message, its limit (3x its period) and an age beyond it.
+    let reason = rig.slave.gate_state().clone();
+    let GateState::Disengaged(
+        r @ Reason::FeedbackStale {
+            message,
+            age_s,
+            limit_s,
+        },
+    ) = &reason
+    else {
+        panic!("not a stale-feedback disengagement: {reason:?}");
+    };
+    assert_eq!(*message, name);
+    let cycle_ms = pgns
+        .iter()
+        .find(|p| p.2 == name)
+        .map(|p| p.1)
+        .expect("the stale message is one of those stopped");
+    assert!(
+        (limit_s - 3.0 * f64::from(cycle_ms) / 1000.0).abs() < 1e-9,
+        "{r}"
+    );
+    assert!(age_s > limit_s, "{r}");
+    assert_logged(&rig, r);
 }
 
 #[test]

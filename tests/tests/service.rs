@@ -264,7 +264,10 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         stalls.scheduling
     );
     let err = lp.gateway.stderr();
-    for l in err.lines().filter(|l| l.contains("control period:")) {
+    for l in err
+        .lines()
+        .filter(|l| l.contains("control period:") || l.contains("CAN receive latency"))
+    {
         println!("realtime_hog: gateway {l}");
     }
     for l in lp
@@ -354,13 +357,30 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         gaps[i] * 1e3
     };
     println!(
-        "realtime_hog: TSC1 period p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; EEC1 period p99 {:.2} ms (candump, {:.0} s window)",
+        "realtime_hog: TSC1 period p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; EEC1 period p99 {:.2} ms, max {:.2} ms (candump, {:.0} s window)",
         pct(&tsc1_times, 0.5),
         pct(&tsc1_times, 0.99),
         pct(&tsc1_times, 1.0),
         pct(&eec1_times, 0.99),
+        pct(&eec1_times, 1.0),
         w1 - w0
     );
+    // What the bus carried before each disengagement the stalls do not explain: EEC1's kernel
+    // receive times on candump's socket, relative to the gateway's verdict.
+    for l in &blamed {
+        let Some(t) = l
+            .rsplit_once(" t=")
+            .and_then(|(_, t)| t.trim().parse::<f64>().ok())
+        else {
+            continue;
+        };
+        let before: Vec<String> = frames
+            .iter()
+            .filter(|(ft, f)| *ft >= t - 0.2 && *ft <= t + 0.05 && name_of(f) == Some("EEC1"))
+            .map(|(ft, _)| format!("{:+.1}", (ft - t) * 1e3))
+            .collect();
+        println!("realtime_hog: EEC1 on candump around the verdict (ms): {before:?}");
+    }
     // Rates over the time the guest ran (a stalled guest sends nothing, and the gateway skips
     // the periods it missed rather than bursting them).
     let wrong = rates_off_standard_running("realtime_hog", &frames, w0, w1, stalled_s);

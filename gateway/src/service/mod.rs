@@ -142,6 +142,8 @@ struct Service {
     t0_wall: f64,
     start: Instant,
     fleet_addr: Option<SocketAddr>,
+    /// From a frame's kernel receive time stamp to the control thread applying it.
+    rx_latency: PeriodStats,
     #[cfg(feature = "telemetry")]
     tap: Option<telemetry_tap::TelemetryTap>,
     #[cfg(feature = "telemetry")]
@@ -206,6 +208,7 @@ impl Service {
         match ev {
             CanEvent::Frame { frame, at_s } => {
                 self.counts.rx_frames += 1;
+                self.rx_latency.record(t - at_s);
                 if self.down_reported {
                     tracing::info!("{} is back", self.iface_name);
                     self.down_reported = false;
@@ -521,6 +524,7 @@ pub fn run(
         t0_wall: wall_s(),
         start,
         fleet_addr: opts.fleet_addr,
+        rx_latency: PeriodStats::new(0.0),
         #[cfg(feature = "telemetry")]
         tap: None,
         #[cfg(feature = "telemetry")]
@@ -609,6 +613,11 @@ pub fn run(
         }
         let now = Instant::now();
         if schedule.is_due(now) {
+            // Every frame the reader took off the socket before the tick is applied before
+            // the tick judges feedback ages (bounded: a flood cannot hold the tick back).
+            for ev in can_rx.try_iter().take(MAX_DRAIN) {
+                svc.on_can(ev);
+            }
             let idle = matches!(svc.io, Io::Can(_))
                 && *svc.slave.gate_state() == GateState::Silent
                 && svc.slave.address().is_some();
@@ -671,6 +680,14 @@ pub fn run(
     eprintln!(
         "control period: {p}; {} missed periods ({rt})",
         schedule.missed()
+    );
+    let lat = &svc.rx_latency;
+    eprintln!(
+        "CAN receive latency (kernel time stamp to the control thread): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} frames",
+        lat.quantile(0.5) * 1e3,
+        lat.quantile(0.99) * 1e3,
+        lat.summary().max_s * 1e3,
+        lat.summary().n
     );
     eprintln!("{}", crate::echo_summary(&svc.slave));
     eprintln!("gateway: {}", svc.slave.link_report().summary());

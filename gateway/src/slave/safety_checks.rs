@@ -25,8 +25,16 @@ impl Slave {
             .feedback
             .first_stale(t, self.cfg.safety.feedback_periods)
         {
+            let limit_s = self
+                .feedback
+                .stale_limit_s(k, self.cfg.safety.feedback_periods);
             return Some(Reason::FeedbackStale {
                 message: k.def().name,
+                age_s: self
+                    .feedback
+                    .last_seen(k)
+                    .map_or(f64::INFINITY, |seen| t - seen),
+                limit_s,
             });
         }
         if let Some(c) = self
