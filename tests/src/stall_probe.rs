@@ -6,11 +6,18 @@
 //! every program under test, so a wake-up much later than 1 ms means that CPU did not run: a
 //! stall of the host, not a missed deadline of the gateway. The realtime tests judge the
 //! programs outside those stalls.
+//!
+//! The same probe measures the guest's timer floor: how late the highest-priority thread wakes
+//! on its own CPU. A loop woken every period P by that timer sees spacings P + L(k) - L(k-1),
+//! L the lateness: no program at a lower priority can do better (issue #10's TSC1 p99 target).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+use dbc::realtime::PeriodStats;
+use std::fmt;
 
 /// Most stalls kept (a guest stalled that often has failed the test long before).
 const MAX_STALLS: usize = 100_000;
@@ -47,7 +54,46 @@ pub struct StallReport {
     pub fifo: bool,
     /// Every wake-up later than the threshold.
     pub stalls: Vec<Stall>,
+    /// The timer floor seen on each CPU.
+    pub floors: Vec<TimerFloor>,
 }
+
+/// What the probe's wake-ups on one CPU say about the best a timer-driven loop can do there.
+#[derive(Debug, Clone)]
+pub struct TimerFloor {
+    /// The guest CPU.
+    pub cpu: usize,
+    /// Lateness of each 1 ms sleep's wake-up (stalls included), s.
+    pub lateness: PeriodStats,
+    /// The spacing a perfect 10 ms loop on this timer would see: 10 ms + L(k) - L(k-1).
+    pub period_10ms: PeriodStats,
+}
+
+impl fmt::Display for TimerFloor {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (l, p) = (self.lateness.summary(), self.period_10ms.summary());
+        write!(
+            f,
+            "CPU {}: SCHED_FIFO 99 wakes late by p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} \
+             sleeps; a perfect 10 ms loop on this timer: period p99 {:.3} ms, max {:.3} ms",
+            self.cpu,
+            l.p50_s * 1e3,
+            l.p99_s * 1e3,
+            l.max_s * 1e3,
+            l.n,
+            p.p99_s * 1e3,
+            p.max_s * 1e3
+        )
+    }
+}
+
+/// A 10 ms loop's spacing when its wake-ups are `prev_late_s` and `late_s` late.
+fn spacing_10ms(prev_late_s: f64, late_s: f64) -> f64 {
+    PERIOD_10MS_S + late_s - prev_late_s
+}
+
+/// TSC1's period, s.
+const PERIOD_10MS_S: f64 = 0.010;
 
 impl StallReport {
     /// Seconds of [a, b] during which some guest CPU was stalled (the union of the stalls).
@@ -87,8 +133,11 @@ impl StallReport {
 #[derive(Debug)]
 pub struct StallProbe {
     stop: Arc<AtomicBool>,
-    handles: Vec<JoinHandle<(bool, String, Vec<Stall>)>>,
+    handles: Vec<JoinHandle<ProbeResult>>,
 }
+
+/// One probe thread's findings: FIFO on its CPU, its scheduling, its stalls, its timer floor.
+type ProbeResult = (bool, String, Vec<Stall>, TimerFloor);
 
 /// Pin the calling thread to `cpu`.
 fn pin(cpu: usize) -> Result<(), String> {
@@ -117,11 +166,24 @@ impl StallProbe {
                         Err(e) => format!("CPU {cpu}: not pinned ({e}); {rt}"),
                     };
                     let mut stalls = Vec::new();
+                    let mut floor = TimerFloor {
+                        cpu,
+                        lateness: PeriodStats::new(0.0),
+                        period_10ms: PeriodStats::new(PERIOD_10MS_S),
+                    };
+                    let mut prev_late = None;
                     let nap = Duration::from_millis(1);
                     while !flag.load(Ordering::Relaxed) {
                         let (t0, w0) = (Instant::now(), crate::unix_now());
                         std::thread::sleep(nap);
-                        if t0.elapsed() > nap + threshold && stalls.len() < MAX_STALLS {
+                        let slept = t0.elapsed();
+                        let late = slept.saturating_sub(nap).as_secs_f64();
+                        floor.lateness.record(late);
+                        if let Some(p) = prev_late {
+                            floor.period_10ms.record(spacing_10ms(p, late));
+                        }
+                        prev_late = Some(late);
+                        if slept > nap + threshold && stalls.len() < MAX_STALLS {
                             stalls.push(Stall {
                                 cpu,
                                 start_unix_s: w0,
@@ -129,7 +191,7 @@ impl StallProbe {
                             });
                         }
                     }
-                    (ok, what, stalls)
+                    (ok, what, stalls, floor)
                 })
             })
             .collect();
@@ -143,13 +205,15 @@ impl StallProbe {
             scheduling: String::new(),
             fifo: true,
             stalls: Vec::new(),
+            floors: Vec::new(),
         };
         let mut what = Vec::new();
         for h in self.handles.drain(..) {
-            let (ok, w, stalls) = h.join().expect("probe thread");
+            let (ok, w, stalls, floor) = h.join().expect("probe thread");
             report.fifo &= ok;
             what.push(w);
             report.stalls.extend(stalls);
+            report.floors.push(floor);
         }
         report.scheduling = what.join("; ");
         report
@@ -189,10 +253,19 @@ mod tests {
                     end_unix_s: 12.06,
                 },
             ],
+            floors: Vec::new(),
         };
         assert!((r.stalled_in(10.0, 20.0) - 0.16).abs() < 1e-9);
         assert_eq!(r.overlapping(10.06, 10.2).len(), 1);
         assert_eq!(r.overlapping(10.2, 11.9).len(), 0);
         assert!((r.stalls[1].length_s() - 0.05).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_loop_on_a_late_timer_sees_the_change_of_lateness() {
+        // On time, then 3 ms late: that period is 13 ms; late by the same again: 10 ms.
+        assert!((spacing_10ms(0.0, 0.003) - 0.013).abs() < 1e-12);
+        assert!((spacing_10ms(0.003, 0.003) - 0.010).abs() < 1e-12);
+        assert!((spacing_10ms(0.003, 0.0) - 0.007).abs() < 1e-12);
     }
 }

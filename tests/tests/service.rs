@@ -301,6 +301,10 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         in_window.len(),
         stalls.scheduling
     );
+    // The best any timer-driven loop could do in this guest (measured, not asserted).
+    for f in &stalls.floors {
+        println!("realtime_hog: timer floor {f}");
+    }
     // A disengagement counts against the gateway unless a guest CPU stood still within its
     // staleness look-back: the program on it (the gateway, or the plant sending EEC1) could not
     // have kept any deadline.
