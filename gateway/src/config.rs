@@ -345,7 +345,7 @@ impl GatewayConfig {
             .and_then(|c| c.validate().map(|()| c))
     }
 
-    /// Reject values outside their documented ranges (README, "Configuration ranges").
+    /// Reject values outside their documented ranges (docs/configuration.md, "Ranges of every option and setting").
     pub fn validate(&self) -> Result<(), GatewayError> {
         let s = &self.safety;
         within("control_period_s", self.control_period_s, 0.001, 1.0)?;

@@ -9,7 +9,7 @@
 //!
 //! Peer mode with multicast scouting is zenoh's default: on one LAN every node finds every
 //! other with no router. Across networks every node is pointed at a router with
-//! `connect = ["tcp/<router>:7447"]` (see the README).
+//! `connect = ["tcp/<router>:7447"]` (see docs/supervisor.md).
 
 use crate::telemetry::{self, SignalSample, VehicleState};
 use std::sync::Arc;

@@ -9,7 +9,7 @@ use dbc::messages::{Eec1, Etc2, PositionRapid, VesselHeading, Wbsd};
 use gateway::config::GatewayConfig;
 use gateway::feedback::{Feedback, FeedbackKind, Intake};
 
-/// README: "older than 3x its period".
+/// docs/states.md: "older than 3× its period".
 const STALE_PERIODS: f64 = 3.0;
 
 fn setup() -> (GatewayConfig, LocalTangentPlane) {

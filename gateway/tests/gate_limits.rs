@@ -5,7 +5,7 @@
 
 use gateway::safety_gate::{Command, GEAR_STEP_MIN_INTERVAL_S, Limits, SafetyGate, Wish};
 
-/// README: engine speed within [idle, rated], <= 2000 rpm/s; curvature <= 0.5 1/m/s.
+/// docs/states.md: engine speed within [idle, rated], <= 2000 rpm/s; curvature <= 0.5 1/m/s.
 const LIMITS: Limits = Limits {
     min_rpm: 800.0,
     max_rpm: 2600.0,
@@ -58,7 +58,10 @@ fn gear_steps_down_one_at_a_time_from_the_reported_gear() {
 
 #[test]
 fn the_next_gear_step_comes_exactly_one_interval_after_the_last() {
-    assert_eq!(GEAR_STEP_MIN_INTERVAL_S, 0.1, "README/DBC: two TC1 periods");
+    assert_eq!(
+        GEAR_STEP_MIN_INTERVAL_S, 0.1,
+        "docs/states.md, DBC: two TC1 periods"
+    );
     let mut g = engaged(LIMITS);
     let w = wish(900.0, 8, 0.0);
     assert_eq!(gear_of(g.command(w, 0.05, 2, 0.0)), 3);

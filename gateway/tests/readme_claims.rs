@@ -1,7 +1,7 @@
-//! One test per claim of the README's "The gateway's states" tables and its limits, asserted on
-//! the frames the slave puts on the bus and their times in simulated time (issue #17). The
-//! README's constants are written here, never read back from the configuration under test, so
-//! a changed default fails a test.
+//! One test per claim of docs/states.md's tables of the gateway's states and its limits (the
+//! README's until issue #26), asserted on the frames the slave puts on the bus and their times
+//! in simulated time (issue #17). The documented constants are written here, never read back
+//! from the configuration under test, so a changed default fails a test.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 mod common;
@@ -21,12 +21,12 @@ use gateway::link::LinkMessage;
 use gateway::safety_gate::{Command, GateState, Limits, Reason, SafetyGate, Wish};
 use plant_vcan::FaultConfig;
 
-/// README: "≤ 2000 rpm/s change".
-const README_RPM_RATE_PER_S: f64 = 2000.0;
-/// README: "≤ 0.5 m⁻¹/s change".
-const README_CURVATURE_RATE_PER_M_S: f64 = 0.5;
-/// README: "rejects GNSS jumps over 5 m".
-const README_GNSS_JUMP_M: f64 = 5.0;
+/// docs/states.md: "≤ 2000 rpm/s change".
+const DOC_RPM_RATE_PER_S: f64 = 2000.0;
+/// docs/states.md: "≤ 0.5 m⁻¹/s change".
+const DOC_CURVATURE_RATE_PER_M_S: f64 = 0.5;
+/// docs/threat-model.md: "rejects GNSS jumps over 5 m".
+const DOC_GNSS_JUMP_M: f64 = 5.0;
 /// The default profile (dbc/profiles/tractor.toml): idle, rated, steering limit, wheelbase.
 const IDLE_RPM: f64 = 800.0;
 const RATED_RPM: f64 = 2600.0;
@@ -104,16 +104,16 @@ fn engine_speed_within_idle_and_rated_and_at_most_2000_rpm_per_s() {
     for w in tsc1.windows(2) {
         let ((t0, r0), (t1, r1)) = (w[0], w[1]);
         assert!((IDLE_RPM..=RATED_RPM).contains(&r1), "{r1} rpm at {t1}");
-        let allowed = README_RPM_RATE_PER_S * (t1 - t0) + RPM_LSB;
+        let allowed = DOC_RPM_RATE_PER_S * (t1 - t0) + RPM_LSB;
         assert!(
             (r1 - r0).abs() <= allowed + 1e-9,
-            "{r0} rpm at {t0} -> {r1} rpm at {t1}: over {README_RPM_RATE_PER_S} rpm/s"
+            "{r0} rpm at {t0} -> {r1} rpm at {t1}: over {DOC_RPM_RATE_PER_S} rpm/s"
         );
         steepest = steepest.max((r1 - r0).abs() / (t1 - t0));
     }
     // The limit binds (the wish jumps between table entries): a gate without it would show.
     assert!(
-        steepest >= 0.95 * README_RPM_RATE_PER_S,
+        steepest >= 0.95 * DOC_RPM_RATE_PER_S,
         "steepest change {steepest} rpm/s: the limit never bound"
     );
 }
@@ -129,7 +129,7 @@ fn curvature_within_the_steering_limit_and_at_most_0_5_per_m_s() {
     let (t_first, k_first) = agsc[0];
     assert!((t_first - engaged_at).abs() < DT, "{t_first}");
     assert!(
-        k_first.abs() <= README_CURVATURE_RATE_PER_M_S * DT + CURVATURE_LSB,
+        k_first.abs() <= DOC_CURVATURE_RATE_PER_M_S * DT + CURVATURE_LSB,
         "first curvature {k_first}"
     );
     let mut steepest: f64 = 0.0;
@@ -137,16 +137,16 @@ fn curvature_within_the_steering_limit_and_at_most_0_5_per_m_s() {
     for w in agsc.windows(2) {
         let ((t0, k0), (t1, k1)) = (w[0], w[1]);
         assert!(k1.abs() <= kmax + CURVATURE_LSB, "curvature {k1} at {t1}");
-        let allowed = README_CURVATURE_RATE_PER_M_S * (t1 - t0) + 2.0 * CURVATURE_LSB;
+        let allowed = DOC_CURVATURE_RATE_PER_M_S * (t1 - t0) + 2.0 * CURVATURE_LSB;
         assert!(
             (k1 - k0).abs() <= allowed + 1e-12,
-            "{k0} at {t0} -> {k1} at {t1}: over {README_CURVATURE_RATE_PER_M_S}/m/s"
+            "{k0} at {t0} -> {k1} at {t1}: over {DOC_CURVATURE_RATE_PER_M_S}/m/s"
         );
         steepest = steepest.max((k1 - k0).abs() / (t1 - t0));
         largest = largest.max(k1.abs());
     }
     assert!(
-        steepest >= 0.9 * README_CURVATURE_RATE_PER_M_S,
+        steepest >= 0.9 * DOC_CURVATURE_RATE_PER_M_S,
         "steepest {steepest}/m/s: the rate limit never bound"
     );
     assert!(
@@ -237,10 +237,10 @@ fn a_non_finite_wish_is_replaced_by_idle_and_straight() {
     let limits = Limits {
         min_rpm: IDLE_RPM,
         max_rpm: RATED_RPM,
-        rpm_rate: README_RPM_RATE_PER_S,
+        rpm_rate: DOC_RPM_RATE_PER_S,
         max_gear: 8,
         max_curvature: max_curvature(),
-        curvature_rate: README_CURVATURE_RATE_PER_M_S,
+        curvature_rate: DOC_CURVATURE_RATE_PER_M_S,
         shift_only_stopped: false,
     };
     for (rpm, kappa) in [
@@ -287,12 +287,9 @@ fn a_non_finite_wish_is_replaced_by_idle_and_straight() {
         else {
             panic!()
         };
+        assert!((r - (1500.0 - DOC_RPM_RATE_PER_S * DT)).abs() < 1e-9, "{r}");
         assert!(
-            (r - (1500.0 - README_RPM_RATE_PER_S * DT)).abs() < 1e-9,
-            "{r}"
-        );
-        assert!(
-            (k - (0.2 - README_CURVATURE_RATE_PER_M_S * DT)).abs() < 1e-12,
+            (k - (0.2 - DOC_CURVATURE_RATE_PER_M_S * DT)).abs() < 1e-12,
             "{k}"
         );
     }
@@ -303,10 +300,10 @@ fn only_whitelisted_identifiers_leave_the_gate() {
     let limits = Limits {
         min_rpm: IDLE_RPM,
         max_rpm: RATED_RPM,
-        rpm_rate: README_RPM_RATE_PER_S,
+        rpm_rate: DOC_RPM_RATE_PER_S,
         max_gear: 8,
         max_curvature: max_curvature(),
-        curvature_rate: README_CURVATURE_RATE_PER_M_S,
+        curvature_rate: DOC_CURVATURE_RATE_PER_M_S,
         shift_only_stopped: false,
     };
     let ours = [0x0C00_0080, 0x0C01_0380, 0x0CAD_1380];
@@ -541,17 +538,17 @@ fn jumped(jump_m: f64) -> Rig {
 
 #[test]
 fn gnss_jump_of_4_9_m_is_accepted_and_5_1_m_rejected() {
-    let below = jumped(README_GNSS_JUMP_M - 0.1);
+    let below = jumped(DOC_GNSS_JUMP_M - 0.1);
     let fb = below.slave.feedback();
     assert_eq!(fb.gnss_jumps, 0, "a 4.9 m jump was rejected");
     let (x, _) = fb.position.unwrap();
     let truth = below.plant.state();
     assert!(
-        (x - truth.x - (README_GNSS_JUMP_M - 0.1)).abs() < 0.1,
+        (x - truth.x - (DOC_GNSS_JUMP_M - 0.1)).abs() < 0.1,
         "{x} vs {}",
         truth.x
     );
-    let above = jumped(README_GNSS_JUMP_M + 0.1);
+    let above = jumped(DOC_GNSS_JUMP_M + 0.1);
     let fb = above.slave.feedback();
     assert!(fb.gnss_jumps >= 1, "a 5.1 m jump was accepted");
     let (x, _) = fb.position.unwrap();
@@ -576,8 +573,8 @@ fn gnss_jump_limit_is_exactly_5_m_at_the_intake() {
     };
     // Positions on the wire are quantised to 1e-7 deg (about 1 cm): stay 2 cm from the limit.
     for (dy, accepted) in [
-        (README_GNSS_JUMP_M - 0.02, true),
-        (README_GNSS_JUMP_M + 0.02, false),
+        (DOC_GNSS_JUMP_M - 0.02, true),
+        (DOC_GNSS_JUMP_M + 0.02, false),
     ] {
         let mut fb = Feedback::default();
         let first = fb.intake(&fix(0.0, 0.0), 0.0, &cfg.ecus, &ltp, cfg.safety.gnss_jump_m);
@@ -591,7 +588,7 @@ fn gnss_jump_limit_is_exactly_5_m_at_the_intake() {
     }
 }
 
-/// Silent until engaged, then (README "Silent" row) nothing but the address claim.
+/// Silent until engaged, then (docs/states.md, "Silent" row) nothing but the address claim.
 #[test]
 fn silent_until_a_fresh_command() {
     let mut rig = Rig::new(RigOptions::default());
@@ -672,7 +669,7 @@ fn frozen_with_wheels(wheel_mps: f64) -> Rig {
     rig
 }
 
-/// README: "GNSS position frozen while the wheels turn (> 0.3 m/s, < 5 cm in 1 s)": wheels
+/// docs/states.md: "GNSS position frozen while the wheels turn (> 0.3 m/s, < 5 cm in 1 s)": wheels
 /// under 0.3 m/s are no evidence against a frozen fix.
 #[test]
 fn gnss_frozen_needs_the_wheels_over_0_3_m_per_s() {

@@ -41,7 +41,7 @@ fn is_engaged_tsc1(f: &Frame) -> bool {
     from_gateway(f) && name_of(f) == Some("TSC1") && sig(f, "OverrideCtrlMode") == Some(1.0)
 }
 
-/// The three release frames of the README's safe state.
+/// The three release frames of the safe state (docs/states.md).
 fn is_release(f: &Frame) -> Option<&'static str> {
     if !from_gateway(f) {
         return None;

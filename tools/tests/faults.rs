@@ -10,7 +10,7 @@ use tools::scenario::Scenario;
 
 /// Control period, s.
 const DT: f64 = 0.01;
-/// README: "GNSS position frozen while the wheels turn (> 0.3 m/s, < 5 cm in 1 s)".
+/// docs/states.md: "GNSS position frozen while the wheels turn (> 0.3 m/s, < 5 cm in 1 s)".
 const FROZEN_WINDOW_S: f64 = 1.0;
 /// GNSS position fixes every 100 ms (PGN 129025).
 const FIX_PERIOD_S: f64 = 0.1;
@@ -121,7 +121,7 @@ fn frozen_gnss_is_detected_and_disengages_the_slave() {
         .cloned()
         .expect("no disengagement");
     assert!(why.contains("GNSS frozen"), "{why}");
-    // README: "< 5 cm in 1 s" with fixes every 100 ms: the last fix that moved is at most one
+    // docs/states.md: "< 5 cm in 1 s" with fixes every 100 ms: the last fix that moved is at most one
     // fix period before the freeze, so detection is 1 s after it, within one fix period and
     // one control period: [30.9, 31.01] s.
     eprintln!("frozen GNSS at 30 s detected at {t:.2} s");

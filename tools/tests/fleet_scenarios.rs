@@ -119,7 +119,7 @@ fn fleet_monte_carlo_seeds_1_to_6_never_touch() {
 fn fleet_monte_carlo_seeds_that_touched_the_master_keep_clear_of_it() {
     // Full-length runs of the seeds in which the master (which does not avoid) drove into a
     // slave before the rules of `gateway::control::right_of_way` 1 and 6: the five closest of
-    // the 1000-run figure (957, 807, 952, 727, 970) and seed 250, the README's example, each
+    // the 1000-run figure (957, 807, 952, 727, 970) and seed 250, docs/fleet.md's example, each
     // a slave stopped on the master's line by Eq. 26 while another slave was rated the most
     // dangerous; 46, 80, 89 and 252 touched with the master's yield guard applied always but
     // before a slave on its line cleared it (46: stopped 0.15 m inside the clearance, then

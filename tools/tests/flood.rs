@@ -1,4 +1,4 @@
-//! The short, bounded flood test CI runs (the long one is `flood --seconds 60`, README): the
+//! The short, bounded flood test CI runs (the long one is `flood --seconds 60`, docs/link.md): the
 //! real gateway binary, FOLLOW engaged over loopback, 3 s of junk at 5000 datagrams/s, every
 //! one of them an authentic-looking datagram under a wrong tag. FOLLOW holds, every junk
 //! datagram the kernel delivered is counted as rejected, the gateway exits on its own.

@@ -116,7 +116,7 @@ fn goto_reference(name: &str) -> ([f64; 4], GotoMetrics) {
         sc.slave.heading_deg.to_radians(),
     );
     let tool = goto_metrics(&sc, &samples(&sc, &out));
-    // The tool's figures agree with the reference (so the README's table is right too).
+    // The tool's figures agree with the reference (so docs/results.md's table is right too).
     assert!((tool.closest_m - r[0]).abs() < 1e-9, "{tool:?} {r:?}");
     assert!((tool.risk_at_closest - r[1]).abs() < 1e-9, "{tool:?} {r:?}");
     (r, tool)
@@ -250,7 +250,7 @@ fn fig10_slowdown_closest_approach_and_risk_there() {
     assert!(g.min_speed_mps < 0.5, "{g:?}");
 }
 
-/// The pathway change swerves this far off its line and no further (README: "detour").
+/// The pathway change swerves this far off its line and no further (docs/results.md: "detour").
 const PATHCHANGE_DETOUR_M: (f64, f64) = (32.0, 40.0);
 
 #[test]

@@ -1,7 +1,7 @@
 //! `flood`: the master link under a junk flood (issue 11). Starts the `gateway` next to this
 //! program in demo mode, engages FOLLOW from an in-process master over loopback UDP, floods
 //! the port with wrongly tagged datagrams at each `--rate` for `--seconds`, and reports
-//! whether FOLLOW held (no disengagement). The README's figure:
+//! whether FOLLOW held (no disengagement). The figure in docs/link.md:
 //! `cargo run --release -p tools --bin flood -- --seconds 60 --rate 200000`.
 
 use clap::Parser;
