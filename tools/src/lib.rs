@@ -20,4 +20,3 @@ pub mod report;
 pub mod runner;
 pub mod scenario;
 pub mod stderr_log;
-pub mod supervisor;

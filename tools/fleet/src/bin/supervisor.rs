@@ -17,6 +17,7 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use clap::Parser;
+use fleet::supervisor::{FleetView, Token, parse_key};
 use gateway::link::{Key, LinkMessage, Signer, Verifier};
 use gateway::telemetry::{self, SignalSample, VehicleState};
 use gateway::telemetry_zenoh::ZenohOptions;
@@ -29,10 +30,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::broadcast;
-use tools::supervisor::{FleetView, Token, parse_key};
 use zenoh::Wait;
 
-const INDEX_HTML: &str = include_str!("../../assets/supervisor/index.html");
+const INDEX_HTML: &str = include_str!("../../../assets/supervisor/index.html");
 /// A STOP is repeated this often until confirmed.
 const STOP_RETRY: Duration = Duration::from_millis(200);
 /// A STOP not confirmed within this long is reported as not confirmed.
