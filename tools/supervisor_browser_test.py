@@ -173,7 +173,7 @@ def bench(wd, procs, seconds, n):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--bin", default="target/debug")
+    ap.add_argument("--bin", default="target/release")
     ap.add_argument("--vehicles", type=int, default=3)
     ap.add_argument("--screenshot", default=None, help="also save a screenshot of the page here")
     ap.add_argument("--keep", action="store_true", help="keep the work directory")
