@@ -345,7 +345,120 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<DumpRecord, LogError> {
 }
 
 /// [`parse_line`] borrowing the interface name from `line`.
+///
+/// A data frame's line as candump writes it takes a byte-level fast path
+/// ([`parse_data_line_fast`]); every other line, malformed ones included, the full grammar
+/// ([`parse_line_reference`]), so errors are always the reference's.
 pub fn parse_line_ref(line_no: usize, line: &str) -> Result<DumpLine<'_>, LogError> {
+    match parse_data_line_fast(line.trim()) {
+        Some(l) => Ok(l),
+        None => parse_line_reference(line_no, line),
+    }
+}
+
+/// Hex digit value (either case).
+fn hex_val(c: u8) -> Option<u8> {
+    match c {
+        b'0'..=b'9' => Some(c - b'0'),
+        b'a'..=b'f' => Some(c - b'a' + 10),
+        b'A'..=b'F' => Some(c - b'A' + 10),
+        _ => None,
+    }
+}
+
+/// The common line, read byte by byte: `(SECS.USEC) IFACE ID#DATA` with an optional ` R`/` T`
+/// (either case), decimal digits only in the stamp, a 3- or 8-digit identifier in range and
+/// without `CAN_ERR_FLAG`, 0..=8 data bytes. `None` for anything else (then
+/// [`parse_line_reference`] decides); where it answers, it answers as that does (property test
+/// below).
+fn parse_data_line_fast(line: &str) -> Option<DumpLine<'_>> {
+    let b = line.as_bytes();
+    let mut i = 1;
+    if b.first() != Some(&b'(') {
+        return None;
+    }
+    let mut secs: u64 = 0;
+    let start = i;
+    while let Some(&c) = b.get(i).filter(|c| c.is_ascii_digit()) {
+        secs = secs.checked_mul(10)?.checked_add(u64::from(c - b'0'))?;
+        i += 1;
+    }
+    if i == start || b.get(i) != Some(&b'.') {
+        return None;
+    }
+    i += 1;
+    let mut usec: u64 = 0;
+    for _ in 0..6 {
+        let c = *b.get(i).filter(|c| c.is_ascii_digit())?;
+        usec = usec * 10 + u64::from(c - b'0');
+        i += 1;
+    }
+    if b.get(i) != Some(&b')') || b.get(i + 1) != Some(&b' ') {
+        return None;
+    }
+    let t_us = secs.checked_mul(1_000_000)?.checked_add(usec)?;
+    i += 2;
+    let iface_start = i;
+    while b.get(i).is_some_and(|&c| c != b' ') {
+        i += 1;
+    }
+    if i == iface_start || b.get(i) != Some(&b' ') {
+        return None;
+    }
+    // ASCII ' ' bounds: char boundaries.
+    let iface = line.get(iface_start..i)?;
+    i += 1;
+    let id_start = i;
+    let mut raw_id: u32 = 0;
+    while let Some(d) = b.get(i).and_then(|&c| hex_val(c)) {
+        if i - id_start == 8 {
+            return None;
+        }
+        raw_id = (raw_id << 4) | u32::from(d);
+        i += 1;
+    }
+    let extended = match i - id_start {
+        3 => false,
+        8 => true,
+        _ => return None,
+    };
+    let max_id = if extended { 0x1FFF_FFFF } else { 0x7FF };
+    if b.get(i) != Some(&b'#') || raw_id & CAN_ERR_FLAG != 0 || raw_id > max_id {
+        return None;
+    }
+    i += 1;
+    let mut data = [0u8; 8];
+    let mut len = 0;
+    while let Some(hi) = b.get(i).and_then(|&c| hex_val(c)) {
+        let lo = b.get(i + 1).and_then(|&c| hex_val(c))?;
+        *data.get_mut(len)? = (hi << 4) | lo;
+        len += 1;
+        i += 2;
+    }
+    let direction = match b.get(i..) {
+        Some([]) => None,
+        Some([b' ', b'R' | b'r']) => Some(Direction::Rx),
+        Some([b' ', b'T' | b't']) => Some(Direction::Tx),
+        _ => return None,
+    };
+    let data = data.get(..len)?;
+    let frame = if extended {
+        Frame::extended(raw_id, data)
+    } else {
+        Frame::standard(raw_id, data)
+    }
+    .ok()?;
+    Some(DumpLine {
+        t_us,
+        iface,
+        frame: DumpFrame::Data(frame),
+        direction,
+    })
+}
+
+/// The full grammar of [`parse_line_ref`] (every frame kind, every error), without the fast
+/// path.
+pub fn parse_line_reference(line_no: usize, line: &str) -> Result<DumpLine<'_>, LogError> {
     let line = line.trim();
     let shape = || LogError::Shape {
         line: line_no,
@@ -486,6 +599,124 @@ pub fn parse_log(text: &str) -> Result<Vec<LogRecord>, LogError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// A candump line from random parts: stamps, interfaces, identifiers, data and marks
+    /// as candump writes them and as it does not.
+    fn line_strategy() -> impl Strategy<Value = String> {
+        let secs = prop_oneof![
+            Just(String::new()),
+            any::<u32>().prop_map(|v| v.to_string()),
+            any::<u64>().prop_map(|v| v.to_string()),
+            Just("99999999999999999999".to_string()),
+            Just("+1".to_string()),
+            Just("0001".to_string()),
+        ];
+        let usec = prop_oneof![
+            (0u32..1_000_000).prop_map(|v| format!("{v:06}")),
+            (0u32..100_000).prop_map(|v| v.to_string()),
+            Just("+12345".to_string()),
+            Just("1234567".to_string()),
+        ];
+        let iface = prop_oneof![
+            Just("vcan0"),
+            Just("can0"),
+            Just(""),
+            Just("a#b"),
+            Just("ä"),
+        ];
+        let id = prop_oneof![
+            (0u32..0x800).prop_map(|v| format!("{v:03X}")),
+            (0u32..0x1000).prop_map(|v| format!("{v:03x}")),
+            any::<u32>().prop_map(|v| format!("{v:08X}")),
+            (0u32..0x2000_0000).prop_map(|v| format!("{v:08x}")),
+            (0u32..0x10000).prop_map(|v| format!("{v:X}")),
+            Just("+12".to_string()),
+            Just("20000004".to_string()),
+        ];
+        let data = prop_oneof![
+            proptest::collection::vec(any::<u8>(), 0..=9)
+                .prop_map(|d| { d.iter().map(|b| format!("{b:02X}")).collect::<String>() }),
+            proptest::collection::vec(any::<u8>(), 0..=8)
+                .prop_map(|d| { d.iter().map(|b| format!("{b:02x}")).collect::<String>() }),
+            Just("0".to_string()),
+            Just("0G".to_string()),
+            Just("R".to_string()),
+            Just("R4".to_string()),
+            Just("#5001122".to_string()),
+        ];
+        let mark = prop_oneof![
+            Just(""),
+            Just(" R"),
+            Just(" t"),
+            Just(" X"),
+            Just(" RR"),
+            Just(" T T"),
+            Just("  R"),
+            Just(" "),
+        ];
+        let mutation = proptest::option::of((
+            any::<usize>(),
+            proptest::sample::select(b"0123456789abcdefABCDEFGgRrTtx#.() +-\t".to_vec()),
+            0u8..3,
+        ));
+        (secs, usec, iface, id, data, mark, mutation, any::<bool>()).prop_map(
+            |(s, u, i, id, d, m, mutation, pad)| {
+                let mut line = format!("({s}.{u}) {i} {id}#{d}{m}");
+                if let Some((at, c, kind)) = mutation {
+                    let mut bytes = line.into_bytes();
+                    let at = at % (bytes.len() + 1);
+                    match kind {
+                        0 => bytes.insert(at, c),
+                        1 if at < bytes.len() => bytes[at] = c,
+                        _ if at < bytes.len() => {
+                            bytes.remove(at);
+                        }
+                        _ => {}
+                    }
+                    line = String::from_utf8_lossy(&bytes).into_owned();
+                }
+                if pad {
+                    line = format!(" {line}\t");
+                }
+                line
+            },
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+
+        /// The fast path answers as the full grammar does, on good and bad lines alike (the
+        /// same record, or the same typed error).
+        #[test]
+        fn fast_path_equals_the_reference(line in line_strategy(), no in 1usize..1_000_000) {
+            prop_assert_eq!(parse_line_ref(no, &line), parse_line_reference(no, &line));
+        }
+    }
+
+    #[test]
+    fn fast_path_takes_the_lines_candump_writes() {
+        for line in [
+            "(1700000000.123456) vcan0 0CF00400#FFFF7D2012FFFFFF",
+            "(0.500000) can0 123#",
+            "(2.500000) can0 18eaff80#00ee00 t",
+            "(1.000000) can0 7FF#0011223344556677 R",
+        ] {
+            let fast = parse_data_line_fast(line);
+            assert!(fast.is_some(), "{line}");
+            assert_eq!(fast.map(Ok), Some(parse_line_reference(1, line)));
+        }
+        for line in [
+            "(1.000000) can0 20000004#000C000000000000 R",
+            "(1.000000) can0 123#R",
+            "(1.000000) can0 120##5001122",
+            "(1.000000) can0 800#00",
+            "(1.000000) can0 123#000000000000000000",
+        ] {
+            assert!(parse_data_line_fast(line).is_none(), "{line}");
+        }
+    }
 
     #[test]
     fn round_trip() {

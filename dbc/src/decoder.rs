@@ -137,6 +137,56 @@ fn write_decoded(
     Ok(())
 }
 
+impl DecodedInPlace {
+    /// Append the text `{self}` (`Display`) writes (UTF-8), without `core::fmt` (what `decode` writes per
+    /// line; proven equal to `Display` by the tests below on every message).
+    pub fn write_into(&self, out: &mut Vec<u8>) {
+        use crate::text::{push_f64, push_hex, push_u64};
+        out.extend_from_slice(self.message.name.as_bytes());
+        out.extend_from_slice(b" SA=0x");
+        push_hex(out, u64::from(self.id.source), 2, b'0');
+        if let Some(da) = self.id.destination {
+            out.extend_from_slice(b" DA=0x");
+            push_hex(out, u64::from(da), 2, b'0');
+        }
+        for s in self.signals() {
+            out.push(b' ');
+            out.extend_from_slice(s.def.name.as_bytes());
+            out.push(b'=');
+            match s.value {
+                Sig::Value(v) => {
+                    // As Display; without a value table there is no label to look up.
+                    let label = if s.def.values.is_empty() {
+                        None
+                    } else {
+                        let raw = ((v - s.def.offset) / s.def.factor).round();
+                        s.def.value_name(raw as u64).filter(|_| raw >= 0.0)
+                    };
+                    match label {
+                        Some(label) => out.extend_from_slice(label.as_bytes()),
+                        None => {
+                            push_f64(out, v);
+                            if !s.def.unit.is_empty() {
+                                out.push(b' ');
+                                out.extend_from_slice(s.def.unit.as_bytes());
+                            }
+                        }
+                    }
+                }
+                Sig::NotAvailable => out.extend_from_slice(b"n/a"),
+                Sig::Error => out.extend_from_slice(b"error"),
+                Sig::Special(raw) => match s.def.value_name(raw) {
+                    Some(label) => out.extend_from_slice(label.as_bytes()),
+                    None => {
+                        out.extend_from_slice(b"raw:");
+                        push_u64(out, raw);
+                    }
+                },
+            }
+        }
+    }
+}
+
 impl fmt::Display for DecodedInPlace {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write_decoded(f, self.message, &self.id, self.signals())

@@ -32,3 +32,4 @@ pub mod raw_filter;
 pub mod realtime;
 #[cfg(feature = "socketcan")]
 pub mod socketcan_bus;
+pub mod text;

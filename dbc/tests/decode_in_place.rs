@@ -1,7 +1,7 @@
 //! `decoder::decode_in_place` (the specialised decoders, no allocation; what the `decode` tool
 //! prints) equals `decoder::decode` (the generic reference) on random frames of every message
-//! of tractor.dbc: same message, same identifier fields, bit-identical values, the same text,
-//! and the same error for wrong lengths, 11-bit and unknown identifiers.
+//! of tractor.dbc: same message, same identifier fields, bit-identical values, the same text
+//! (also through `write_into`, without core::fmt), and the same error for wrong lengths, 11-bit and unknown identifiers.
 #![allow(clippy::unwrap_used)]
 
 use dbc::decoder::{MAX_SIGNALS, decode, decode_in_place};
@@ -31,6 +31,10 @@ fn check(frame: &Frame) -> Result<(), TestCaseError> {
                 );
             }
             prop_assert_eq!(fast.to_string(), reference.to_string());
+            // The fast text (no core::fmt) is the Display text.
+            let mut text = b"x".to_vec();
+            fast.write_into(&mut text);
+            prop_assert_eq!(&text[1..], fast.to_string().as_bytes());
         }
         (Err(a), Err(b)) => prop_assert_eq!(a, b),
         (a, b) => prop_assert!(false, "in place {a:?}, reference {b:?}"),

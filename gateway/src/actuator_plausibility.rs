@@ -179,6 +179,118 @@ struct Sample {
 /// Most reference samples kept (a window of 0.3 s at 10 ms is 31).
 const MAX_SAMPLES: usize = 1024;
 
+/// The least (or greatest) value of a sliding window, NaN values ignored as `f64::min` /
+/// `f64::max` ignore them (NaN when the window holds no other): a monotone queue of
+/// (sample number, value), amortised O(1) per sample instead of a scan of the window.
+#[derive(Debug, Clone)]
+struct WindowExtreme {
+    greatest: bool,
+    queue: VecDeque<(u64, f64)>,
+}
+
+impl WindowExtreme {
+    fn new(greatest: bool) -> Self {
+        Self {
+            greatest,
+            queue: VecDeque::new(),
+        }
+    }
+
+    /// Sample `n` (numbers increase by one per sample) with value `v`; room for `room`
+    /// entries (the window's capacity: grows only when the window does).
+    fn push(&mut self, n: u64, v: f64, room: usize) {
+        if v.is_nan() {
+            return;
+        }
+        // An older value no better than `v` can never be the extreme again.
+        while self
+            .queue
+            .back()
+            .is_some_and(|&(_, b)| if self.greatest { b <= v } else { b >= v })
+        {
+            self.queue.pop_back();
+        }
+        if self.queue.capacity() < room {
+            self.queue.reserve(room - self.queue.len());
+        }
+        self.queue.push_back((n, v));
+    }
+
+    /// Drop the samples numbered below `first` (they left the window).
+    fn expire(&mut self, first: u64) {
+        while self.queue.front().is_some_and(|&(n, _)| n < first) {
+            self.queue.pop_front();
+        }
+    }
+
+    fn get(&self) -> f64 {
+        self.queue.front().map_or(f64::NAN, |&(_, v)| v)
+    }
+
+    fn clear(&mut self) {
+        self.queue.clear();
+    }
+}
+
+/// The extremes of the window's four series, kept as samples enter and leave.
+#[derive(Debug, Clone)]
+struct Extremes {
+    kappa: (WindowExtreme, WindowExtreme),
+    rpm: (WindowExtreme, WindowExtreme),
+    v_lo: WindowExtreme,
+    v_hi: WindowExtreme,
+    /// Number of the next sample.
+    next: u64,
+}
+
+impl Extremes {
+    fn new() -> Self {
+        Self {
+            kappa: (WindowExtreme::new(false), WindowExtreme::new(true)),
+            rpm: (WindowExtreme::new(false), WindowExtreme::new(true)),
+            v_lo: WindowExtreme::new(false),
+            v_hi: WindowExtreme::new(true),
+            next: 0,
+        }
+    }
+
+    fn all(&mut self) -> [&mut WindowExtreme; 6] {
+        [
+            &mut self.kappa.0,
+            &mut self.kappa.1,
+            &mut self.rpm.0,
+            &mut self.rpm.1,
+            &mut self.v_lo,
+            &mut self.v_hi,
+        ]
+    }
+
+    fn push(&mut self, s: &Sample, room: usize) {
+        let n = self.next;
+        self.next += 1;
+        self.kappa.0.push(n, s.kappa, room);
+        self.kappa.1.push(n, s.kappa, room);
+        self.rpm.0.push(n, s.rpm, room);
+        self.rpm.1.push(n, s.rpm, room);
+        self.v_lo.push(n, s.v_lo, room);
+        self.v_hi.push(n, s.v_hi, room);
+    }
+
+    /// The window now holds the last `len` samples.
+    fn keep_last(&mut self, len: usize) {
+        let first = self.next.saturating_sub(len as u64);
+        for e in self.all() {
+            e.expire(first);
+        }
+    }
+
+    fn clear(&mut self) {
+        for e in self.all() {
+            e.clear();
+        }
+    }
+}
+
 /// The checker.
 #[derive(Debug, Clone)]
 pub struct ActuatorPlausibility {
@@ -195,6 +307,8 @@ pub struct ActuatorPlausibility {
     angle_ref: Option<f64>,
     rpm_ref: Option<f64>,
     window: VecDeque<Sample>,
+    /// The window's extremes, kept with it.
+    extremes: Extremes,
     steering_since: Option<f64>,
     engine_since: Option<f64>,
     gear_since: Option<(f64, i32)>,
@@ -221,6 +335,7 @@ impl ActuatorPlausibility {
             angle_ref: None,
             rpm_ref: None,
             window: VecDeque::new(),
+            extremes: Extremes::new(),
             steering_since: None,
             engine_since: None,
             gear_since: None,
@@ -242,6 +357,7 @@ impl ActuatorPlausibility {
         self.angle_ref = None;
         self.rpm_ref = None;
         self.window.clear();
+        self.extremes.clear();
         self.steering_since = None;
         self.engine_since = None;
         self.gear_since = None;
@@ -341,13 +457,15 @@ impl ActuatorPlausibility {
         if self.window.len() >= MAX_SAMPLES {
             self.window.pop_front();
         }
-        self.window.push_back(Sample {
+        let sample = Sample {
             t,
             kappa,
             rpm,
             v_lo,
             v_hi,
-        });
+        };
+        self.window.push_back(sample);
+        self.extremes.push(&sample, self.window.capacity());
         while self
             .window
             .front()
@@ -355,17 +473,17 @@ impl ActuatorPlausibility {
         {
             self.window.pop_front();
         }
-        let (mut kmin, mut kmax, mut rmin, mut rmax) = (kappa, kappa, rpm, rpm);
-        let (mut vmin, mut vmax) = (v_lo, v_hi);
-        for s in &self.window {
-            kmin = kmin.min(s.kappa);
-            kmax = kmax.max(s.kappa);
-            rmin = rmin.min(s.rpm);
-            rmax = rmax.max(s.rpm);
-            // f64::min/max ignore a NaN operand: samples without a setpoint do not widen.
-            vmin = vmin.min(s.v_lo);
-            vmax = vmax.max(s.v_hi);
-        }
+        self.extremes.keep_last(self.window.len());
+        // The least and greatest of each series over the window (NaN ignored, as f64::min /
+        // max ignore it: samples without a setpoint do not widen); `window_extremes_equal_a_scan`.
+        let e = &self.extremes;
+        let (kmin, kmax, rmin, rmax) = (
+            e.kappa.0.get(),
+            e.kappa.1.get(),
+            e.rpm.0.get(),
+            e.rpm.1.get(),
+        );
+        let (vmin, vmax) = (e.v_lo.get(), e.v_hi.get());
         let sustain = self.cfg.sustain_s;
         if let Some(m) = rb.measured_curvature_per_m {
             let tol = self.cfg.curvature_tolerance_per_m;
@@ -469,6 +587,68 @@ mod tests {
     use super::*;
 
     const DT: f64 = 0.01;
+
+    /// The monotone queues give the window's extremes as the scan `f64::min` / `max` folds
+    /// give them (NaN ignored; equal as numbers, -0 and 0 alike: they feed comparisons only),
+    /// over windows that shrink and grow, series with NaN, ties and infinities.
+    #[test]
+    fn window_extremes_equal_a_scan() {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut e = Extremes::new();
+        let mut window: VecDeque<Sample> = VecDeque::new();
+        for step in 0..50_000 {
+            let r = rnd();
+            let value = |k: u64| match k % 11 {
+                0 => f64::NAN,
+                1 => 0.0,
+                2 => -0.0,
+                3 => f64::INFINITY,
+                4 => (k % 5) as f64,
+                _ => (k as f64 / 7.0).sin(),
+            };
+            let s = Sample {
+                t: f64::from(step),
+                kappa: value(r),
+                rpm: value(r >> 8),
+                v_lo: value(r >> 16),
+                v_hi: value(r >> 24),
+            };
+            window.push_back(s);
+            e.push(&s, window.capacity());
+            // Keep between 1 and 60 samples, changing now and then.
+            let keep = 1 + ((r >> 40) % 60) as usize;
+            while window.len() > keep {
+                window.pop_front();
+            }
+            e.keep_last(window.len());
+            let fold = |f: fn(&Sample) -> f64, greatest: bool| {
+                window.iter().fold(
+                    f(&s),
+                    |a, w| if greatest { a.max(f(w)) } else { a.min(f(w)) },
+                )
+            };
+            let same = |a: f64, b: f64| a == b || (a.is_nan() && b.is_nan());
+            for (got, want) in [
+                (e.kappa.0.get(), fold(|w| w.kappa, false)),
+                (e.kappa.1.get(), fold(|w| w.kappa, true)),
+                (e.rpm.0.get(), fold(|w| w.rpm, false)),
+                (e.rpm.1.get(), fold(|w| w.rpm, true)),
+                (e.v_lo.get(), fold(|w| w.v_lo, false)),
+                (e.v_hi.get(), fold(|w| w.v_hi, true)),
+            ] {
+                assert!(same(got, want), "step {step}: {got} vs {want}");
+            }
+            for q in e.all() {
+                assert!(q.queue.len() <= window.len());
+            }
+        }
+    }
 
     fn checker() -> ActuatorPlausibility {
         ActuatorPlausibility::new(

@@ -38,6 +38,8 @@ pub struct Lines<R> {
     /// Whether the reader still held bytes after the last line (the next line will not wait
     /// for input).
     more_buffered: bool,
+    /// Bytes of the reader's buffer the last line borrowed, consumed on the next call.
+    pending: usize,
 }
 
 impl<R: BufRead> Lines<R> {
@@ -48,6 +50,7 @@ impl<R: BufRead> Lines<R> {
             line_no: 0,
             buf: Vec::with_capacity(MAX_LINE),
             more_buffered: false,
+            pending: 0,
         }
     }
 
@@ -71,10 +74,39 @@ impl<R: BufRead> Lines<R> {
         }))
     }
 
-    /// [`Self::next_line`] borrowing the line (no allocation per line).
+    /// [`Self::next_line`] borrowing the line (no allocation per line; a line wholly inside
+    /// the reader's buffer is not even copied).
     pub fn next_line_ref(&mut self) -> io::Result<Option<(usize, LineRef<'_>)>> {
+        self.input.consume(std::mem::take(&mut self.pending));
         self.buf.clear();
         self.more_buffered = false;
+        // The line is in the reader's buffer: borrow it there (consumed on the next call).
+        let whole = match self.input.fill_buf() {
+            Ok(chunk) => chunk
+                .iter()
+                .position(|&b| b == b'\n')
+                .map(|i| (i, chunk.len())),
+            Err(_) => None,
+        };
+        if let Some((i, n)) = whole {
+            let chunk = self.input.fill_buf()?;
+            let mut line = chunk.get(..i).unwrap_or_default();
+            if line.last() == Some(&b'\r') && line.len() <= MAX_LINE + 1 {
+                line = &line[..line.len() - 1];
+            }
+            self.pending = i + 1;
+            self.more_buffered = i + 1 < n;
+            self.line_no += 1;
+            let line = if line.len() > MAX_LINE {
+                LineRef::TooLong(line.len())
+            } else {
+                match std::str::from_utf8(line) {
+                    Ok(s) => LineRef::Text(s),
+                    Err(_) => LineRef::NotUtf8,
+                }
+            };
+            return Ok(Some((self.line_no, line)));
+        }
         let mut len = 0usize;
         let mut any = false;
         loop {
@@ -163,5 +195,58 @@ mod tests {
         );
         let exact = vec![b'y'; MAX_LINE];
         assert_eq!(all(&exact)[0].1, Line::Text("y".repeat(MAX_LINE)));
+    }
+
+    /// Lines borrowed from the reader's buffer (whole lines in it) and lines gathered across
+    /// reads are the same lines, with the same `more_buffered` answers.
+    #[test]
+    fn every_buffer_size_reads_the_same_lines() {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut input = Vec::new();
+        for _ in 0..3000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let len = match x % 10 {
+                0 => MAX_LINE + (x >> 8) as usize % 3,
+                1 => 2000,
+                _ => (x >> 8) as usize % 90,
+            };
+            for k in 0..len {
+                input.push(match (x >> (k % 50)) % 23 {
+                    0 => b'\r',
+                    1 => 0xFF,
+                    2 => 0xC3,
+                    _ => b'a' + (k % 26) as u8,
+                });
+            }
+            if x % 7 == 0 {
+                input.push(b'\r');
+            }
+            input.push(b'\n');
+        }
+        let read = |cap: usize| {
+            let mut l = Lines::new(io::BufReader::with_capacity(cap, input.as_slice()));
+            let mut v = Vec::new();
+            while let Some(x) = l.next_line().unwrap() {
+                v.push((x, l.more_buffered()));
+            }
+            v
+        };
+        let reference = read(7);
+        assert_eq!(reference.len(), 3000);
+        for cap in [64, 1025, 1 << 16] {
+            let got = read(cap);
+            // more_buffered depends on where the reads end; the lines do not.
+            let lines =
+                |v: &[((usize, Line), bool)]| v.iter().map(|x| x.0.clone()).collect::<Vec<_>>();
+            assert_eq!(lines(&got), lines(&reference), "capacity {cap}");
+            // With one buffer holding everything, every line but the last has more behind it.
+            if cap == 1 << 16 {
+                assert!(
+                    got[..got.len() - 1].iter().filter(|x| !x.1).count() < input.len() / cap + 2
+                );
+            }
+        }
     }
 }

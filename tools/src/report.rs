@@ -25,28 +25,83 @@ pub mod paper {
     pub const PATHCHANGE_RISK: f64 = 0.49;
 }
 
-/// A table of (quantity, paper, ours, ratio) rows.
-pub fn table(title: &str, rows: &[(&str, Option<f64>, f64)]) -> String {
+/// The physical floor of the FOLLOW run's lateral RMS over 200 s (m): the least any steering
+/// reaches from the paper's start (2 m lateral, 5 deg away from the line, 0.5 m/s; section
+/// 3.2.2) on the kinematic bicycle with the profile's steering limits (38 deg, 25 deg/s;
+/// wheelbase 2.10 m, b = 0.84 m), by a direct optimal-control solution (two solvers agree; its
+/// time-optimal S-turn takes 12.1 s). Derivation: the project notes' "FOLLOW lateral error:
+/// the physical floor"; held by `fig13_follow_held_to_the_physical_limit`
+/// (tools/tests/scenarios.rs). The paper's 0.134 m lies below it: the paper states no steering
+/// limits, and even without any the sideways speed never exceeds V, so the RMS is at least
+/// [`lateral_floor_without_steering_limits_m`] (0.163 m).
+pub const FOLLOW_LATERAL_FLOOR_M: f64 = 0.270;
+
+/// Lateral RMS over `duration_s` no steering can beat from a lateral error `e0_m` at speed
+/// `speed_mps`: the error shrinks at most at V, so |e(t)| >= e0 - V t until it reaches zero
+/// and the mean square is at least e0^3 / (3 V T) (for e0 <= V T).
+pub fn lateral_floor_without_steering_limits_m(e0_m: f64, speed_mps: f64, duration_s: f64) -> f64 {
+    (e0_m.powi(3) / (3.0 * speed_mps * duration_s)).sqrt()
+}
+
+/// One row of the results table: quantity, the paper's figure, ours, and the physical floor
+/// where there is one.
+pub type Row = (String, Option<f64>, f64, Option<f64>);
+
+/// A table of (quantity, paper, ours, ratio) rows; where any row has a physical floor, also
+/// the floor beside the paper's figure and ours / floor (so that "2.05 x the paper" reads
+/// against what any controller can reach).
+pub fn table(title: &str, rows: &[(&str, Option<f64>, f64, Option<f64>)]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "{title}");
-    let _ = writeln!(
-        s,
-        "| {:<40} | {:>10} | {:>10} | {:>7} |",
-        "quantity", "paper", "ours", "ratio"
-    );
-    let _ = writeln!(s, "|{:-<42}|{:->12}|{:->12}|{:->9}|", "", "", "", "");
-    for (name, paper, ours) in rows {
-        let (p, r) = match paper {
-            Some(p) => (format!("{p:.3}"), format!("{:.2}", ours / p)),
-            None => ("-".into(), "-".into()),
-        };
-        let _ = writeln!(s, "| {name:<40} | {p:>10} | {ours:>10.3} | {r:>7} |");
+    let floors = rows.iter().any(|r| r.3.is_some());
+    let fixed = |x: Option<f64>, places: usize| x.map_or("-".into(), |v| format!("{v:.places$}"));
+    if floors {
+        let _ = writeln!(
+            s,
+            "| {:<40} | {:>10} | {:>10} | {:>10} | {:>7} | {:>10} |",
+            "quantity", "paper", "floor", "ours", "ratio", "ours/floor"
+        );
+        let _ = writeln!(
+            s,
+            "|{:-<42}|{:->12}|{:->12}|{:->12}|{:->9}|{:->12}|",
+            "", "", "", "", "", ""
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            "| {:<40} | {:>10} | {:>10} | {:>7} |",
+            "quantity", "paper", "ours", "ratio"
+        );
+        let _ = writeln!(s, "|{:-<42}|{:->12}|{:->12}|{:->9}|", "", "", "", "");
+    }
+    for (name, paper, ours, floor) in rows {
+        let p = fixed(*paper, 3);
+        let r = fixed(paper.map(|p| ours / p), 2);
+        if floors {
+            let f = fixed(*floor, 3);
+            let rf = fixed(floor.map(|f| ours / f), 2);
+            let _ = writeln!(
+                s,
+                "| {name:<40} | {p:>10} | {f:>10} | {ours:>10.3} | {r:>7} | {rf:>10} |"
+            );
+        } else {
+            let _ = writeln!(s, "| {name:<40} | {p:>10} | {ours:>10.3} | {r:>7} |");
+        }
+    }
+    if floors {
+        let _ = writeln!(
+            s,
+            "floor: the least lateral RMS any steering reaches from the paper's start (2 m, 5 deg, \
+             0.5 m/s) with the profile's 38 deg and 25 deg/s steering limits (direct optimal \
+             control); without steering limits {:.3} m. The paper states no limits.",
+            lateral_floor_without_steering_limits_m(2.0, 0.5, 200.0)
+        );
     }
     s
 }
 
 /// FOLLOW rows for one controller.
-pub fn follow_rows(law: &str, m: &FollowMetrics) -> Vec<(String, Option<f64>, f64)> {
+pub fn follow_rows(law: &str, m: &FollowMetrics) -> Vec<Row> {
     let (pl, ps) = if law == "smc" {
         (paper::SMC_LATERAL_M, paper::SMC_SPACING_M)
     } else {
@@ -57,27 +112,31 @@ pub fn follow_rows(law: &str, m: &FollowMetrics) -> Vec<(String, Option<f64>, f6
             format!("{law}: RMS lateral error, 200 s (m)"),
             Some(pl),
             m.rms_lateral_m,
+            Some(FOLLOW_LATERAL_FLOOR_M),
         ),
         (
             format!("{law}: RMS spacing error, 200 s (m)"),
             Some(ps),
             m.rms_spacing_m,
+            None,
         ),
         (
             format!("{law}: RMS lateral error after 60 s (m)"),
             None,
             m.rms_lateral_steady_m,
+            None,
         ),
         (
             format!("{law}: RMS spacing error after 60 s (m)"),
             None,
             m.rms_spacing_steady_m,
+            None,
         ),
     ]
 }
 
 /// GOTO rows.
-pub fn goto_rows(name: &str, m: &GotoMetrics) -> Vec<(String, Option<f64>, f64)> {
+pub fn goto_rows(name: &str, m: &GotoMetrics) -> Vec<Row> {
     let (pc, pr, ps) = match name {
         "goto-slowdown" => (
             Some(paper::SLOWDOWN_CLOSEST_M),
@@ -97,11 +156,13 @@ pub fn goto_rows(name: &str, m: &GotoMetrics) -> Vec<(String, Option<f64>, f64)>
             "closest approach (m)".into(),
             pc.filter(|p| *p > 0.0),
             m.closest_m,
+            None,
         ),
         (
             "risk index at closest approach".into(),
             pr,
             m.risk_at_closest,
+            None,
         ),
         (
             "highest risk index".into(),
@@ -111,33 +172,40 @@ pub fn goto_rows(name: &str, m: &GotoMetrics) -> Vec<(String, Option<f64>, f64)>
                 None
             },
             m.max_risk,
+            None,
         ),
         (
             "slowest speed near the master (m/s)".into(),
             ps,
             m.min_speed_mps,
+            None,
         ),
         (
             "largest deviation from the path (m)".into(),
             None,
             m.max_path_deviation_m,
+            None,
         ),
         (
             "deviation from the path at the end (m)".into(),
             None,
             m.final_path_deviation_m,
+            None,
         ),
         (
             "contact (1 = yes)".into(),
             None,
             if m.contact { 1.0 } else { 0.0 },
+            None,
         ),
     ]
 }
 
 /// Rows to the borrowed form `table` takes.
-pub fn borrow(rows: &[(String, Option<f64>, f64)]) -> Vec<(&str, Option<f64>, f64)> {
-    rows.iter().map(|(a, b, c)| (a.as_str(), *b, *c)).collect()
+pub fn borrow(rows: &[Row]) -> Vec<(&str, Option<f64>, f64, Option<f64>)> {
+    rows.iter()
+        .map(|(a, b, c, d)| (a.as_str(), *b, *c, *d))
+        .collect()
 }
 
 /// Two ASCII digits of each of 0..100.

@@ -189,7 +189,7 @@ fn fig13_follow_bounds() {
 /// (1.2 x 12.1 s). Computed with the test-side errors, not the gateway's.
 #[test]
 fn fig13_follow_held_to_the_physical_limit() {
-    const OPTIMAL_M: f64 = 0.270;
+    const OPTIMAL_M: f64 = tools::report::FOLLOW_LATERAL_FLOOR_M;
     let errors = |law| {
         let (sc, out) = run("follow", law);
         reference::follow_errors(&out, sc.command_at_s, 2.0, 45f64.to_radians())

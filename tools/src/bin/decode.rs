@@ -6,7 +6,7 @@
 use clap::Parser;
 use dbc::candump::{DumpFrame, parse_line_ref};
 use dbc::decoder::decode_in_place;
-use std::fmt::Write as _;
+use dbc::text::push_hex;
 use std::io::{BufRead, BufReader, Write};
 use tools::dbc_file::DbcFile;
 use tools::log_lines::{LineRef, Lines, MAX_LINE};
@@ -122,10 +122,10 @@ fn main() {
         }
     }
     let reader: Box<dyn BufRead> = if args.file.as_os_str() == "-" {
-        Box::new(BufReader::new(std::io::stdin()))
+        Box::new(BufReader::with_capacity(1 << 16, std::io::stdin()))
     } else {
         match std::fs::File::open(&args.file) {
-            Ok(f) => Box::new(BufReader::new(f)),
+            Ok(f) => Box::new(BufReader::with_capacity(1 << 16, f)),
             Err(e) => {
                 eprintln!("decode: {}: {e}", args.file.display());
                 std::process::exit(1);
@@ -175,7 +175,7 @@ fn error_words(class: u32, data: &[u8; 8]) -> String {
 /// microseconds where that is exact: below 2^32 s the double `t` lies within half an ulp
 /// (at most 2.4e-7 s) of `t_us` / 1e6, which has six decimals, so rounding `t` to six decimals
 /// gives exactly those digits. Larger stamps go through `core::fmt`.
-fn write_time(text: &mut String, t_us: u64, t: f64) {
+fn write_time(text: &mut Vec<u8>, t_us: u64, t: f64) {
     const LIMIT_US: u64 = (1 << 32) * 1_000_000;
     if t_us >= LIMIT_US {
         let _ = write!(text, "{t:>17.6}");
@@ -202,11 +202,9 @@ fn write_time(text: &mut String, t_us: u64, t: f64) {
         }
     }
     for _ in 0..i {
-        text.push(' ');
+        text.push(b' ');
     }
-    for &d in &digits[i..] {
-        text.push(char::from(d));
-    }
+    text.extend_from_slice(&digits[i..]);
 }
 
 /// Decode every line of `reader` to `out`; the output is flushed whenever the next input line
@@ -233,7 +231,7 @@ fn run<R: BufRead, W: Write>(
     let wanted = |name: &str| args.only.is_empty() || args.only.iter().any(|n| n == name);
     let write_err = |e: std::io::Error| format!("writing the output: {e}");
     // One output line, reused.
-    let mut text = String::with_capacity(256);
+    let mut text: Vec<u8> = Vec::with_capacity(256);
     loop {
         if !lines.more_buffered() {
             out.flush().map_err(write_err)?;
@@ -273,14 +271,13 @@ fn run<R: BufRead, W: Write>(
         t_last = t_last.max(t);
         text.clear();
         let t_us = rec.t_us;
-        let head = |text: &mut String, id: u32, ext: bool| {
+        let head = |text: &mut Vec<u8>, id: u32, ext: bool| {
             write_time(text, t_us, t);
-            // Writing to a String cannot fail.
-            let _ = if ext {
-                write!(text, " {} {id:08X}", rec.iface)
-            } else {
-                write!(text, " {} {id:>8X}", rec.iface)
-            };
+            // As " {iface} {id:08X}" (29-bit) or " {iface} {id:>8X}" (11-bit) writes it.
+            text.push(b' ');
+            text.extend_from_slice(rec.iface.as_bytes());
+            text.push(b' ');
+            push_hex(text, u64::from(id), 8, if ext { b'0' } else { b' ' });
         };
         match &rec.frame {
             DumpFrame::Data(frame) => {
@@ -295,7 +292,8 @@ fn run<R: BufRead, W: Write>(
                         }
                         stats.count(name, t);
                         head(&mut text, frame.id(), frame.is_extended());
-                        let _ = write!(text, " {d}");
+                        text.push(b' ');
+                        d.write_into(&mut text);
                     }
                     Err(e) => match dbcs.iter().find_map(|f| f.find(frame)) {
                         Some(m) => {
@@ -353,8 +351,8 @@ fn run<R: BufRead, W: Write>(
                 }
             }
         }
-        text.push('\n');
-        out.write_all(text.as_bytes()).map_err(write_err)?;
+        text.push(b'\n');
+        out.write_all(&text).map_err(write_err)?;
     }
     if told > MAX_LINE_MESSAGES {
         eprintln!(
@@ -430,9 +428,9 @@ mod tests {
         }
         for t_us in stamps {
             let t = t_us as f64 / 1e6;
-            let mut got = String::new();
+            let mut got = Vec::new();
             write_time(&mut got, t_us, t);
-            assert_eq!(got, format!("{t:>17.6}"), "{t_us}");
+            assert_eq!(got, format!("{t:>17.6}").as_bytes(), "{t_us}");
         }
     }
     use clap::Parser;

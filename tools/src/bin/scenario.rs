@@ -523,21 +523,35 @@ fn run(args: &Args) -> Result<(), String> {
         (_, Law::Pd) => vec![("pd", FollowLaw::Pd)],
         (_, Law::Both) => vec![("smc", FollowLaw::Smc), ("pd", FollowLaw::Pd)],
     };
-    // In process, the laws' runs are independent: one on each core (the same runs as one
-    // after the other; printed and written in order below).
-    let embedded: Vec<Result<(RunOutput, f64), String>> = if args.iface.is_none() {
+    let stem_of = |name: &str| match sc.command {
+        Command::Follow { .. } => format!("{}-{name}{suffix}", sc.name),
+        Command::Goto { .. } => format!("{}{suffix}", sc.name),
+    };
+    // The series of a run and its CSV: (samples, CSV path, seconds spent writing it).
+    let series_of = |out: &RunOutput, stem: &str| -> Result<_, String> {
+        let s = samples(&sc, out);
+        let csv = args.out.join(format!("{stem}.csv"));
+        let csv_started = std::time::Instant::now();
+        std::fs::write(&csv, samples_csv(&s)).map_err(|e| format!("{}: {e}", csv.display()))?;
+        Ok((s, csv, csv_started.elapsed().as_secs_f64()))
+    };
+    // In process, the laws' runs are independent: one on each core, each with its series and
+    // CSV (the same runs and files as one after the other; printed in order below).
+    type Embedded = (RunOutput, f64, (Vec<tools::metrics::Sample>, PathBuf, f64));
+    let embedded: Vec<Result<Embedded, String>> = if args.iface.is_none() {
         use rayon::prelude::*;
         laws.par_iter()
-            .map(|&(_, law)| {
+            .map(|&(name, law)| {
                 let started = std::time::Instant::now();
                 let opts = RunOptions {
                     law,
                     key: key.clone(),
                     ..RunOptions::default()
                 };
-                run_embedded(&sc, &opts)
-                    .map(|out| (out, started.elapsed().as_secs_f64()))
-                    .map_err(|e| e.to_string())
+                let out = run_embedded(&sc, &opts).map_err(|e| e.to_string())?;
+                let wall = started.elapsed().as_secs_f64();
+                let series = series_of(&out, &stem_of(name))?;
+                Ok((out, wall, series))
             })
             .collect()
     } else {
@@ -548,26 +562,20 @@ fn run(args: &Args) -> Result<(), String> {
     let mut differ = Vec::new();
     let mut embedded = embedded.into_iter();
     for (name, law) in laws {
-        let stem = match sc.command {
-            Command::Follow { .. } => format!("{}-{name}{suffix}", sc.name),
-            Command::Goto { .. } => format!("{}{suffix}", sc.name),
-        };
+        let stem = stem_of(name);
         let started = std::time::Instant::now();
-        let (out, wall) = match &args.iface {
+        let (out, wall, (s, csv, csv_s)) = match &args.iface {
             Some(iface) => {
                 let (out, same) = run_processes(args, iface, &sc, law, &stem)?;
                 if same == Some(false) {
                     differ.push(stem.clone());
                 }
-                (out, started.elapsed().as_secs_f64())
+                let wall = started.elapsed().as_secs_f64();
+                let series = series_of(&out, &stem)?;
+                (out, wall, series)
             }
             None => embedded.next().ok_or_else(|| format!("{stem}: no run"))??,
         };
-        let s = samples(&sc, &out);
-        let csv = args.out.join(format!("{stem}.csv"));
-        let csv_started = std::time::Instant::now();
-        std::fs::write(&csv, samples_csv(&s)).map_err(|e| format!("{}: {e}", csv.display()))?;
-        let csv_s = csv_started.elapsed().as_secs_f64();
         eprintln!(
             "{stem}: {} steps in {wall:.2} s wall ({:.0} simulated s per wall s); series in {} (csv {csv_s:.4} s)",
             out.plant.len(),
