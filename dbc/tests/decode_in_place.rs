@@ -34,7 +34,8 @@ fn check(frame: &Frame) -> Result<(), TestCaseError> {
             // The fast text (no core::fmt) is the Display text.
             let mut text = b"x".to_vec();
             fast.write_into(&mut text);
-            prop_assert_eq!(&text[1..], fast.to_string().as_bytes());
+            let want = fast.to_string();
+            prop_assert_eq!(&text[1..], want.as_bytes());
         }
         (Err(a), Err(b)) => prop_assert_eq!(a, b),
         (a, b) => prop_assert!(false, "in place {a:?}, reference {b:?}"),
