@@ -82,6 +82,8 @@ impl<R: BufRead> Lines<R> {
         self.more_buffered = false;
         // The line is in the reader's buffer: borrow it there (consumed on the next call).
         let whole = match self.input.fill_buf() {
+            // The end (one read, as the loop below would make it).
+            Ok([]) => return Ok(None),
             Ok(chunk) => chunk
                 .iter()
                 .position(|&b| b == b'\n')
