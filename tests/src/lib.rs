@@ -35,6 +35,13 @@ pub fn unix_now() -> f64 {
         .map_or(0.0, |d| d.as_secs_f64())
 }
 
+/// An environment knob of the suite weakened a check of `test`: say what, on stdout and
+/// stderr, in a `WEAKENED` line that tools/vcan-suite repeats in its summary.
+pub fn weakened(test: &str, what: &str) {
+    println!("WEAKENED {test}: {what}");
+    eprintln!("WEAKENED {test}: {what}");
+}
+
 /// Fail (never skip) unless vcan0 exists.
 pub fn require_vcan0() {
     if !Path::new("/sys/class/net").join(IFACE).exists() {

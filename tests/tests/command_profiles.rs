@@ -55,13 +55,29 @@ fn isobus_tecu(test: &str, scenario: &str) -> (Scenario, tools::runner::RunOutpu
 #[test]
 fn lockstep_follow_isobus_tecu() {
     let (sc, out) = isobus_tecu("lockstep_follow_isobus_tecu", "follow");
-    let m = follow_metrics(&samples(&sc, &out));
-    println!("lockstep_follow_isobus_tecu: {m:?}");
-    assert!(m.rms_lateral_m < 0.5, "{m:?}");
-    assert!(m.rms_spacing_m < 0.3, "{m:?}");
-    assert!(m.rms_lateral_steady_m < 0.1, "{m:?}");
-    assert!(m.rms_spacing_steady_m < 0.15, "{m:?}");
+    let smp = samples(&sc, &out);
+    let m = follow_metrics(&smp);
+    let steady: Vec<f64> = smp
+        .iter()
+        .filter(|s| s.t >= 20.0)
+        .map(|s| s.lateral)
+        .collect();
+    let steady_rms =
+        (steady.iter().map(|e| e * e).sum::<f64>() / steady.len().max(1) as f64).sqrt();
+    println!("lockstep_follow_isobus_tecu: {m:?}; lateral RMS over [20, 200] s {steady_rms:.5} m");
+    // Held to the physical floor as j1939-direct is (tools/tests/scenarios.rs): the lateral
+    // RMS of the 2 m / 5 deg start with 38 deg, 25 deg/s steering is at least 0.270 m (a direct
+    // optimal-control solution); the tractor ECU adds nothing to the steering path (AGSC as in
+    // j1939-direct) and realises MSSC's table speed, so 0.2748 m is measured here too.
+    assert!(m.rms_lateral_m <= 1.05 * OPTIMAL_LATERAL_M, "{m:?}");
+    assert!(steady_rms <= 0.01, "steady lateral RMS {steady_rms} m");
+    // Spacing 0.0155 m (MSSC every 100 ms), within 10 %.
+    assert!(m.rms_spacing_m <= 1.1 * 0.0155, "{m:?}");
+    assert!(sc.duration_s >= 200.0, "the full run: {}", sc.duration_s);
 }
+
+/// The lateral RMS floor of the 2 m / 5 deg start (tools/tests/scenarios.rs), m.
+const OPTIMAL_LATERAL_M: f64 = 0.270;
 
 #[test]
 fn lockstep_goto_slowdown_isobus_tecu() {

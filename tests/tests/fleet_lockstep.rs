@@ -17,6 +17,8 @@ use tools::runner::RunOptions;
 use vcan_tests::fleet::{FleetLanes, start_fleet_lanes};
 use vcan_tests::{Proc, bin, bus_lock, first_difference, make_key, work_dir};
 
+/// Simulated seconds after the command of CI's fleet runs.
+const FLEET_DURATION_S: f64 = 60.0;
 /// Shortest fleet run: the command at 1 s and the formation closing up after it.
 const MIN_FLEET_DURATION_S: f64 = 20.0;
 
@@ -24,7 +26,7 @@ const MIN_FLEET_DURATION_S: f64 = 20.0;
 /// value under 20 s or one that does not parse fails the test rather than weakening it).
 fn fleet_duration() -> f64 {
     let Ok(text) = std::env::var("VCAN_FLEET_DURATION_S") else {
-        return 60.0;
+        return FLEET_DURATION_S;
     };
     let d: f64 = text
         .trim()
@@ -34,6 +36,14 @@ fn fleet_duration() -> f64 {
         d.is_finite() && d >= MIN_FLEET_DURATION_S,
         "VCAN_FLEET_DURATION_S={d}: use >= {MIN_FLEET_DURATION_S}"
     );
+    if d < FLEET_DURATION_S {
+        vcan_tests::weakened(
+            "fleet_lockstep",
+            &format!(
+                "VCAN_FLEET_DURATION_S={d}: the fleet compared bit for bit over {d} s, not {FLEET_DURATION_S} s"
+            ),
+        );
+    }
     d
 }
 

@@ -25,6 +25,15 @@ fn follow_duration() -> Option<f64> {
         d.is_finite() && d >= MIN_FOLLOW_DURATION_S,
         "VCAN_FOLLOW_DURATION_S={d} would drop the steady-state assertions (after 60 s): use >= {MIN_FOLLOW_DURATION_S}"
     );
+    let full = Scenario::load("follow").unwrap().duration_s;
+    if d < full {
+        vcan_tests::weakened(
+            "lockstep_follow",
+            &format!(
+                "VCAN_FOLLOW_DURATION_S={d}: FOLLOW compared bit for bit over {d} s, not {full} s"
+            ),
+        );
+    }
     Some(d)
 }
 

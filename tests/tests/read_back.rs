@@ -2,7 +2,7 @@
 //! as separate processes: stuck steering and the operator's override put the tractor in the
 //! safe state within the bound from the fault's onset, with the reason in the gateway's log,
 //! exactly as the in-process run does; and the write-to-echo latency of the gateway's commands
-//! on vcan0 in realtime (measured and printed, not asserted).
+//! on vcan0 in realtime (p99 within two control periods).
 
 #![allow(clippy::panic, clippy::expect_used, clippy::unwrap_used)]
 
@@ -12,6 +12,7 @@ use plant_vcan::FaultConfig;
 use std::time::Duration;
 use tools::runner::{RunOptions, run_embedded};
 use tools::scenario::Scenario;
+use vcan_tests::stall_probe::StallProbe;
 use vcan_tests::{
     bus_lock, first_difference, make_key, start_plant_and_gateway, start_plant_and_gateway_with,
     work_dir,
@@ -20,6 +21,8 @@ use vcan_tests::{
 /// Simulated seconds of FOLLOW after the command.
 const RUN_S: f64 = 8.0;
 const CONTROL_PERIOD_S: f64 = 0.01;
+/// A wake-up of the stall probe this much later than asked is a stall of the guest.
+const ECHO_STALL_THRESHOLD: Duration = Duration::from_millis(5);
 /// AGMI period, s.
 const AGMI_PERIOD_S: f64 = 0.1;
 
@@ -151,8 +154,14 @@ fn read_back_operator_override_lockstep() {
 }
 
 /// Realtime FOLLOW on vcan0: every command comes back as its echo (CAN_RAW_RECV_OWN_MSGS);
-/// the gateway prints the write-to-echo latency when it stops. The figures are printed for the
-/// README; only that echoes were measured is asserted (timing depends on the host).
+/// the gateway prints the write-to-echo latency (from the control period that produced the
+/// frame to the control thread taking its echo) when it stops. Bound: p99 within two control
+/// periods. vcan hands the echo back within microseconds and the control thread waits on its
+/// CAN queue, so an echo waits at most for the rest of its own period's work and one late
+/// wake-up (the guest's timer floor: a SCHED_FIFO 99 thread wakes 4.4 ms late at p99 even
+/// under a CPU hog; 6.26 ms p99 measured here): 20 ms leaves three times the figure. A stall
+/// of the guest's CPUs (the probe's, wake-ups more than 5 ms late) holds every echo in flight
+/// back by its length: the longest one in the run is added to the bound, and printed.
 #[test]
 fn read_back_echo_latency_realtime() {
     let _bus = bus_lock();
@@ -160,6 +169,8 @@ fn read_back_echo_latency_realtime() {
     let key = make_key(&dir);
     let run_s = 10.0;
     let gw_s = 1.0 + run_s + 1.0;
+    let probe = StallProbe::start(ECHO_STALL_THRESHOLD);
+    let t0 = vcan_tests::unix_now();
     let mut lp = start_plant_and_gateway(
         &dir,
         "follow",
@@ -173,7 +184,9 @@ fn read_back_echo_latency_realtime() {
     lp.master()
         .expect_success(Duration::from_secs_f64(run_s + 30.0));
     lp.gateway.expect_success(Duration::from_secs(30));
+    let t1 = vcan_tests::unix_now();
     lp.plant.expect_success(Duration::from_secs(30));
+    let stalls = probe.finish();
     let err = lp.gateway.stderr();
     let line = err
         .lines()
@@ -189,4 +202,33 @@ fn read_back_echo_latency_realtime() {
         .and_then(|s| s.parse().ok())
         .unwrap();
     assert!(n > 100, "only {n} echoes measured: {line}");
+    let p99_ms: f64 = line
+        .split("p99 ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no p99 in {line:?}"));
+    assert!(
+        stalls.fifo,
+        "the stall probe needs SCHED_FIFO to tell the guest's stalls from the gateway's lateness: {}",
+        stalls.scheduling
+    );
+    let longest_ms = stalls
+        .overlapping(t0, t1)
+        .iter()
+        .map(|s| s.length_s() * 1e3)
+        .fold(0.0, f64::max);
+    let bound_ms = 2.0 * CONTROL_PERIOD_S * 1e3 + longest_ms;
+    println!(
+        "read_back_echo_latency: write-to-echo p99 {p99_ms:.3} ms, bound {bound_ms:.2} ms (two control periods{})",
+        if longest_ms > 0.0 {
+            format!(" + the longest guest CPU stall, {longest_ms:.2} ms")
+        } else {
+            String::new()
+        }
+    );
+    assert!(
+        p99_ms <= bound_ms,
+        "write-to-echo p99 {p99_ms} ms above {bound_ms:.2} ms: {line}"
+    );
 }

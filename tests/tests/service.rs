@@ -11,7 +11,7 @@ use std::time::Duration;
 use vcan_tests::stall_probe::StallProbe;
 use vcan_tests::{
     Capture, bus_lock, make_key, pgn_sa, rates_off_standard_running, start_plant_and_gateway,
-    start_plant_and_gateway_with, unix_now, work_dir,
+    start_plant_and_gateway_with, unix_now, weakened, work_dir,
 };
 
 /// A wake-up of the probe this much later than asked is a stall of the whole guest.
@@ -19,6 +19,11 @@ const STALL_THRESHOLD: Duration = Duration::from_millis(15);
 /// EEC1's staleness bound (tractor.dbc `StaleTimeoutMs`, 3 periods) plus one control period,
 /// s: the longest look-back from a staleness disengagement to the stall that caused it.
 const STALE_LOOKBACK_S: f64 = 0.060 + 0.010 + 0.020;
+
+/// The gateway's control period, s.
+const CONTROL_PERIOD_S: f64 = 0.010;
+/// Around the stop signal a wake-up this much later than asked counts as a stall.
+const SIGTERM_STALL_THRESHOLD: Duration = Duration::from_millis(2);
 
 /// The gateway's default source address.
 const GW_SA: u8 = 0x80;
@@ -83,6 +88,10 @@ fn sigterm_releases_the_tractor_within_one_period_and_the_recorder_agrees_with_c
         fr.iter().filter(|(_, f)| is_engaged_tsc1(f)).count() >= 200
     });
     let pid = nix::unistd::Pid::from_raw(i32::try_from(lp.gateway.pid()).expect("pid"));
+    // Stalls of the guest's CPUs around the signal (a wake-up of a SCHED_FIFO 99 probe more
+    // than 2 ms late): the one thing that may hold the release back beyond its bound.
+    let probe = StallProbe::start(SIGTERM_STALL_THRESHOLD);
+    std::thread::sleep(Duration::from_millis(50));
     let t_kill = unix_now();
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("kill");
     let status = lp
@@ -94,6 +103,7 @@ fn sigterm_releases_the_tractor_within_one_period_and_the_recorder_agrees_with_c
         "SIGTERM must exit 0 after releasing, got {status}; stderr:\n{}",
         lp.gateway.stderr()
     );
+    let stalls = probe.finish();
     let frames = cap.stop();
     let err = lp.gateway.stderr();
     assert!(
@@ -134,10 +144,33 @@ fn sigterm_releases_the_tractor_within_one_period_and_the_recorder_agrees_with_c
         ["TSC1", "TC1", "AGSC"],
         "the release round is TSC1 override disabled, TC1 neutral with the driveline disengaged, AGSC not intended to steer with curvature 0"
     );
-    let latency_ms = (after[first_release].0 - t_kill) * 1e3;
+    // The release within one control period of the signal, on candump's kernel time stamps
+    // (the test's clock is the same CLOCK_REALTIME, read just before kill(2)). The signal
+    // thread wakes the control loop at once; even without that wake-up the loop looks at the
+    // stop request at its next deadline, at most one period later, and the release round is
+    // the next thing it sends. Only a stall of the guest's CPUs (measured by the probe, never
+    // assumed) may add to that: the time stalled in between is added to the bound and printed.
+    let t_release = after[first_release].0;
+    let latency_ms = (t_release - t_kill) * 1e3;
+    assert!(
+        stalls.fifo,
+        "the stall probe needs SCHED_FIFO to tell the guest's stalls from the gateway's lateness: {}",
+        stalls.scheduling
+    );
+    let stalled_ms = stalls.stalled_in(t_kill, t_release) * 1e3;
+    let bound_ms = CONTROL_PERIOD_S * 1e3 + stalled_ms;
     println!(
-        "sigterm_release: release TSC1 {latency_ms:.2} ms after SIGTERM ({} commands before it)",
-        before.len()
+        "sigterm_release: release TSC1 {latency_ms:.2} ms after SIGTERM ({} commands before it); bound {bound_ms:.2} ms (one control period{})",
+        before.len(),
+        if stalled_ms > 0.0 {
+            format!(" + {stalled_ms:.2} ms of guest CPU stalls in between")
+        } else {
+            String::new()
+        }
+    );
+    assert!(
+        (0.0..=bound_ms).contains(&latency_ms),
+        "the release TSC1 came {latency_ms:.2} ms after SIGTERM: more than one control period ({bound_ms:.2} ms with the guest's stalls)"
     );
     // After the round: nothing but address-claim answers.
     let later: Vec<String> = after[first_release + 3..]
@@ -202,20 +235,60 @@ impl Drop for CpuHog {
     }
 }
 
-/// Seconds of FOLLOW (the hog runs from the engagement on) and the SCHED_FIFO priority of gateway, plant-vcan and
-/// master-sim: CI runs 30 s at priority 50; `tools/vcan-realtime-bench` runs 120 s at 50 and at
-/// 0 (normal scheduling) through VCAN_run_s and VCAN_HOG_PRIORITY and prints both. The
-/// assertions are the same for every setting.
+/// The CI setting of the hog run: 30 s of FOLLOW at SCHED_FIFO priority 50.
+const HOG_RUN_S: f64 = 30.0;
+const HOG_PRIORITY: u8 = 50;
+/// Shortest hog run with a window left to judge (1 s after the engagement to 1 s before the end).
+const MIN_HOG_RUN_S: f64 = 10.0;
+
+/// Seconds of FOLLOW (the hog runs from the engagement on) and the SCHED_FIFO priority of
+/// gateway, plant-vcan and master-sim: CI runs 30 s at priority 50 (it sets neither knob);
+/// `tools/vcan-realtime-bench` runs 120 s at 50 and at 0 (normal scheduling) through
+/// VCAN_HOG_RUN_S and VCAN_HOG_PRIORITY. A value that does not parse, or lies outside its range,
+/// fails the test (never a quiet fallback to the default); a setting that weakens the test
+/// (a shorter run, priority 0: no SCHED_FIFO assertion) says so in a `WEAKENED` line, which
+/// tools/vcan-suite repeats in its summary.
 fn hog_settings() -> (f64, u8) {
-    let run_s = std::env::var("VCAN_HOG_RUN_S")
-        .ok()
-        .and_then(|v| v.parse::<f64>().ok())
-        .filter(|v| v.is_finite() && *v >= 10.0)
-        .unwrap_or(30.0);
-    let prio = std::env::var("VCAN_HOG_PRIORITY")
-        .ok()
-        .and_then(|v| v.parse::<u8>().ok())
-        .unwrap_or(50);
+    let run_s = match std::env::var("VCAN_HOG_RUN_S") {
+        Err(_) => HOG_RUN_S,
+        Ok(text) => {
+            let v: f64 = text
+                .trim()
+                .parse()
+                .unwrap_or_else(|e| panic!("VCAN_HOG_RUN_S={text:?} does not parse: {e}"));
+            assert!(
+                v.is_finite() && (MIN_HOG_RUN_S..=3600.0).contains(&v),
+                "VCAN_HOG_RUN_S={text:?} is outside [{MIN_HOG_RUN_S}, 3600] s"
+            );
+            if v < HOG_RUN_S {
+                weakened(
+                    "realtime_hog",
+                    &format!("VCAN_HOG_RUN_S={v}: rates judged over {v} s, not {HOG_RUN_S} s"),
+                );
+            }
+            v
+        }
+    };
+    let prio = match std::env::var("VCAN_HOG_PRIORITY") {
+        Err(_) => HOG_PRIORITY,
+        Ok(text) => {
+            let v: u8 = text
+                .trim()
+                .parse()
+                .ok()
+                .filter(|v| *v <= 99)
+                .unwrap_or_else(|| {
+                    panic!("VCAN_HOG_PRIORITY={text:?} is not a priority in 0..=99")
+                });
+            if v == 0 {
+                weakened(
+                    "realtime_hog",
+                    "VCAN_HOG_PRIORITY=0: normal scheduling, the SCHED_FIFO assertion is DROPPED",
+                );
+            }
+            v
+        }
+    };
     (run_s, prio)
 }
 

@@ -81,23 +81,54 @@ fn assert_profile_frames(profile: CommandProfile, out: &RunOutput) {
     }
 }
 
+/// The lateral RMS floor of the 2 m / 5 deg start with the profile's steering limits (38 deg,
+/// 25 deg/s): a direct optimal-control solution of the kinematic model, m (see
+/// tools/tests/scenarios.rs, `fig13_follow_held_to_the_physical_limit`).
+const OPTIMAL_LATERAL_M: f64 = 0.270;
+
 #[test]
 fn fig13_follow_in_both_profiles_holds_the_paper_bounds() {
     for profile in CommandProfile::ALL {
         let (sc, out) = run("follow", profile, FollowLaw::Smc, RunOptions::default());
         assert_no_trip(profile, &out);
         assert_profile_frames(profile, &out);
-        let m = follow_metrics(&samples(&sc, &out));
-        eprintln!("{profile}: {m:?}");
+        let smp = samples(&sc, &out);
+        let m = follow_metrics(&smp);
+        let steady: Vec<f64> = smp
+            .iter()
+            .filter(|s| s.t >= 20.0)
+            .map(|s| s.lateral)
+            .collect();
+        let steady_rms =
+            (steady.iter().map(|e| e * e).sum::<f64>() / steady.len().max(1) as f64).sqrt();
+        eprintln!("{profile}: {m:?}; lateral RMS over [20, 200] s {steady_rms:.5} m");
         assert!(
             m.rms_spacing_m <= 1.3 * paper::SMC_SPACING_M,
             "{profile}: {m:?}"
         );
+        // Both profiles at the physical floor: the steering path (AGSC) is the same in both,
+        // and the tractor ECU realises the table speed of MSSC (100 ms) as TSC1 (10 ms) does,
+        // so the lateral figure is the same 0.275 m (isobus-tecu 0.2748 m).
         assert!(
-            m.rms_lateral_m <= 2.1 * paper::SMC_LATERAL_M,
-            "{profile}: {m:?}"
+            m.rms_lateral_m <= 1.05 * OPTIMAL_LATERAL_M,
+            "{profile}: lateral RMS {} m above 1.05 x {OPTIMAL_LATERAL_M} m: {m:?}",
+            m.rms_lateral_m
         );
-        assert!(m.rms_lateral_steady_m < 0.025, "{profile}: {m:?}");
+        assert!(
+            steady_rms <= 0.01,
+            "{profile}: steady lateral RMS {steady_rms} m: {m:?}"
+        );
+        // Spacing: MSSC every 100 ms against TSC1's 10 ms costs 1.5 mm (0.0155 against
+        // 0.0141 m); each within 10 % of its figure.
+        let spacing_figure = match profile {
+            CommandProfile::J1939Direct => 0.0141,
+            CommandProfile::IsobusTecu => 0.0155,
+        };
+        assert!(
+            m.rms_spacing_m <= 1.1 * spacing_figure,
+            "{profile}: spacing RMS {} m above 1.1 x {spacing_figure} m",
+            m.rms_spacing_m
+        );
     }
 }
 

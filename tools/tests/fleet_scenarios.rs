@@ -52,6 +52,12 @@ fn formation_of_three_keeps_the_pairs_figures_and_its_distance() {
     let (d, t, a, b) = min_pairwise(&out, 0.0).unwrap();
     println!("closest approach {d:.2} m at {t:.2} s ({a} - {b})");
     assert!(d > sc.contact_m, "{a} and {b} at {d} m at {t} s");
+    // The footprints (3.6 m x 1.9 m) can touch below 4.1 m; the closest slots are 5 m off the
+    // master (5.00 m measured), so a slave that drifts 0.9 m towards it fails here.
+    assert!(
+        d > CONTACT_M,
+        "footprints may touch: {a} and {b} at {d} m at {t} s"
+    );
 }
 
 #[test]

@@ -187,6 +187,10 @@ fn fig13_follow_bounds() {
 /// steady state (sliding mode): RMS over [20, 200] s <= 0.01 m and max |e| <= 0.02 m there;
 /// PD: RMS over [30, 200] s <= 0.01 m; sliding mode within 5 cm for good by 14.5 s
 /// (1.2 x 12.1 s). Computed with the test-side errors, not the gateway's.
+/// The README's spacing RMS figures (Fig. 13 table, ours), m.
+const SMC_SPACING_FIGURE_M: f64 = 0.0141;
+const PD_SPACING_FIGURE_M: f64 = 0.0250;
+
 #[test]
 fn fig13_follow_held_to_the_physical_limit() {
     const OPTIMAL_M: f64 = 0.270;
@@ -200,6 +204,10 @@ fn fig13_follow_held_to_the_physical_limit() {
     };
     let (smc, pd) = (errors(FollowLaw::Smc), errors(FollowLaw::Pd));
     let (smc_rms, pd_rms) = (rms_from(&smc, 0.0), rms_from(&pd, 0.0));
+    let spacing_rms = |e: &[(f64, f64, f64)]| {
+        (e.iter().map(|x| x.2 * x.2).sum::<f64>() / e.len() as f64).sqrt()
+    };
+    let (smc_spc, pd_spc) = (spacing_rms(&smc), spacing_rms(&pd));
     let smc_steady = rms_from(&smc, 20.0);
     let smc_max_steady = smc
         .iter()
@@ -213,11 +221,26 @@ fn fig13_follow_held_to_the_physical_limit() {
         .find(|x| x.1.abs() > 0.05)
         .map_or(0.0, |x| x.0);
     eprintln!(
-        "FOLLOW lateral: SMC RMS {smc_rms:.4} m, PD {pd_rms:.4} m; SMC RMS [20,200] s {smc_steady:.5} m, max {smc_max_steady:.5} m; PD RMS [30,200] s {pd_steady:.5} m; SMC within 5 cm for good from {settled_at:.2} s"
+        "FOLLOW lateral: SMC RMS {smc_rms:.4} m, PD {pd_rms:.4} m; SMC RMS [20,200] s {smc_steady:.5} m, max {smc_max_steady:.5} m; PD RMS [30,200] s {pd_steady:.5} m; SMC within 5 cm for good from {settled_at:.2} s; spacing RMS SMC {smc_spc:.4} m, PD {pd_spc:.4} m"
     );
     assert!(smc_rms <= 1.05 * OPTIMAL_M, "sliding mode {smc_rms} m");
     assert!(pd_rms <= 1.25 * OPTIMAL_M, "PD {pd_rms} m");
     assert!(smc_rms < pd_rms, "sliding mode {smc_rms} m, PD {pd_rms} m");
+    // "Sliding mode beats PD on both figures": the spacing too (0.0141 against 0.0250 m),
+    // each held within 10 % of its figure (lockstep: the run is deterministic, the margin is
+    // for a deliberate retune, not noise).
+    assert!(
+        smc_spc < pd_spc,
+        "spacing RMS: sliding mode {smc_spc} m, PD {pd_spc} m"
+    );
+    assert!(
+        smc_spc <= SMC_SPACING_FIGURE_M * 1.1,
+        "sliding mode spacing RMS {smc_spc} m"
+    );
+    assert!(
+        pd_spc <= PD_SPACING_FIGURE_M * 1.1,
+        "PD spacing RMS {pd_spc} m"
+    );
     assert!(smc_steady <= 0.01, "sliding mode steady RMS {smc_steady} m");
     assert!(
         smc_max_steady <= 0.02,

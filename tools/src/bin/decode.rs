@@ -109,8 +109,17 @@ impl Skipped {
     }
 }
 
+/// The range of `--bitrate`, bit/s (classic CAN runs at 10 kbit/s to 1 Mbit/s).
+const BITRATE_RANGE: (f64, f64) = (1e3, 1e7);
+
 fn main() {
     let args = Args::parse();
+    if let Err(e) =
+        gateway::config::within("--bitrate", args.bitrate, BITRATE_RANGE.0, BITRATE_RANGE.1)
+    {
+        eprintln!("decode: {e}");
+        std::process::exit(1);
+    }
     let mut dbcs = Vec::with_capacity(args.dbc.len());
     for p in &args.dbc {
         match DbcFile::load(p) {

@@ -157,7 +157,40 @@ fn law(args: &Args) -> FollowLaw {
     }
 }
 
+/// Longest interface name (IFNAMSIZ - 1).
+const MAX_IFACE_LEN: usize = 15;
+
+/// Every option within its range, and every `--lane` an `IFACE=ADDR`, before anything is
+/// loaded or opened: a one-line error naming the option and the value.
+fn check_args(args: &Args) -> Result<Vec<(String, SocketAddr)>, FleetSimError> {
+    use gateway::config::within;
+    if let Some(d) = args.duration {
+        within("--duration", d, 0.0, 1e7).map_err(setup)?;
+    }
+    if let Some(e) = args.epoch {
+        within("--epoch", e, 0.0, 1e10).map_err(setup)?;
+    }
+    args.lanes
+        .iter()
+        .map(|spec| {
+            let (iface, target) = spec
+                .split_once('=')
+                .ok_or_else(|| setup(format!("--lane {spec:?}: not IFACE=ADDR")))?;
+            if iface.is_empty() || iface.len() > MAX_IFACE_LEN || iface.contains(['/', ' ']) {
+                return Err(setup(format!(
+                    "--lane {spec:?}: {iface:?} is no interface name (1 to {MAX_IFACE_LEN} characters, no '/' or space)"
+                )));
+            }
+            let target: SocketAddr = target
+                .parse()
+                .map_err(|e| setup(format!("--lane {spec:?}: {e}")))?;
+            Ok((iface.to_string(), target))
+        })
+        .collect()
+}
+
 fn run(args: &Args) -> Result<(), FleetSimError> {
+    let lane_specs = check_args(args)?;
     let mut sc = FleetScenario::load(&args.scenario).map_err(setup)?;
     if let Some(d) = args.duration {
         sc.duration_s = d;
@@ -187,15 +220,9 @@ fn run(args: &Args) -> Result<(), FleetSimError> {
     let udp = UdpSocket::bind(args.bind).map_err(FleetSimError::Udp)?;
     udp.set_nonblocking(true).map_err(FleetSimError::Udp)?;
     let mut lanes = Vec::with_capacity(setups.len());
-    for (spec, ls) in args.lanes.iter().zip(setups) {
-        let (iface, target) = spec
-            .split_once('=')
-            .ok_or_else(|| setup(format!("--lane {spec:?}: not IFACE=ADDR")))?;
-        let target: SocketAddr = target
-            .parse()
-            .map_err(|e| setup(format!("--lane {spec:?}: {e}")))?;
-        let bus = SocketCanBus::open(iface).map_err(|source| FleetSimError::Can {
-            iface: iface.to_string(),
+    for ((iface, target), ls) in lane_specs.into_iter().zip(setups) {
+        let bus = SocketCanBus::open(&iface).map_err(|source| FleetSimError::Can {
+            iface: iface.clone(),
             source,
         })?;
         let states_verifier =
@@ -203,7 +230,7 @@ fn run(args: &Args) -> Result<(), FleetSimError> {
         let mut master = ls.master;
         master.set_keep_truth(false);
         lanes.push(Lane {
-            iface: iface.to_string(),
+            iface,
             target,
             bus,
             master,

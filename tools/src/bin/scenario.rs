@@ -485,7 +485,40 @@ fn is_fleet(name: &str) -> bool {
             && std::fs::read_to_string(name).is_ok_and(|t| t.contains("[[slaves]]")))
 }
 
+/// Most Monte Carlo runs, fleet-scale slaves, rounds and worker threads.
+const MAX_RUNS: u64 = 10_000_000;
+const MAX_SLAVES: usize = 1024;
+const MAX_ROUNDS: usize = 1000;
+const MAX_THREADS: usize = 1024;
+
+/// Every numeric option within its range before anything runs (a value outside is a one-line
+/// error naming the option and the value, never a panic, a hang or a silent no-op: `--runs 0`
+/// would pass `--assert-no-contact` with nothing run).
+fn check_args(args: &Args) -> Result<(), String> {
+    let count = |name: &str, v: u64, min: u64, max: u64| {
+        if (min..=max).contains(&v) {
+            Ok(())
+        } else {
+            Err(format!("{name} = {v} is outside [{min}, {max}]"))
+        }
+    };
+    if let Some(r) = args.runs {
+        count("--runs", r, 1, MAX_RUNS)?;
+    }
+    gateway::config::within("--seconds", args.seconds, 0.01, 1e5).map_err(|e| e.to_string())?;
+    count("--rounds", args.rounds as u64, 1, MAX_ROUNDS as u64)?;
+    count("--threads", args.threads as u64, 0, MAX_THREADS as u64)?;
+    if args.slaves.is_empty() {
+        return Err("--slaves: give at least one number of slaves".into());
+    }
+    for &n in &args.slaves {
+        count("--slaves", n as u64, 1, MAX_SLAVES as u64)?;
+    }
+    Ok(())
+}
+
 fn run(args: &Args) -> Result<(), String> {
+    check_args(args)?;
     let fleet_run = matches!(args.scenario.as_str(), "fleet-monte-carlo" | "fleet-scale")
         || is_fleet(&args.scenario);
     if fleet_run && args.iface.is_some() {
