@@ -70,6 +70,10 @@ fn lockstep_follow_isobus_tecu() {
     // optimal-control solution); the tractor ECU adds nothing to the steering path (AGSC as in
     // j1939-direct) and realises MSSC's table speed, so 0.2748 m is measured here too.
     assert!(m.rms_lateral_m <= 1.05 * OPTIMAL_LATERAL_M, "{m:?}");
+    assert!(
+        m.rms_lateral_m <= 2.1 * tools::report::paper::SMC_LATERAL_M,
+        "{m:?}"
+    );
     assert!(steady_rms <= 0.01, "steady lateral RMS {steady_rms} m");
     // Spacing 0.0155 m (MSSC every 100 ms), within 10 %.
     assert!(m.rms_spacing_m <= 1.1 * 0.0155, "{m:?}");

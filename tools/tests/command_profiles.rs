@@ -110,6 +110,10 @@ fn fig13_follow_in_both_profiles_holds_the_paper_bounds() {
         // and the tractor ECU realises the table speed of MSSC (100 ms) as TSC1 (10 ms) does,
         // so the lateral figure is the same 0.275 m (isobus-tecu 0.2748 m).
         assert!(
+            m.rms_lateral_m <= 2.1 * paper::SMC_LATERAL_M,
+            "{profile}: {m:?}"
+        );
+        assert!(
             m.rms_lateral_m <= 1.05 * OPTIMAL_LATERAL_M,
             "{profile}: lateral RMS {} m above 1.05 x {OPTIMAL_LATERAL_M} m: {m:?}",
             m.rms_lateral_m

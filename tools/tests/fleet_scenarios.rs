@@ -157,6 +157,13 @@ fn fleet_monte_carlo_seeds_that_touched_the_master_keep_clear_of_it() {
     }
 }
 
+/// In its slot at the end of a run: 0.005 m measured for each slave of
+/// `formation-join-leave`; the bound is ten times that, a tenth of the 0.5 m the scenario
+/// runner calls "in its slot" (a slave 0.05 m off is already 0.045 m worse than any measured).
+const IN_SLOT_M: f64 = 0.05;
+/// In its slot at 79 s, before slave1 leaves: the latest joiner is still closing in (0.093 m).
+const IN_SLOT_BY_79_S_M: f64 = 0.15;
+
 /// How far slave `i` is from its FOLLOW slot `command` at step `k`.
 fn off_slot(out: &FleetOutput, i: usize, k: usize, command: Command) -> f64 {
     let Command::Follow {
@@ -203,7 +210,12 @@ fn slaves_join_leave_and_change_slot_without_coming_within_the_contact_distance(
     for (i, s) in sc.slaves.iter().enumerate() {
         let e = off_slot(&out, i, k, s.command);
         println!("{} at 79 s: {e:.3} m off its slot", s.id);
-        assert!(e < 0.5, "{}: {e} m off its slot at 79 s", s.id);
+        // 0.014 / 0.029 / 0.093 m measured (slave3 joined last, at 25 s, from 25 m behind).
+        assert!(
+            e <= IN_SLOT_BY_79_S_M,
+            "{}: {e} m off its slot at 79 s",
+            s.id
+        );
     }
     // slave1 released on arrival at its spot, after leaving at 80 s.
     let s1 = &out.lanes[0];
@@ -228,7 +240,7 @@ fn slaves_join_leave_and_change_slot_without_coming_within_the_contact_distance(
         assert!(lane.gateway.last().unwrap().engaged);
         let e = off_slot(&out, i, last, sc.slaves[i].final_command());
         println!("{} at the end: {e:.3} m off its slot", sc.slaves[i].id);
-        assert!(e < 0.5, "{}: {e} m off its slot", sc.slaves[i].id);
+        assert!(e <= IN_SLOT_M, "{}: {e} m off its slot", sc.slaves[i].id);
     }
     // No two vehicles closer than the footprints' contact distance, master included.
     assert!(d > sc.contact_m, "{a} and {b} at {d} m at {t} s");
@@ -258,7 +270,11 @@ fn without_its_second_command_a_slave_stays_in_formation() {
         );
         assert!(lane.gateway.last().unwrap().engaged, "{}", s.id);
         let e = off_slot(&out, i, last, s.command);
-        assert!(e < 0.5, "{}: {e} m off its slot", s.id);
+        println!(
+            "{} at the end (no second command): {e:.3} m off its slot",
+            s.id
+        );
+        assert!(e <= IN_SLOT_M, "{}: {e} m off its slot", s.id);
     }
     let (d, t, a, b) = min_pairwise(&out, 0.0).unwrap();
     assert!(d > CONTACT_M, "{a} and {b} at {d} m at {t} s");

@@ -341,7 +341,10 @@ fn out_of_range_options_are_one_line_errors() {
         (vec![NO_SCENARIO, "--seconds", "NaN"], "--seconds = NaN"),
         (vec![NO_SCENARIO, "--seconds", "1e300"], "--seconds"),
         (vec![NO_SCENARIO, "--rounds", "0"], "--rounds = 0"),
-        (vec![NO_SCENARIO, "--threads", "100000"], "--threads = 100000"),
+        (
+            vec![NO_SCENARIO, "--threads", "100000"],
+            "--threads = 100000",
+        ),
         (vec![NO_SCENARIO, "--slaves", "0"], "--slaves = 0"),
         (vec![NO_SCENARIO, "--slaves", "5000"], "--slaves = 5000"),
     ] {

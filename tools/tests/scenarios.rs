@@ -204,9 +204,8 @@ fn fig13_follow_held_to_the_physical_limit() {
     };
     let (smc, pd) = (errors(FollowLaw::Smc), errors(FollowLaw::Pd));
     let (smc_rms, pd_rms) = (rms_from(&smc, 0.0), rms_from(&pd, 0.0));
-    let spacing_rms = |e: &[(f64, f64, f64)]| {
-        (e.iter().map(|x| x.2 * x.2).sum::<f64>() / e.len() as f64).sqrt()
-    };
+    let spacing_rms =
+        |e: &[(f64, f64, f64)]| (e.iter().map(|x| x.2 * x.2).sum::<f64>() / e.len() as f64).sqrt();
     let (smc_spc, pd_spc) = (spacing_rms(&smc), spacing_rms(&pd));
     let smc_steady = rms_from(&smc, 20.0);
     let smc_max_steady = smc
