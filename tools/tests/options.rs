@@ -182,7 +182,7 @@ proptest! {
             })
         };
         let checks = [
-            ("--duration", in_range_f64(&duration, 0.0, 1e7)),
+            ("--duration", in_range_f64(&duration, 0.0, 1e6)),
             ("--epoch", in_range_f64(&epoch, 0.0, 1e10)),
             ("--realtime-priority", in_range_u64(&prio, 0, 99)),
         ];

@@ -165,7 +165,7 @@ const MAX_IFACE_LEN: usize = 15;
 fn check_args(args: &Args) -> Result<Vec<(String, SocketAddr)>, FleetSimError> {
     use gateway::config::within;
     if let Some(d) = args.duration {
-        within("--duration", d, 0.0, 1e7).map_err(setup)?;
+        within("--duration", d, 0.0, 1e6).map_err(setup)?;
     }
     if let Some(e) = args.epoch {
         within("--epoch", e, 0.0, 1e10).map_err(setup)?;

@@ -266,12 +266,15 @@ enum MasterSimError {
     },
 }
 
-/// Every time option finite and within [0, 1e7] s; the epoch within [0, 1e10] s.
+/// Every time option finite and within [0, 1e7] s (the duration within a scenario's
+/// [0, 1e6] s); the epoch within [0, 1e10] s.
 fn check_args(args: &Args) -> Result<(), MasterSimError> {
     use gateway::config::within;
     let e = |e: gateway::error::GatewayError| MasterSimError::Setup(e.to_string());
+    if let Some(v) = args.duration {
+        within("--duration", v, 0.0, 1e6).map_err(e)?;
+    }
     for (name, v) in [
-        ("--duration", args.duration),
         ("--stop-at", args.stop_at),
         ("--silent-from", args.silent_from),
     ] {
