@@ -369,7 +369,8 @@ fn out_of_range_options_are_one_line_errors() {
     }
     let decode = env!("CARGO_BIN_EXE_decode");
     for rate in ["0", "-250000", "NaN", "inf", "1e30"] {
-        let (code, err) = run(decode, &["-", "--bitrate", rate]);
+        let arg = format!("--bitrate={rate}");
+        let (code, err) = run(decode, &["-", &arg]);
         one_line_error("decode", code, &err).unwrap();
         assert!(err.contains("--bitrate"), "{err}");
     }
