@@ -432,4 +432,36 @@ fn shutdown_sends_one_release_round_and_then_only_address_claim_answers() {
     let mut silent = Rig::new(RigOptions::default());
     silent.run_until(1.0);
     assert!(silent.slave.shutdown(silent.t(), cause).is_empty());
+    assert_eq!(silent.slave.gate().counts().disengaged, 0);
+    assert!(
+        silent.slave.link_report().summary().ends_with("; disengaged 0"),
+        "{}",
+        silent.slave.link_report().summary()
+    );
+}
+
+/// The exit summary's link line counts a shutdown that disengaged, as the gate's own count
+/// (`disengaged=1` on the line above it) does (issue 26 item 5).
+#[test]
+fn a_shutdown_that_disengages_is_counted_in_the_link_report() {
+    let mut rig = engaged(FaultConfig::default());
+    rig.run_until(3.0);
+    assert!(rig.slave.gate().is_engaged());
+    let before = rig.slave.link_report();
+    assert_eq!(before.disengaged.iter().sum::<u64>(), 0);
+    let t = rig.t();
+    let cause = gateway::safety_gate::StopCause::Signal("SIGTERM");
+    assert!(!rig.slave.shutdown(t, cause).is_empty());
+    let report = rig.slave.link_report();
+    assert_eq!(rig.slave.gate().counts().disengaged, 1);
+    assert_eq!(report.disengaged.iter().sum::<u64>(), 1);
+    let summary = report.summary();
+    assert!(
+        summary.ends_with("; disengaged 1 (shutdown=1)"),
+        "{summary}"
+    );
+    // A second stop request disengages nothing more.
+    let _ = rig.slave.shutdown(t + 0.01, cause);
+    assert_eq!(rig.slave.gate().counts().disengaged, 1);
+    assert_eq!(rig.slave.link_report().disengaged.iter().sum::<u64>(), 1);
 }

@@ -81,7 +81,8 @@ impl Slave {
     /// speed; both: AGSC not intended to steer with curvature 0. Nothing else is to be sent
     /// after them (address-claim answers excepted).
     pub fn shutdown(&mut self, t: f64, cause: StopCause) -> Vec<Frame> {
-        self.gate.disengage(t, Reason::Shutdown(cause));
+        // Counted by reason like every other disengagement (the exit summary's link line).
+        self.disengage(t, Reason::Shutdown(cause));
         self.mode = Mode::Idle;
         let mut out = Vec::new();
         if *self.gate.state() == GateState::Silent || !self.claimer.may_transmit(t) {
