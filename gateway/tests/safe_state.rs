@@ -434,7 +434,11 @@ fn shutdown_sends_one_release_round_and_then_only_address_claim_answers() {
     assert!(silent.slave.shutdown(silent.t(), cause).is_empty());
     assert_eq!(silent.slave.gate().counts().disengaged, 0);
     assert!(
-        silent.slave.link_report().summary().ends_with("; disengaged 0"),
+        silent
+            .slave
+            .link_report()
+            .summary()
+            .ends_with("; disengaged 0"),
         "{}",
         silent.slave.link_report().summary()
     );

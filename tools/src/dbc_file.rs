@@ -106,6 +106,35 @@ fn is_j1939_value(v: &AttributeValue) -> bool {
     }
 }
 
+/// can-dbc's parse error in one line: where (line:column) and what the parser expected, with
+/// the start of the offending line; pest's own text spans several lines with an ASCII arrow.
+fn parse_error_line(e: &can_dbc::DbcError) -> String {
+    const MAX_CHARS: usize = 300;
+    let one_line = match e {
+        can_dbc::DbcError::Pest(p) => {
+            let text = p.to_string();
+            // pest writes ` --> LINE:COL` first and `= MESSAGE` last.
+            let at = text
+                .lines()
+                .find_map(|l| l.trim().strip_prefix("--> "))
+                .map(|lc| format!("line {}", lc.replace(':', ", column ")));
+            let found: String = p.line().trim().chars().take(40).collect();
+            format!(
+                "{} at {found:?}: {}",
+                at.as_deref().unwrap_or("somewhere"),
+                p.variant.message()
+            )
+        }
+        other => other.to_string(),
+    };
+    let one_line = one_line.split_whitespace().collect::<Vec<_>>().join(" ");
+    if one_line.chars().count() <= MAX_CHARS {
+        return one_line;
+    }
+    let cut: String = one_line.chars().take(MAX_CHARS - 3).collect();
+    cut + "..."
+}
+
 impl DbcFile {
     /// Read and parse `path`.
     pub fn load(path: &Path) -> Result<Self, DbcFileError> {
@@ -126,7 +155,7 @@ impl DbcFile {
     pub fn parse(path: &str, text: &str) -> Result<Self, DbcFileError> {
         let dbc = Dbc::try_from(text).map_err(|e| DbcFileError::Parse {
             path: path.to_string(),
-            detail: format!("{e:?}").chars().take(300).collect(),
+            detail: parse_error_line(&e),
         })?;
         let protocol_j1939 = dbc
             .attribute_values_database
@@ -368,5 +397,31 @@ VAL_ 2364540158 TorqueMode 0 "LowIdle" 1 "AcceleratorPedal" ;
             DbcFile::load(Path::new("/nonexistent/x.dbc")),
             Err(DbcFileError::Read { .. })
         ));
+    }
+
+    /// The parser's error in one line with its place, not a debug dump (issue 26 item 5).
+    #[test]
+    fn a_parse_error_is_one_line_naming_line_and_column() {
+        let text = "VERSION \"\"\n\nNS_ :\n\nBS_:\nBU_: A\nBO_ 100 M: 8 A\n \
+                    SG_ x : 0|8@1+ (1,0) [0|1] \"\" A\n garbage here\n";
+        let Err(DbcFileError::Parse { path, detail }) = DbcFile::parse("x.dbc", text) else {
+            panic!("parsed");
+        };
+        assert_eq!(path, "x.dbc");
+        assert!(
+            detail.starts_with("line 9, column 2 at \"garbage here\": expected EOI, "),
+            "{detail}"
+        );
+        assert!(
+            !detail.contains('\n') && detail.chars().count() <= 300,
+            "{detail}"
+        );
+        let Err(e) = DbcFile::parse("y.dbc", "BO_ this is not a DBC") else {
+            panic!("parsed");
+        };
+        assert_eq!(
+            e.to_string(),
+            "y.dbc: not a DBC file: line 1, column 5 at \"BO_ this is not a DBC\": expected message_id"
+        );
     }
 }

@@ -151,6 +151,20 @@ fn a_bad_dbc_is_refused_before_anything_is_read() {
     assert_eq!(code, Some(1));
     assert!(out.is_empty(), "{out}");
     assert!(err.contains("bad.dbc: not a DBC file"), "{err}");
+    // One line naming where and what, not a dump of the parser's error value (issue 26 item 5).
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains(": line 1, column "), "{err}");
+    assert!(err.contains("expected "), "{err}");
+    for debug in [
+        "Pest(",
+        "Error {",
+        "variant",
+        "ParsingError",
+        "positives",
+        "line_col",
+    ] {
+        assert!(!err.contains(debug), "{debug:?} in {err}");
+    }
     let (code, _, err) = decode(X_LOG, &["--dbc", "/nonexistent.dbc"]);
     assert_eq!(code, Some(1));
     assert!(err.contains("/nonexistent.dbc"), "{err}");
