@@ -30,5 +30,6 @@ pub mod name_codes;
 pub mod profile;
 pub mod raw_filter;
 pub mod realtime;
+pub mod side_file;
 #[cfg(feature = "socketcan")]
 pub mod socketcan_bus;

@@ -5,7 +5,7 @@
 //! gives steering angles in degrees (`max_angle_deg`, `max_rate_deg_s`); they are converted to
 //! radians here, at the edge, and every struct below is SI. Everything is validated on load.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::Deserialize;
 use thiserror::Error;
@@ -18,14 +18,10 @@ pub const DEFAULT_PROFILE_TOML: &str = include_str!("../profiles/tractor.toml");
 /// Why a profile could not be loaded.
 #[derive(Debug, Error)]
 pub enum ProfileError {
-    /// The file could not be read.
-    #[error("cannot read tractor profile {path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
-    },
+    /// The file could not be read: missing, not a regular file, too large
+    /// ([`crate::side_file`]).
+    #[error(transparent)]
+    File(#[from] crate::side_file::SideFileError),
     /// The text is not valid TOML for a profile (syntax, missing or unknown key, wrong type).
     #[error("tractor profile is not valid: {0}")]
     Parse(#[from] toml::de::Error),
@@ -331,13 +327,11 @@ impl TractorProfile {
     /// Reads, parses and validates a profile file.
     ///
     /// # Errors
-    /// [`ProfileError::Io`] if the file cannot be read, else as [`Self::from_toml_str`].
+    /// [`ProfileError::File`] if the file cannot be read (a regular file of at most
+    /// [`crate::side_file::MAX_SIDE_FILE_BYTES`]), else as [`Self::from_toml_str`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ProfileError> {
-        let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text =
+            crate::side_file::read_to_string(path.as_ref(), crate::side_file::FileKind::Profile)?;
         Self::from_toml_str(&text)
     }
 
@@ -451,7 +445,7 @@ mod tests {
         assert_eq!(p, TractorProfile::default_profile().unwrap());
         assert!(matches!(
             TractorProfile::load("/nonexistent/tractor.toml"),
-            Err(ProfileError::Io { .. })
+            Err(ProfileError::File(_))
         ));
     }
 }

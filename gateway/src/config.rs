@@ -331,12 +331,9 @@ impl GatewayConfig {
         Ok(c)
     }
 
-    /// Load a TOML file.
+    /// Load a TOML file (a regular file of at most 1 MiB, [`dbc::side_file`]).
     pub fn load(path: &Path) -> Result<Self, GatewayError> {
-        let text = std::fs::read_to_string(path).map_err(|e| GatewayError::ConfigFile {
-            path: path.display().to_string(),
-            detail: e.to_string(),
-        })?;
+        let text = dbc::side_file::read_to_string(path, dbc::side_file::FileKind::Configuration)?;
         toml::from_str::<Self>(&text)
             .map_err(|e| GatewayError::ConfigFile {
                 path: path.display().to_string(),

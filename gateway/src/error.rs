@@ -35,6 +35,10 @@ pub enum GatewayError {
         /// Parser message.
         detail: String,
     },
+    /// A side file (configuration, profile) could not be read: missing, not a regular file,
+    /// too large ([`dbc::side_file`]).
+    #[error(transparent)]
+    File(#[from] dbc::side_file::SideFileError),
     /// A frame could not be encoded or decoded.
     #[error(transparent)]
     Dbc(#[from] dbc::DbcError),

@@ -183,6 +183,36 @@ fn a_key_file_readable_by_others_is_refused_unless_allowed() {
     );
 }
 
+/// `--key DIR` or `--key /dev/null` (mode 0755 / 0666) is "not a regular file", not a mode
+/// complaint (issue 26 item 5).
+#[test]
+fn a_key_path_that_is_no_file_is_named_so_not_by_its_mode() {
+    let dir = temp("key-dir");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (path, what) in [
+        (dir.to_str().unwrap(), "a directory"),
+        ("/dev/null", "a character device"),
+    ] {
+        let (code, err) = run(
+            &[
+                "--key",
+                path,
+                "--listen",
+                "127.0.0.1:0",
+                "--duration",
+                "0.2",
+            ],
+            &[],
+        );
+        assert_one_line_error(
+            code,
+            &err,
+            &format!("key file {path}: not a regular file ({what})"),
+        );
+        assert!(!err.contains("mode"), "{err}");
+    }
+}
+
 #[test]
 fn a_record_file_on_a_full_disk_is_reported_and_control_goes_on() {
     let key = key_file("rec.key", 0o600);

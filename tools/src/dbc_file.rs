@@ -17,14 +17,9 @@ use thiserror::Error;
 /// Why a DBC file could not be used.
 #[derive(Debug, Error)]
 pub enum DbcFileError {
-    /// It could not be read.
-    #[error("{path}: {detail}")]
-    Read {
-        /// The file.
-        path: String,
-        /// The I/O error.
-        detail: String,
-    },
+    /// It could not be read: missing, not a regular file, too large ([`dbc::side_file`]).
+    #[error(transparent)]
+    Read(#[from] dbc::side_file::SideFileError),
     /// It is not a DBC file can-dbc parses.
     #[error("{path}: not a DBC file: {detail}")]
     Parse {
@@ -136,13 +131,10 @@ fn parse_error_line(e: &can_dbc::DbcError) -> String {
 }
 
 impl DbcFile {
-    /// Read and parse `path`.
+    /// Read and parse `path` (a regular file of at most 1 MiB, [`dbc::side_file`]).
     pub fn load(path: &Path) -> Result<Self, DbcFileError> {
         let shown = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|e| DbcFileError::Read {
-            path: shown.clone(),
-            detail: e.to_string(),
-        })?;
+        let bytes = dbc::side_file::read(path, dbc::side_file::FileKind::Dbc)?;
         // DBC files are often Windows-1252; every byte outside ASCII becomes its Latin-1 char.
         let text: String = match String::from_utf8(bytes) {
             Ok(t) => t,
@@ -395,7 +387,7 @@ VAL_ 2364540158 TorqueMode 0 "LowIdle" 1 "AcceleratorPedal" ;
         ));
         assert!(matches!(
             DbcFile::load(Path::new("/nonexistent/x.dbc")),
-            Err(DbcFileError::Read { .. })
+            Err(DbcFileError::Read(_))
         ));
     }
 

@@ -104,8 +104,11 @@ impl FleetScenario {
     pub fn load(name_or_path: &str) -> Result<Self, RunError> {
         let text = match BUILTIN_FLEET.iter().find(|(n, _)| *n == name_or_path) {
             Some((_, t)) => (*t).to_string(),
-            None if Path::new(name_or_path).exists() => std::fs::read_to_string(name_or_path)
-                .map_err(|e| RunError::Setup(format!("{name_or_path}: {e}")))?,
+            None if Path::new(name_or_path).exists() => dbc::side_file::read_to_string(
+                Path::new(name_or_path),
+                dbc::side_file::FileKind::Scenario,
+            )
+            .map_err(|e| RunError::Setup(e.to_string()))?,
             None => {
                 return Err(RunError::Setup(format!(
                     "no fleet scenario {name_or_path:?} (built-in: formation, fleet-crossing, formation-join-leave)"

@@ -231,6 +231,9 @@ pub enum ScenarioError {
         "no scenario {0:?} (built-in: follow, goto-static, goto-slowdown, goto-pathchange, or a TOML file)"
     )]
     Unknown(String),
+    /// The file could not be read: not a regular file, too large, unreadable.
+    #[error(transparent)]
+    File(dbc::side_file::SideFileError),
     /// A file that does not parse.
     #[error("scenario {name}: {detail}")]
     Parse {
@@ -248,10 +251,12 @@ impl Scenario {
             Some((_, t)) => (*t).to_string(),
             None => {
                 if Path::new(name_or_path).exists() {
-                    std::fs::read_to_string(name_or_path).map_err(|e| ScenarioError::Parse {
-                        name: name_or_path.into(),
-                        detail: e.to_string(),
-                    })?
+                    // A regular file of at most 1 MiB (dbc::side_file).
+                    dbc::side_file::read_to_string(
+                        Path::new(name_or_path),
+                        dbc::side_file::FileKind::Scenario,
+                    )
+                    .map_err(ScenarioError::File)?
                 } else {
                     return Err(ScenarioError::Unknown(name_or_path.into()));
                 }

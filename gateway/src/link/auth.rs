@@ -31,9 +31,11 @@
 //!
 //! One line: the header, one space, the 32-byte key as 64 hex digits (the `keygen` tool writes
 //! lowercase from /dev/urandom), an optional final newline and nothing else. A short or long
-//! key, non-hex digits, a wrong header, extra lines and an all-zero key are rejected. A file
-//! that group or others may read or write is refused (it must be mode 0600 or stricter)
-//! unless the caller allows it explicitly (`--allow-insecure-key-permissions`, tests only).
+//! key, non-hex digits, a wrong header, extra lines and an all-zero key are rejected. The path
+//! must name a regular file of at most 1 MiB ([`dbc::side_file`]: a directory or `/dev/null`
+//! is "not a regular file", checked first). A file that group or others may read or write is
+//! refused (it must be mode 0600 or stricter) unless the caller allows it explicitly
+//! (`--allow-insecure-key-permissions`, tests only).
 //! There is no default key: a gateway without a key file runs only with `--insecure`.
 
 use std::fmt;
@@ -121,22 +123,20 @@ impl Key {
     /// Load a key file; with `allow_insecure_permissions` a file that group or others may
     /// access is loaded with a `tracing` warning instead of being refused (tests only).
     pub fn load_with(path: &Path, allow_insecure_permissions: bool) -> Result<Self, LinkError> {
-        let io = |e: std::io::Error| LinkError::KeyIo {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        };
-        let meta = std::fs::metadata(path).map_err(io)?;
-        if let Some(warning) = key_file_mode_warning(permissions_mode(&meta)) {
+        // A regular file of at most 1 MiB first (a directory or /dev/null is not a key file
+        // whatever its mode), then its mode, then its text.
+        let file = dbc::side_file::open(path, dbc::side_file::FileKind::Key)?;
+        let mode = permissions_mode(file.metadata());
+        if let Some(warning) = key_file_mode_warning(mode) {
             if !allow_insecure_permissions {
                 return Err(LinkError::KeyPermissions {
                     path: path.display().to_string(),
-                    mode: permissions_mode(&meta) & 0o7777,
+                    mode: mode & 0o7777,
                 });
             }
             tracing::warn!(path = %path.display(), "{warning}");
         }
-        let text = std::fs::read_to_string(path).map_err(io)?;
-        Self::from_file_contents(&text)
+        Self::from_file_contents(&file.read_to_string()?)
     }
 
     /// A fresh HMAC-SHA256 instance under this key (HMAC accepts any key length, so the
@@ -712,7 +712,7 @@ fn check_authenticated(
 }
 
 #[cfg(test)]
-#[allow(clippy::panic)] // tests fail by panicking
+#[allow(clippy::panic, clippy::unwrap_used)] // tests fail by panicking
 mod tests {
     use super::*;
     use crate::link::MAX_DATAGRAM_LEN;
@@ -1071,10 +1071,7 @@ mod tests {
         let path = dir.join("link.key");
         let random = [0x42u8; 32];
         let text = generate_key_file_contents(&random)?;
-        std::fs::write(&path, text).map_err(|e| LinkError::KeyIo {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        std::fs::write(&path, text).map_err(|_| LinkError::KeyFormat("write"))?;
         let chmod = |mode: u32| {
             use std::os::unix::fs::PermissionsExt;
             std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode))
@@ -1099,7 +1096,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         assert!(matches!(
             Key::load(&dir.join("missing")),
-            Err(LinkError::KeyIo { .. })
+            Err(LinkError::KeyFile(_))
         ));
         Ok(())
     }
@@ -1274,6 +1271,31 @@ mod tests {
                 "{bad:?}"
             );
         }
+    }
+
+    /// A directory, /dev/null or a device is "not a regular file" before its mode is looked
+    /// at (they are all mode 0666 or 0755); a 2 MiB file is too large (issue 26 item 5).
+    #[test]
+    fn a_key_path_that_is_no_regular_file_is_named_so_before_its_mode() {
+        let dir = std::env::temp_dir().join(format!("link-key-kind-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (path, what) in [
+            (dir.as_path(), "a directory"),
+            (Path::new("/dev/null"), "a character device"),
+            (Path::new("/dev/zero"), "a character device"),
+        ] {
+            let e = Key::load(path).unwrap_err();
+            assert!(matches!(e, LinkError::KeyFile(_)), "{e:?}");
+            assert_eq!(
+                e.to_string(),
+                format!("key file {}: not a regular file ({what})", path.display())
+            );
+        }
+        let big = dir.join("big.key");
+        std::fs::write(&big, vec![b'a'; 2 << 20]).unwrap();
+        let e = Key::load(&big).unwrap_err().to_string();
+        assert!(e.contains("too large: 2097152 bytes"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -124,14 +124,10 @@ pub enum LinkError {
     /// The signer's sequence numbers are used up.
     #[error("sequence numbers exhausted")]
     SeqExhausted,
-    /// The key file could not be read.
-    #[error("key file {path}: {reason}")]
-    KeyIo {
-        /// The file.
-        path: String,
-        /// The I/O error.
-        reason: String,
-    },
+    /// The key file could not be read: missing, not a regular file, too large
+    /// ([`dbc::side_file`]).
+    #[error(transparent)]
+    KeyFile(#[from] dbc::side_file::SideFileError),
     /// The key file may be read or written by group or others.
     #[error(
         "key file {path}: mode {mode:04o} gives group/others access; chmod 600 it (or pass --allow-insecure-key-permissions, tests only)"

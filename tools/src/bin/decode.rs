@@ -30,10 +30,10 @@ use std::path::PathBuf;
 #[derive(Debug, Parser)]
 #[command(name = "decode", version, about, long_about)]
 struct Args {
-    /// candump -L log file, or - for standard input.
+    /// candump -L log file (a regular file, any size), or - for standard input (a pipe).
     file: PathBuf,
     /// Another DBC file to decode with (an OEM's, a J1939 Digital Annex export); repeatable,
-    /// tried in order after the built-in tractor.dbc.
+    /// tried in order after the built-in tractor.dbc. A regular file of at most 1 MiB.
     #[arg(long = "dbc", value_name = "FILE")]
     dbc: Vec<PathBuf>,
     /// Only messages with this name (e.g. TSC1, EEC1, AGSC); repeatable.
@@ -124,10 +124,19 @@ fn main() {
     let reader: Box<dyn BufRead> = if args.file.as_os_str() == "-" {
         Box::new(BufReader::new(std::io::stdin()))
     } else {
-        match std::fs::File::open(&args.file) {
+        // A regular file of any size, read line by line in bounded memory; a device or a
+        // pipe goes through standard input (`-`).
+        match dbc::side_file::open(&args.file, dbc::side_file::FileKind::Log)
+            .map(dbc::side_file::SideFile::into_file)
+        {
             Ok(f) => Box::new(BufReader::new(f)),
             Err(e) => {
-                eprintln!("decode: {}: {e}", args.file.display());
+                let hint = if matches!(e.problem, dbc::side_file::SideFileProblem::NotRegular(_)) {
+                    "; give - to read a pipe or a device on standard input"
+                } else {
+                    ""
+                };
+                eprintln!("decode: {e}{hint}");
                 std::process::exit(1);
             }
         }

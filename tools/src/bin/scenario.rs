@@ -482,7 +482,8 @@ fn compare(
 fn is_fleet(name: &str) -> bool {
     BUILTIN_FLEET.iter().any(|(n, _)| *n == name)
         || (name.ends_with(".toml")
-            && std::fs::read_to_string(name).is_ok_and(|t| t.contains("[[slaves]]")))
+            && dbc::side_file::read_to_string(Path::new(name), dbc::side_file::FileKind::Scenario)
+                .is_ok_and(|t| t.contains("[[slaves]]")))
 }
 
 fn run(args: &Args) -> Result<(), String> {

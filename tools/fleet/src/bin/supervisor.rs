@@ -142,14 +142,16 @@ fn main() -> ExitCode {
 fn run(args: &Args) -> Result<(), String> {
     let key = Key::load_with(&args.key, args.allow_insecure_key_permissions)
         .map_err(|e| e.to_string())?;
-    let token_text = std::fs::read_to_string(&args.token_file)
-        .map_err(|e| format!("token file {}: {e}", args.token_file.display()))?;
-    if let Some(w) = token_mode_warning(&args.token_file) {
+    // A regular file of at most 1 MiB first (dbc::side_file), then its mode, then its text.
+    let token_file = dbc::side_file::open(&args.token_file, dbc::side_file::FileKind::Token)
+        .map_err(|e| e.to_string())?;
+    if let Some(w) = token_mode_warning(token_file.metadata()) {
         if !args.allow_insecure_key_permissions {
             return Err(format!("token file {}: {w}", args.token_file.display()));
         }
         tracing::warn!("token file {}: {w}", args.token_file.display());
     }
+    let token_text = token_file.read_to_string().map_err(|e| e.to_string())?;
     let token = Token::from_file_contents(&token_text).map_err(|e| e.to_string())?;
     let signer = Signer::new(&args.sender_id, key.clone(), gateway::link::first_seq_now())
         .map_err(|e| e.to_string())?;
@@ -254,9 +256,9 @@ fn run(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-fn token_mode_warning(p: &std::path::Path) -> Option<String> {
+fn token_mode_warning(meta: &std::fs::Metadata) -> Option<String> {
     use std::os::unix::fs::PermissionsExt;
-    let mode = std::fs::metadata(p).ok()?.permissions().mode();
+    let mode = meta.permissions().mode();
     (mode & 0o077 != 0).then(|| format!("mode {:o}: group or others may read it", mode & 0o777))
 }
 
