@@ -213,6 +213,35 @@ fn a_key_path_that_is_no_file_is_named_so_not_by_its_mode() {
     }
 }
 
+/// A key file saved with CR LF (a Windows editor) is the same key; a CR inside the line is
+/// named as such (issue 26 item 5).
+#[test]
+fn a_cr_lf_key_file_loads_and_a_cr_inside_the_line_is_named() {
+    let crlf = key_file("crlf.key", 0o600);
+    let text = std::fs::read_to_string(&crlf).unwrap();
+    std::fs::write(&crlf, text.replace('\n', "\r\n")).unwrap();
+    assert!(std::fs::read(&crlf).unwrap().ends_with(b"\r\n"));
+    let (code, err) = run(
+        &[
+            "--key",
+            crlf.to_str().unwrap(),
+            "--listen",
+            "127.0.0.1:0",
+            "--duration",
+            "0.2",
+        ],
+        &[],
+    );
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("link rejected 0"), "{err}");
+    std::fs::write(&crlf, text.replacen(' ', "\r ", 1)).unwrap();
+    let (code, err) = run(
+        &["--key", crlf.to_str().unwrap(), "--listen", "127.0.0.1:0"],
+        &[],
+    );
+    assert_one_line_error(code, &err, "carriage return (CR)");
+}
+
 #[test]
 fn a_record_file_on_a_full_disk_is_reported_and_control_goes_on() {
     let key = key_file("rec.key", 0o600);

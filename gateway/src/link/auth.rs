@@ -26,15 +26,16 @@
 //! # Key file
 //!
 //! ```text
-//! key-file = "tractor-link-key-v1" , " " , 64 * hex-digit , [ "\n" ] ;
+//! key-file = "tractor-link-key-v1" , " " , 64 * hex-digit , [ "\n" | "\r\n" ] ;
 //! ```
 //!
 //! One line: the header, one space, the 32-byte key as 64 hex digits (the `keygen` tool writes
-//! lowercase from /dev/urandom), an optional final newline and nothing else. A short or long
-//! key, non-hex digits, a wrong header, extra lines and an all-zero key are rejected. The path
-//! must name a regular file of at most 1 MiB ([`dbc::side_file`]: a directory or `/dev/null`
-//! is "not a regular file", checked first). A file that group or others may read or write is
-//! refused (it must be mode 0600 or stricter) unless the caller allows it explicitly
+//! lowercase from /dev/urandom), an optional final newline (LF, or CR LF as a Windows editor
+//! saves it) and nothing else. A short or long key, non-hex digits, a wrong header, extra
+//! lines, any other carriage return and an all-zero key are rejected. The path must name a
+//! regular file of at most 1 MiB ([`dbc::side_file`]: a directory or `/dev/null` is "not a
+//! regular file", checked first). A file that group or others may read or write is refused
+//! (it must be mode 0600 or stricter) unless the caller allows it explicitly
 //! (`--allow-insecure-key-permissions`, tests only).
 //! There is no default key: a gateway without a key file runs only with `--insecure`.
 
@@ -92,9 +93,18 @@ impl Key {
 
     /// Parse the contents of a key file (format in the module documentation).
     pub fn from_file_contents(text: &str) -> Result<Self, LinkError> {
-        let line = text.strip_suffix('\n').unwrap_or(text);
-        if line.contains('\n') || line.contains('\r') {
+        // One final LF or CR LF (a Windows editor's) ends the line.
+        let line = text
+            .strip_suffix("\r\n")
+            .or_else(|| text.strip_suffix('\n'))
+            .unwrap_or(text);
+        if line.contains('\n') {
             return Err(LinkError::KeyFormat("a key file holds exactly one line"));
+        }
+        if line.contains('\r') {
+            return Err(LinkError::KeyFormat(
+                "a carriage return (CR) that does not end the line; the line ends in LF or CR LF",
+            ));
         }
         let Some((header, hex_key)) = line.split_once(' ') else {
             return Err(LinkError::KeyFormat(
@@ -1257,19 +1267,31 @@ mod tests {
         assert_eq!(first_seq_at(2.0), 2_000_000);
     }
 
+    /// A key file saved by a Windows editor (CR LF) is the same key; any other CR is named
+    /// as such, not as a second line (issue 26 item 5).
     #[test]
-    fn a_key_file_with_a_carriage_return_is_rejected() {
+    fn a_final_cr_lf_is_a_line_end_and_any_other_cr_is_named() {
         let text = format!("{KEY_FILE_HEADER} {}", "5a".repeat(32));
-        assert!(Key::from_file_contents(&text).is_ok());
+        let key = Key::from_file_contents(&text);
+        assert!(key.is_ok());
+        assert_eq!(Key::from_file_contents(&format!("{text}\n")), key);
+        assert_eq!(Key::from_file_contents(&format!("{text}\r\n")), key);
         for bad in [
-            format!("{text}\r\n"),
             format!("{text}\r"),
-            format!("\n{text}"),
+            format!("{text}\r\r\n"),
+            format!("tractor-link-key-v1\r {}", "5a".repeat(32)),
         ] {
-            assert!(
-                matches!(Key::from_file_contents(&bad), Err(LinkError::KeyFormat(_))),
-                "{bad:?}"
-            );
+            let e = Key::from_file_contents(&bad).unwrap_err().to_string();
+            assert!(e.contains("carriage return (CR)"), "{bad:?}: {e}");
+        }
+        for bad in [
+            format!("\n{text}"),
+            format!("{text}\n\n"),
+            format!("{text}\nx"),
+            format!("{text}\r\n\r\n"),
+        ] {
+            let e = Key::from_file_contents(&bad).unwrap_err().to_string();
+            assert!(e.contains("exactly one line"), "{bad:?}: {e}");
         }
     }
 
