@@ -1,12 +1,20 @@
 //! The binaries' log filters (`--log`, `RUST_LOG`), checked before anything starts: comma-
 //! separated `level` or `target=level` directives with a known level. A typo such as `warning`
 //! is an error, not a filter that silently drops every line (tracing's EnvFilter would read
-//! `warning` as a target name). Shared by every binary of the project.
+//! `warning` as a target name). Levels are taken in any case (`INFO` = `info`), as tracing
+//! reads them; targets are case-sensitive. Shared by every binary of the project, with its
+//! `--help` text [`LOG_HELP`].
 
 use thiserror::Error;
 
 /// The log levels a filter may name.
 pub const LOG_LEVELS: [&str; 6] = ["trace", "debug", "info", "warn", "error", "off"];
+
+/// The `--log` option's help, the same in every binary (`#[arg(help = LOG_HELP)]`).
+pub const LOG_HELP: &str = "Log filter on stderr: a level, or comma-separated level and \
+    target=level directives (e.g. info, or info,gateway=debug). Levels: trace, debug, info, \
+    warn, error, off, in any case (INFO = info). RUST_LOG overrides it when set; an unknown \
+    level is an error";
 
 /// A log filter that is not one.
 #[derive(Debug, Error, Clone, PartialEq, Eq)]
@@ -86,5 +94,20 @@ mod tests {
         assert_eq!(choose("info", Some("")), Ok("info".to_owned()));
         assert_eq!(choose("info", Some("debug")), Ok("debug".to_owned()));
         assert!(choose("info", Some("verbose")).is_err());
+    }
+
+    /// Levels in any case, as the help says and tracing reads them (issue 26 item 5).
+    #[test]
+    fn levels_in_any_case_are_the_same_level() {
+        for level in LOG_LEVELS {
+            let upper = level.to_ascii_uppercase();
+            let title = format!("{}{}", &upper[..1], &level[1..]);
+            for v in [level.to_string(), upper, title] {
+                assert!(check("--log", &v).is_ok(), "{v}");
+                assert!(check("--log", &format!("gateway={v}")).is_ok(), "{v}");
+            }
+        }
+        assert!(check("--log", "Infoo").is_err());
+        assert!(LOG_HELP.contains("in any case"));
     }
 }

@@ -105,8 +105,7 @@ struct Args {
     /// Stop after this many seconds of the chosen clock.
     #[arg(long)]
     duration: Option<f64>,
-    /// Log filter, e.g. info or gateway=debug (RUST_LOG overrides); an unknown level is an error.
-    #[arg(long, default_value = "info")]
+    #[arg(long, default_value = "info", help = dbc::log_filter::LOG_HELP)]
     log: String,
     /// Rotate the --record file when it reaches this size, MB, in [1, 1e6]
     /// (gw.log -> gw.log.1 ... gw.log.9).

@@ -242,6 +242,39 @@ fn a_cr_lf_key_file_loads_and_a_cr_inside_the_line_is_named() {
     assert_one_line_error(code, &err, "carriage return (CR)");
 }
 
+/// Log levels in any case, as `--help` says (one parser for every binary,
+/// `dbc::log_filter`): `INFO` filters as `info` does, `WARN` as `warn` (issue 26 item 5).
+#[test]
+fn log_levels_are_taken_in_any_case_as_the_help_says() {
+    let help = std::process::Command::new(env!("CARGO_BIN_EXE_gateway"))
+        .arg("--help")
+        .output()
+        .unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    assert!(help.contains("in any case (INFO = info)"), "{help}");
+    let demo = ["--insecure", "--listen", "127.0.0.1:0", "--duration", "0.2"];
+    for (log, info_shown) in [
+        ("INFO", true),
+        ("Info", true),
+        ("info", true),
+        ("WARN", false),
+        ("warn", false),
+        ("gateway=Info", true),
+    ] {
+        let args: Vec<&str> = demo.iter().copied().chain(["--log", log]).collect();
+        let (code, err) = run(&args, &[]);
+        assert_eq!(code, Some(0), "--log {log}: {err}");
+        // `INFO gateway::service: control period 0.01 s` is an INFO line of the service.
+        let info = "INFO gateway::service: control period 0.01 s";
+        assert_eq!(err.contains(info), info_shown, "--log {log}: {err}");
+        let (code, err) = run(&demo, &[("RUST_LOG", log)]);
+        assert_eq!(code, Some(0), "RUST_LOG={log}: {err}");
+        assert_eq!(err.contains(info), info_shown, "RUST_LOG={log}: {err}");
+    }
+    let (code, err) = run(&["--log", "Infoo"], &[]);
+    assert_one_line_error(code, &err, "unknown log level");
+}
+
 #[test]
 fn a_record_file_on_a_full_disk_is_reported_and_control_goes_on() {
     let key = key_file("rec.key", 0o600);

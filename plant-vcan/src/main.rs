@@ -183,9 +183,7 @@ struct Cli {
     #[command(flatten)]
     disobey: DisobeyArgs,
 
-    /// Log filter for stderr (tracing EnvFilter syntax: error, warn, info, debug,
-    /// plant_vcan=debug, ...).
-    #[arg(long, value_name = "FILTER", default_value = "info")]
+    #[arg(long, value_name = "FILTER", default_value = "info", help = dbc::log_filter::LOG_HELP)]
     log: String,
 }
 

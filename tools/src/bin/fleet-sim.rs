@@ -81,8 +81,7 @@ struct Args {
     /// a vcan run (vcan0, vcan1, … and ports 47800, 47801, …) and exit.
     #[arg(long, value_name = "DIR")]
     print_setup: Option<PathBuf>,
-    /// Log filter on stderr, e.g. info or fleet_sim=debug (RUST_LOG overrides).
-    #[arg(long, default_value = "info")]
+    #[arg(long, default_value = "info", help = dbc::log_filter::LOG_HELP)]
     log: String,
 }
 

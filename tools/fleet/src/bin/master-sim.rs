@@ -120,9 +120,7 @@ struct Args {
     /// Turn zenoh's multicast scouting off.
     #[arg(long)]
     zenoh_no_multicast: bool,
-    /// Log filter on stderr, e.g. info or master_sim=debug (RUST_LOG overrides); an unknown
-    /// level is an error.
-    #[arg(long, default_value = "info,zenoh=warn")]
+    #[arg(long, default_value = "info,zenoh=warn", help = dbc::log_filter::LOG_HELP)]
     log: String,
 }
 

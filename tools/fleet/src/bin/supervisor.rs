@@ -75,8 +75,7 @@ struct Args {
     /// Load key and token files that group or others may read (tests only).
     #[arg(long)]
     allow_insecure_key_permissions: bool,
-    /// Log filter.
-    #[arg(long, default_value = "info")]
+    #[arg(long, default_value = "info", help = dbc::log_filter::LOG_HELP)]
     log: String,
 }
 
