@@ -53,7 +53,7 @@ struct Args {
     /// Send plain, unauthenticated datagrams (the gateway's --insecure).
     #[arg(long)]
     insecure: bool,
-    /// Sender id the datagrams are signed as.
+    /// Sender id the datagrams are signed as (not the --slave-id).
     #[arg(long, default_value = "master1")]
     sender_id: String,
     /// First sequence number. Default: the wall clock in microseconds, so a restarted master
@@ -279,6 +279,14 @@ fn check_args(args: &Args) -> Result<(), MasterSimError> {
     }
     if let Some(v) = args.epoch {
         within("--epoch", v, 0.0, 1e10).map_err(e)?;
+    }
+    // The gateway refuses a command signed with its own id (a reflection), and a reply
+    // verifier that believes our own id would take our datagrams for the gateway's.
+    if args.sender_id == args.slave_id {
+        return Err(MasterSimError::Setup(format!(
+            "--sender-id = {:?}: the master's id must differ from --slave-id (the gateway's id, {:?})",
+            args.sender_id, args.slave_id
+        )));
     }
     Ok(())
 }
