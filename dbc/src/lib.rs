@@ -30,6 +30,7 @@ pub mod name_codes;
 pub mod profile;
 pub mod raw_filter;
 pub mod realtime;
+pub mod side_file;
 #[cfg(feature = "socketcan")]
 pub mod socketcan_bus;
 pub mod text;

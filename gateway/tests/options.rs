@@ -183,6 +183,98 @@ fn a_key_file_readable_by_others_is_refused_unless_allowed() {
     );
 }
 
+/// `--key DIR` or `--key /dev/null` (mode 0755 / 0666) is "not a regular file", not a mode
+/// complaint (issue 26 item 5).
+#[test]
+fn a_key_path_that_is_no_file_is_named_so_not_by_its_mode() {
+    let dir = temp("key-dir");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (path, what) in [
+        (dir.to_str().unwrap(), "a directory"),
+        ("/dev/null", "a character device"),
+    ] {
+        let (code, err) = run(
+            &[
+                "--key",
+                path,
+                "--listen",
+                "127.0.0.1:0",
+                "--duration",
+                "0.2",
+            ],
+            &[],
+        );
+        assert_one_line_error(
+            code,
+            &err,
+            &format!("key file {path}: not a regular file ({what})"),
+        );
+        assert!(!err.contains("mode"), "{err}");
+    }
+}
+
+/// A key file saved with CR LF (a Windows editor) is the same key; a CR inside the line is
+/// named as such (issue 26 item 5).
+#[test]
+fn a_cr_lf_key_file_loads_and_a_cr_inside_the_line_is_named() {
+    let crlf = key_file("crlf.key", 0o600);
+    let text = std::fs::read_to_string(&crlf).unwrap();
+    std::fs::write(&crlf, text.replace('\n', "\r\n")).unwrap();
+    assert!(std::fs::read(&crlf).unwrap().ends_with(b"\r\n"));
+    let (code, err) = run(
+        &[
+            "--key",
+            crlf.to_str().unwrap(),
+            "--listen",
+            "127.0.0.1:0",
+            "--duration",
+            "0.2",
+        ],
+        &[],
+    );
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("link rejected 0"), "{err}");
+    std::fs::write(&crlf, text.replacen(' ', "\r ", 1)).unwrap();
+    let (code, err) = run(
+        &["--key", crlf.to_str().unwrap(), "--listen", "127.0.0.1:0"],
+        &[],
+    );
+    assert_one_line_error(code, &err, "carriage return (CR)");
+}
+
+/// Log levels in any case, as `--help` says (one parser for every binary,
+/// `dbc::log_filter`): `INFO` filters as `info` does, `WARN` as `warn` (issue 26 item 5).
+#[test]
+fn log_levels_are_taken_in_any_case_as_the_help_says() {
+    let help = std::process::Command::new(env!("CARGO_BIN_EXE_gateway"))
+        .arg("--help")
+        .output()
+        .unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    assert!(help.contains("in any case (INFO = info)"), "{help}");
+    let demo = ["--insecure", "--listen", "127.0.0.1:0", "--duration", "0.2"];
+    for (log, info_shown) in [
+        ("INFO", true),
+        ("Info", true),
+        ("info", true),
+        ("WARN", false),
+        ("warn", false),
+        ("gateway=Info", true),
+    ] {
+        let args: Vec<&str> = demo.iter().copied().chain(["--log", log]).collect();
+        let (code, err) = run(&args, &[]);
+        assert_eq!(code, Some(0), "--log {log}: {err}");
+        // `INFO gateway::service: control period 0.01 s` is an INFO line of the service.
+        let info = "INFO gateway::service: control period 0.01 s";
+        assert_eq!(err.contains(info), info_shown, "--log {log}: {err}");
+        let (code, err) = run(&demo, &[("RUST_LOG", log)]);
+        assert_eq!(code, Some(0), "RUST_LOG={log}: {err}");
+        assert_eq!(err.contains(info), info_shown, "RUST_LOG={log}: {err}");
+    }
+    let (code, err) = run(&["--log", "Infoo"], &[]);
+    assert_one_line_error(code, &err, "unknown log level");
+}
+
 #[test]
 fn a_record_file_on_a_full_disk_is_reported_and_control_goes_on() {
     let key = key_file("rec.key", 0o600);
