@@ -96,7 +96,7 @@ fn push_f64_fast(out: &mut Vec<u8>, v: f64) -> bool {
             let mut frac = n % unit;
             if frac != 0 {
                 let mut digits = k;
-                while frac % 10 == 0 {
+                while frac.is_multiple_of(10) {
                     frac /= 10;
                     digits -= 1;
                 }

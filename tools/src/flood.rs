@@ -40,8 +40,10 @@ pub struct FloodResult {
     pub junk_seconds: f64,
     /// Engagements and disengagements the gateway reported.
     pub engaged: u64,
-    /// Disengagements.
+    /// Disengagements, the release at the end of the run included.
     pub disengaged: u64,
+    /// Of those, the release when the gateway stopped (`shutdown=` in the link report).
+    pub disengaged_at_shutdown: u64,
     /// Datagrams the gateway rejected (junk it processed).
     pub rejected: u64,
     /// Datagrams it accepted (the master's).
@@ -58,9 +60,9 @@ impl FloodResult {
         self.junk_sent as f64 / self.junk_seconds.max(1e-9)
     }
 
-    /// FOLLOW held: engaged once, never released.
+    /// FOLLOW held: engaged once, never released before the gateway stopped.
     pub fn held(&self) -> bool {
-        self.engaged == 1 && self.disengaged == 0
+        self.engaged == 1 && self.disengaged == self.disengaged_at_shutdown
     }
 }
 
@@ -271,9 +273,41 @@ pub fn run(cfg: &FloodConfig) -> Result<FloodResult, FloodError> {
         junk_seconds,
         engaged: field(&text, "engaged="),
         disengaged: field(&summary, "; disengaged "),
+        disengaged_at_shutdown: field(&summary, "shutdown="),
         rejected: field(&summary, "link rejected "),
         accepted: field(&summary, "; accepted "),
         master_sent: master_sent.load(Ordering::Relaxed),
         summary,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(summary: &str, engaged: u64) -> FloodResult {
+        FloodResult {
+            junk_sent: 1,
+            junk_seconds: 1.0,
+            engaged,
+            disengaged: field(summary, "; disengaged "),
+            disengaged_at_shutdown: field(summary, "shutdown="),
+            rejected: field(summary, "link rejected "),
+            accepted: field(summary, "; accepted "),
+            master_sent: 1,
+            summary: summary.to_string(),
+        }
+    }
+
+    /// The release when the gateway stops is not a release during the flood; any other is.
+    #[test]
+    fn held_excuses_only_the_release_at_the_stop() {
+        let at_stop = "gateway: link rejected 9 (bad_tag=9); accepted 3 (master1=3); re-engaged 0; disengaged 1 (shutdown=1)";
+        assert!(result(at_stop, 1).held());
+        let never = "gateway: link rejected 9 (bad_tag=9); accepted 3 (master1=3); re-engaged 0; disengaged 0";
+        assert!(result(never, 1).held());
+        let during = "gateway: link rejected 9 (bad_tag=9); accepted 3 (master1=3); re-engaged 0; disengaged 2 (master_timeout=1 shutdown=1)";
+        assert!(!result(during, 1).held());
+        assert!(!result(at_stop, 0).held(), "never engaged");
+    }
 }

@@ -222,7 +222,7 @@ mod tests {
                     _ => b'a' + (k % 26) as u8,
                 });
             }
-            if x % 7 == 0 {
+            if x.is_multiple_of(7) {
                 input.push(b'\r');
             }
             input.push(b'\n');

@@ -186,7 +186,8 @@ pub fn generate_key_file_contents(random: &[u8; KEY_LEN]) -> Result<String, Link
     Ok(format!("{KEY_FILE_HEADER} {}\n", hex::encode(key.0)))
 }
 
-fn check_sender(sender: &str) -> Result<(), LinkError> {
+/// A sender id as the link grammar allows it: 1 to `MAX_SENDER_LEN` of `[A-Za-z0-9_-]`.
+pub fn check_sender(sender: &str) -> Result<(), LinkError> {
     let ok = !sender.is_empty()
         && sender.len() <= MAX_SENDER_LEN
         && sender

@@ -13,8 +13,8 @@ pub mod slave_state;
 pub mod udp;
 
 pub use auth::{
-    Key, MAX_FLEET_PEERS, RejectCounts, Signer, Verified, Verifier, first_seq_at, first_seq_now,
-    generate_key_file_contents, key_file_mode_warning,
+    Key, MAX_FLEET_PEERS, RejectCounts, Signer, Verified, Verifier, check_sender, first_seq_at,
+    first_seq_now, generate_key_file_contents, key_file_mode_warning,
 };
 pub use datagram::Datagram;
 pub use error::LinkError;

@@ -98,19 +98,19 @@ fn in_range_f64(text: &str, lo: f64, hi: f64) -> bool {
         .is_ok_and(|v| v.is_finite() && v >= lo && v <= hi)
 }
 
-/// A sender id as the link's grammar allows it (1-32 of [A-Za-z0-9_-]).
+/// A sender id as the link's grammar allows it (1-16 of [A-Za-z0-9_-], `MAX_SENDER_LEN`).
 fn sender_ok(s: &str) -> bool {
     !s.is_empty()
-        && s.len() <= 32
+        && s.len() <= gateway::link::auth::MAX_SENDER_LEN
         && s.bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
 }
 
 fn sender_id() -> impl Strategy<Value = String> {
     prop_oneof![
-        "[A-Za-z0-9_-]{1,32}",
+        "[A-Za-z0-9_-]{1,16}",
         "[ -~]{0,40}",
-        "[a-z]{33,40}",
+        "[a-z]{17,24}",
         Just(String::new()),
     ]
 }
@@ -172,7 +172,9 @@ proptest! {
         let argv: Vec<&str> = args.iter().map(String::as_str).collect();
         let (code, err) = run(bin, &argv);
         one_line_error("master-sim", code, &err)?;
-        if sender_ok(&sender) && sender_ok(&slave) {
+        if sender_ok(&sender) && sender_ok(&slave) && sender == slave {
+            prop_assert!(err.contains("must differ from --slave-id"), "{}", err);
+        } else if sender_ok(&sender) && sender_ok(&slave) {
             prop_assert!(err.contains("needs --iface"), "{}", err);
         } else {
             prop_assert!(err.contains("invalid sender id"), "{}", err);

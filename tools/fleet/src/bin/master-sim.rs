@@ -283,6 +283,13 @@ fn check_args(args: &Args) -> Result<(), MasterSimError> {
     if let Some(v) = args.epoch {
         within("--epoch", v, 0.0, 1e10).map_err(e)?;
     }
+    for (option, id) in [
+        ("--sender-id", &args.sender_id),
+        ("--slave-id", &args.slave_id),
+    ] {
+        gateway::link::check_sender(id)
+            .map_err(|err| MasterSimError::Setup(format!("{option}: {err}")))?;
+    }
     // The gateway refuses a command signed with its own id (a reflection), and a reply
     // verifier that believes our own id would take our datagrams for the gateway's.
     if args.sender_id == args.slave_id {
