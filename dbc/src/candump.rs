@@ -347,7 +347,7 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<DumpRecord, LogError> {
 /// [`parse_line`] borrowing the interface name from `line`.
 ///
 /// A data frame's line as candump writes it takes a byte-level fast path
-/// ([`parse_data_line_fast`]); every other line, malformed ones included, the full grammar
+/// (`parse_data_line_fast`); every other line, malformed ones included, the full grammar
 /// ([`parse_line_reference`]), so errors are always the reference's.
 pub fn parse_line_ref(line_no: usize, line: &str) -> Result<DumpLine<'_>, LogError> {
     match parse_data_line_fast(line.trim()) {
