@@ -2,7 +2,8 @@
 //!
 //! A frame is applied only when it decodes whole (length, PGN) and comes from the address of
 //! the ECU configured for it; a frame from any other source address is reported to the safety
-//! gate, never applied. Staleness is 3x the message's period (ISO 11783 practice).
+//! gate, never applied. Periods, sources and staleness limits (3x the period, ISO 11783
+//! practice) are the receive-check table's ([`crate::safety::rx_checks`]).
 //! The tractor ECU's Machine Selected Speed (PGN 61474) is feedback only in the `isobus-tecu`
 //! command profile ([`Feedback::new`]); otherwise it is other traffic.
 
@@ -12,83 +13,9 @@ use dbc::j1939::{J1939Id, pgn_of};
 use dbc::messages::*;
 use dbc::{DbcError, Frame, Sig};
 
-/// One kind of feedback message.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum FeedbackKind {
-    /// EEC1 engine speed.
-    EngineSpeed,
-    /// ETC2 gears.
-    Gear,
-    /// Guidance machine info (steering controller).
-    Steering,
-    /// Wheel-based speed.
-    WheelSpeed,
-    /// Ground-based speed.
-    GroundSpeed,
-    /// GNSS position.
-    Position,
-    /// GNSS COG/SOG.
-    CogSog,
-    /// GNSS heading.
-    Heading,
-    /// Machine Selected Speed from the tractor ECU (isobus-tecu profile only).
-    MachineSpeed,
-}
-
-impl FeedbackKind {
-    /// Every kind every command profile needs.
-    pub const ALL: [FeedbackKind; 8] = [
-        FeedbackKind::EngineSpeed,
-        FeedbackKind::Gear,
-        FeedbackKind::Steering,
-        FeedbackKind::WheelSpeed,
-        FeedbackKind::GroundSpeed,
-        FeedbackKind::Position,
-        FeedbackKind::CogSog,
-        FeedbackKind::Heading,
-    ];
-
-    /// Its message definition.
-    pub fn def(self) -> &'static dbc::MessageDef {
-        match self {
-            FeedbackKind::EngineSpeed => Eec1::DEF,
-            FeedbackKind::Gear => Etc2::DEF,
-            FeedbackKind::Steering => Agmi::DEF,
-            FeedbackKind::WheelSpeed => Wbsd::DEF,
-            FeedbackKind::GroundSpeed => Gbsd::DEF,
-            FeedbackKind::Position => PositionRapid::DEF,
-            FeedbackKind::CogSog => CogSogRapid::DEF,
-            FeedbackKind::Heading => VesselHeading::DEF,
-            FeedbackKind::MachineSpeed => Mss::DEF,
-        }
-    }
-
-    /// The kind carried by a PGN.
-    pub fn of_pgn(pgn: u32) -> Option<Self> {
-        Self::ALL
-            .into_iter()
-            .chain([FeedbackKind::MachineSpeed])
-            .find(|k| k.def().pgn == pgn)
-    }
-
-    /// The ECU address expected to send it.
-    pub fn expected_source(self, ecus: &EcuAddresses) -> u8 {
-        match self {
-            FeedbackKind::EngineSpeed => ecus.engine,
-            FeedbackKind::Gear | FeedbackKind::WheelSpeed => ecus.transmission,
-            FeedbackKind::Steering => ecus.steering,
-            FeedbackKind::GroundSpeed
-            | FeedbackKind::Position
-            | FeedbackKind::CogSog
-            | FeedbackKind::Heading => ecus.gnss,
-            FeedbackKind::MachineSpeed => ecus.tecu,
-        }
-    }
-
-    fn index(self) -> usize {
-        self as usize
-    }
-}
+/// The kinds of feedback, their periods, senders and staleness limits: one table,
+/// [`crate::safety::rx_checks::RX_CHECKS`].
+pub use crate::safety::rx_checks::FeedbackKind;
 
 /// What happened to one received frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -175,8 +102,11 @@ impl Feedback {
 
     /// The kinds this feedback requires.
     pub fn kinds(&self) -> impl Iterator<Item = FeedbackKind> + use<> {
-        let tecu = self.uses_tecu.then_some(FeedbackKind::MachineSpeed);
-        FeedbackKind::ALL.into_iter().chain(tecu)
+        let tecu = self.uses_tecu;
+        crate::safety::rx_checks::RX_CHECKS
+            .iter()
+            .filter(move |c| tecu || !c.tecu_only)
+            .map(|c| c.kind)
     }
 
     /// When `kind` last arrived.
@@ -191,7 +121,7 @@ impl Feedback {
 
     /// The age beyond which `kind` is stale: `periods` x its period, s.
     pub fn stale_limit_s(&self, kind: FeedbackKind, periods: f64) -> f64 {
-        periods * f64::from(kind.def().cycle_ms) / 1000.0
+        kind.stale_limit_s(periods)
     }
 
     /// Whether `kind` is missing or older than `periods` x its period at time `t`.
@@ -217,7 +147,7 @@ impl Feedback {
         let Some(kind) = FeedbackKind::of_pgn(pgn_of(frame.id())) else {
             return Intake::NotFeedback;
         };
-        if kind == FeedbackKind::MachineSpeed && !self.uses_tecu {
+        if kind.rx_check().tecu_only && !self.uses_tecu {
             return Intake::NotFeedback;
         }
         let expected = kind.expected_source(ecus);
