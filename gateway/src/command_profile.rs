@@ -181,6 +181,30 @@ pub struct CommandEmitter {
     next_tc1: f64,
     next_agsc: f64,
     next_mssc: f64,
+    /// A broken encoder, for the transmit check's tests.
+    #[cfg(test)]
+    pub(crate) fault: Option<EncodeFault>,
+}
+
+/// Test-only mutations of the encoding path (each must be caught by the transmit check).
+#[cfg(test)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum EncodeFault {
+    /// AGSC curvature multiplied by this factor in control.
+    ScaleCurvature(f64),
+    /// TSC1 checksum plus this (mod 16) in control.
+    Tsc1ChecksumOffset(u8),
+    /// TC1 gear plus `steps` in control from time `from_s` on.
+    GearOffset {
+        /// From when, s.
+        from_s: f64,
+        /// Gears added.
+        steps: i32,
+    },
+    /// AGSC sent to this destination address instead of the steering controller's.
+    AgscDestination(u8),
+    /// Release encoded as control at idle, neutral, straight (commands while not engaged).
+    ControlWhileReleased,
 }
 
 fn due(next: &mut f64, t: f64, period: f64) -> bool {
@@ -207,6 +231,8 @@ impl CommandEmitter {
             next_tc1: 0.0,
             next_agsc: 0.0,
             next_mssc: 0.0,
+            #[cfg(test)]
+            fault: None,
         }
     }
 
@@ -241,6 +267,15 @@ impl CommandEmitter {
             } => (rpm, gear, curvature_per_m, true),
             _ => (table.idle_rpm(), 0, 0.0, false),
         };
+        #[cfg(test)]
+        let (gear, kappa, control) = match self.fault {
+            Some(EncodeFault::ScaleCurvature(s)) if control => (gear, kappa * s, control),
+            Some(EncodeFault::GearOffset { from_s, steps }) if control && t >= from_s => {
+                (gear + steps, kappa, control)
+            }
+            Some(EncodeFault::ControlWhileReleased) => (gear, kappa, true),
+            _ => (gear, kappa, control),
+        };
         let mut frames = CommandFrames::new();
         match self.profile {
             CommandProfile::J1939Direct => {
@@ -266,6 +301,11 @@ impl CommandEmitter {
                     Agsc::CURVATURE_CMD_STATUS_NOT_INTENDED_TO_STEER
                 },
             };
+            #[cfg(test)]
+            if let Some(EncodeFault::AgscDestination(d)) = self.fault {
+                frames.push(m.to_frame(sa, d));
+                return frames;
+            }
             frames.push(m.to_frame(sa, ecus.steering));
         }
         frames
@@ -294,6 +334,14 @@ impl CommandEmitter {
         };
         let f = tsc1_checksum::sealed_frame(&m, sa, engine, self.tsc1_counter);
         self.tsc1_counter = tsc1_checksum::next_counter(self.tsc1_counter);
+        #[cfg(test)]
+        if let (Some(EncodeFault::Tsc1ChecksumOffset(d)), true, Ok(fr)) = (self.fault, control, &f)
+        {
+            let mut data = [0u8; 8];
+            data.copy_from_slice(fr.data());
+            data[7] = (((data[7] >> 4).wrapping_add(d) & 0x0F) << 4) | (data[7] & 0x0F);
+            return Frame::extended(fr.id(), &data);
+        }
         f
     }
 }

@@ -123,11 +123,12 @@ pub fn reason_name(r: &Reason) -> &'static str {
         Reason::CommandsNotReachingBus { .. } => "commands_not_reaching_bus",
         Reason::ActuatorImplausible(_) => "actuator_implausible",
         Reason::OperatorOverride(_) => "operator_override",
+        Reason::TxCheck(_) => "tx_check",
     }
 }
 
 /// The reasons, in report order.
-pub const REASON_NAMES: [&str; 14] = [
+pub const REASON_NAMES: [&str; 15] = [
     "stop_command",
     "arrived",
     "master_timeout",
@@ -141,6 +142,7 @@ pub const REASON_NAMES: [&str; 14] = [
     "commands_not_reaching_bus",
     "actuator_implausible",
     "operator_override",
+    "tx_check",
     "shutdown",
 ];
 

@@ -1,4 +1,8 @@
 //! Gateway library.
+//!
+//! Module map (so far): `safety` — the transmit check every outgoing frame passes and the
+//! receive-check table of the feedback; `safety_gate` — engage, limits, safe state;
+//! `slave` — the sans-I/O controller that wires them.
 pub mod actuator_plausibility;
 pub mod claim_log;
 pub mod command_profile;
@@ -15,6 +19,7 @@ pub mod options;
 pub mod read_filter;
 pub mod recorder;
 pub mod request_nack;
+pub mod safety;
 pub mod safety_gate;
 pub mod slave;
 pub mod telemetry;

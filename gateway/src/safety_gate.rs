@@ -84,6 +84,8 @@ pub enum Reason {
     ActuatorImplausible(crate::actuator_plausibility::Violation),
     /// The operator took over, or the steering system left guidance (AGMI).
     OperatorOverride(crate::operator_override::OverrideCause),
+    /// A frame about to be sent failed the transmit check (it was not sent).
+    TxCheck(crate::safety::TxViolation),
 }
 
 impl fmt::Display for Reason {
@@ -125,6 +127,7 @@ impl fmt::Display for Reason {
             ),
             Reason::ActuatorImplausible(v) => write!(f, "actuator implausible: {v}"),
             Reason::OperatorOverride(c) => write!(f, "operator override: {c}"),
+            Reason::TxCheck(v) => write!(f, "transmit check {}: {v}", v.check()),
         }
     }
 }
@@ -403,6 +406,11 @@ impl SafetyGate {
                 }
             }
         }
+    }
+
+    /// Count a frame the whitelist blocked (the transmit check judged it).
+    pub fn count_blocked(&mut self) {
+        self.counts.blocked += 1;
     }
 
     /// Whitelist check for an outgoing identifier.

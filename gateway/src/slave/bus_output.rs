@@ -1,10 +1,12 @@
 //! What goes on the bus: the whitelist of our command identifiers, the command frames of the
 //! configured command profile when due ([`crate::command_profile`]: TSC1 / TC1 / guidance at
-//! 10 / 50 / 100 ms, or MSSC / guidance at 100 ms), the release frames at shutdown, and the
-//! bookkeeping of frames handed to the bus (counted, their echoes awaited).
+//! 10 / 50 / 100 ms, or MSSC / guidance at 100 ms), the release frames at shutdown, the
+//! transmit check every frame passes last ([`crate::safety::tx_check`]), and the bookkeeping
+//! of frames handed to the bus (counted, their echoes awaited).
 
 use super::{Mode, Slave};
 use crate::counters::LogKind;
+use crate::safety::{EngagedState, TxContext, TxViolation};
 use crate::safety_gate::{Command, GateState, Reason, StopCause};
 use dbc::Frame;
 impl Slave {
@@ -23,9 +25,9 @@ impl Slave {
 
     /// Start the address claim (J1939-81): the first frames to send.
     pub fn start(&mut self, t: f64) -> Vec<Frame> {
-        let out = self.claimer.start(t);
+        let mut out = self.claimer.start(t);
         self.observe_claim(t);
-        self.sent(&out, t);
+        self.to_bus(&mut out, 0, t);
         out
     }
 
@@ -41,8 +43,72 @@ impl Slave {
         }
     }
 
+    /// What the transmit check needs to know now.
+    fn tx_context(&self) -> TxContext {
+        TxContext {
+            engaged: if self.gate.is_engaged() {
+                EngagedState::Engaged {
+                    engagement: self.gate.counts().engaged,
+                }
+            } else {
+                EngagedState::NotEngaged
+            },
+            address: self.claimer.address(),
+            speed_mps: self.feedback.wheel_speed_mps,
+            current_gear: self.feedback.current_gear,
+        }
+    }
+
+    /// The transmit check of `out[first..]`: frames that fail are removed (never sent),
+    /// counted and logged. Returns whether a failure disengaged the gate.
+    fn judge(&mut self, out: &mut Vec<Frame>, first: usize, t: f64) -> bool {
+        let mut tripped = false;
+        let mut keep = first;
+        for i in first..out.len() {
+            let Some(&frame) = out.get(i) else { break };
+            let ctx = self.tx_context();
+            match self.tx.check(&frame, t, &ctx) {
+                Ok(()) => {
+                    if let Some(slot) = out.get_mut(keep) {
+                        *slot = frame;
+                    }
+                    keep += 1;
+                }
+                Err(v) => {
+                    self.counts.tx_refused += 1;
+                    if matches!(v, TxViolation::NotWhitelisted { .. }) {
+                        self.gate.count_blocked();
+                    }
+                    self.rate_limited_warn_with(t, LogKind::Transmit, || {
+                        format!("transmit check refused 0x{:08X}: {v}", frame.id())
+                    });
+                    if self.gate.is_engaged() {
+                        tripped = true;
+                        self.disengage(t, Reason::TxCheck(v));
+                        self.mode = Mode::Idle;
+                    }
+                }
+            }
+        }
+        out.truncate(keep);
+        tripped
+    }
+
+    /// Hand `out[first..]` to the bus: the transmit check, then the bookkeeping. A failure
+    /// while engaged puts the release frames out at once (they pass by rule).
+    pub(super) fn to_bus(&mut self, out: &mut Vec<Frame>, first: usize, t: f64) {
+        if self.judge(out, first, t) && self.claimer.may_transmit(t) {
+            let from = out.len();
+            self.emitter.all_due_at(t);
+            self.last_cmd = Command::Release;
+            self.emit(Command::Release, t, out);
+            self.judge(out, from, t);
+        }
+        self.sent(out.get(first..).unwrap_or_default(), t);
+    }
+
     /// Count frames handed to the bus and await their echoes.
-    pub(super) fn sent(&mut self, out: &[Frame], t: f64) {
+    fn sent(&mut self, out: &[Frame], t: f64) {
         self.counts.frames_out += out.len() as u64;
         let pgns = self.cfg.command_profile.command_pgns();
         for f in out {
@@ -60,12 +126,8 @@ impl Slave {
             .frames(cmd, t, sa, &self.cfg.ecus, &self.profile.drivetrain);
         for f in frames {
             match f {
-                Ok(frame) if self.gate.allow(frame.id()) => out.push(frame),
-                Ok(frame) => self.rate_limited_warn(
-                    t,
-                    LogKind::Transmit,
-                    &format!("whitelist blocked 0x{:08X}", frame.id()),
-                ),
+                // The whitelist and every value: the transmit check, in `to_bus`.
+                Ok(frame) => out.push(frame),
                 Err(e) => self.rate_limited_warn(
                     t,
                     LogKind::Transmit,
@@ -91,7 +153,7 @@ impl Slave {
         self.emitter.all_due_at(t);
         self.last_cmd = Command::Release;
         self.emit(Command::Release, t, &mut out);
-        self.sent(&out, t);
+        self.to_bus(&mut out, 0, t);
         out
     }
 }

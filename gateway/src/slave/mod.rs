@@ -32,6 +32,7 @@ use crate::counters::{LinkReport, LogKind, LogLimits};
 use crate::error::GatewayError;
 use crate::feedback::{Feedback, FeedbackKind, Intake};
 use crate::link::{NodeId, Signer, Verifier};
+use crate::safety::TxCheck;
 use crate::safety_gate::{Command, GateState, Limits, Reason, SafetyGate};
 use crate::transmit_confirmation::TransmitConfirmation;
 use dbc::Frame;
@@ -79,6 +80,8 @@ pub struct SlaveCounts {
     pub logs_written: u64,
     /// Warnings suppressed by the log rate limit.
     pub logs_suppressed: u64,
+    /// Frames the transmit check refused (not sent).
+    pub tx_refused: u64,
 }
 
 pub use crate::counters::{LOG_BURST, LOG_PER_S};
@@ -120,6 +123,8 @@ pub struct Slave {
     log: LogLimits,
     confirmation: TransmitConfirmation,
     plausibility: ActuatorPlausibility,
+    /// The transmit check every frame passes last.
+    tx: TxCheck,
     /// Our monotonic time of the last authenticated datagram from a master (liveness).
     last_master_rx: Option<f64>,
     report: LinkReport,
@@ -157,6 +162,13 @@ impl Slave {
             shift_only_stopped: !profile.transmission.shift_while_moving,
         };
         let gate = SafetyGate::new(limits, Vec::new());
+        let tx = TxCheck::new(
+            limits,
+            cfg.command_profile,
+            cfg.ecus,
+            claimer.name().to_le_bytes(),
+            &profile.drivetrain,
+        );
         let neighbours = Neighbours::new(cfg.predictor)?;
         let confirmation = TransmitConfirmation::new(cfg.transmit);
         let plausibility = ActuatorPlausibility::new(cfg.plausibility, &profile);
@@ -205,6 +217,7 @@ impl Slave {
             log: LogLimits::default(),
             confirmation,
             plausibility,
+            tx,
             last_master_rx: None,
             report: LinkReport::default(),
         };
@@ -216,6 +229,17 @@ impl Slave {
     /// bounded to the last 64.
     pub fn claim_events(&self) -> &[ClaimEvent] {
         &self.claim_events
+    }
+
+    /// The transmit check (counters, the last refusal).
+    pub fn tx_check(&self) -> &TxCheck {
+        &self.tx
+    }
+
+    /// Break the encoding path (the transmit check's tests).
+    #[cfg(test)]
+    pub(crate) fn inject_encode_fault(&mut self, fault: crate::command_profile::EncodeFault) {
+        self.emitter.fault = Some(fault);
     }
 
     /// Transmit confirmation (echo matching, write-to-echo latency).
@@ -415,7 +439,7 @@ impl Slave {
                 &format!("rejected GNSS fix jumping {jump_m:.1} m"),
             ),
         }
-        self.sent(out.get(first..).unwrap_or_default(), t);
+        self.to_bus(out, first, t);
     }
 
     /// A bus error from the interface.
@@ -494,7 +518,7 @@ impl Slave {
         if cmd != Command::Silent && self.claimer.may_transmit(t) {
             self.emit(cmd, t, out);
         }
-        self.sent(out.get(first..).unwrap_or_default(), t);
+        self.to_bus(out, first, t);
     }
 
     /// The control period of the configuration, s.
