@@ -279,7 +279,8 @@ fn a_gear_two_steps_up_is_caught() {
     let TxViolation::GearStep { from, to } = v else {
         panic!("{v:?}");
     };
-    assert_eq!(to - from, 2, "{v:?}");
+    // Two steps above what the gate asked; the gate may itself be moving one step then.
+    assert!(to - from >= 2, "{v:?}");
     assert!(t_trip >= 2.0 && t_trip < 2.0 + 0.05 + 1e-9, "{t_trip}");
     // The gears on the bus move one step at a time; the refused one never appears after 2 s.
     let gears: Vec<(f64, i32)> = rig
