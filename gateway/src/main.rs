@@ -186,11 +186,27 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
+    // tracing's `Targets` filter: the `level` / `target=level` directives that
+    // dbc::log_filter checked, without EnvFilter's regex engine in the build.
+    let targets = match filter.parse::<tracing_subscriber::filter::Targets>() {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("gateway: --log {filter:?}: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    {
+        use tracing_subscriber::layer::SubscriberExt as _;
+        use tracing_subscriber::util::SubscriberInitExt as _;
+        tracing_subscriber::registry()
+            .with(
+                tracing_subscriber::fmt::layer()
+                    .with_writer(std::io::stderr)
+                    .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())),
+            )
+            .with(targets)
+            .init();
+    }
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

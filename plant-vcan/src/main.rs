@@ -198,17 +198,22 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let filter = match tracing_subscriber::EnvFilter::try_new(&chosen) {
-        Ok(f) => f,
+    // tracing's `Targets` filter: the directives dbc::log_filter checked, no regex engine.
+    let targets = match chosen.parse::<tracing_subscriber::filter::Targets>() {
+        Ok(t) => t,
         Err(e) => {
             eprintln!("plant-vcan: --log {chosen:?}: {e}");
             return ExitCode::from(2);
         }
     };
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .init();
+    {
+        use tracing_subscriber::layer::SubscriberExt as _;
+        use tracing_subscriber::util::SubscriberInitExt as _;
+        tracing_subscriber::registry()
+            .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
+            .with(targets)
+            .init();
+    }
     let Some(iface) = cli.iface.clone() else {
         eprintln!(
             "plant-vcan: --iface is required: the plant needs a SocketCAN interface (e.g. vcan0: \
@@ -668,6 +673,18 @@ struct DisobeyArgs {
     /// Fault: the transmission refuses gear changes (neutral still engages) from this time, s.
     #[arg(long, value_name = "S")]
     gear_refused_at: Option<f64>,
+    /// A steering ECU this many times as fast as the profile's (rate limit x F, lag / F;
+    /// 0.5 = twice as slow), 0.01..=100.
+    #[arg(long, value_name = "F")]
+    steering_speed_factor: Option<f64>,
+    /// A steering ECU whose wheels take the commanded angle at once (with --extra-delay, its
+    /// reports come that much later).
+    #[arg(long)]
+    steering_follows_at_once: bool,
+    /// Fault: the wheels stay where they are while AGMI reports the commanded curvature, from
+    /// this time, s (the gateway's motion cross-check).
+    #[arg(long, value_name = "S")]
+    wheels_stuck_reporting_command_at: Option<f64>,
 }
 
 impl DisobeyArgs {
@@ -679,6 +696,9 @@ impl DisobeyArgs {
             operator_releases_at_s: self.operator_releases_at,
             engine_held_at_s: self.engine_held_at,
             gear_refused_at_s: self.gear_refused_at,
+            steering_speed_factor: self.steering_speed_factor,
+            steering_follows_at_once: self.steering_follows_at_once,
+            wheels_stuck_reporting_command_at_s: self.wheels_stuck_reporting_command_at,
             ..FaultConfig::default()
         }
     }

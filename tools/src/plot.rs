@@ -127,16 +127,31 @@ fn write_both(dir: &Path, stem: &str, panels: &Panels<'_>) -> Result<Vec<PathBuf
     let (drawn_svg, drawn_png) = rayon::join(
         || draw(SVGBackend::new(&svg, (900, h)).into_drawing_area(), panels).map_err(err(&svg)),
         || {
+            // Drawn into memory and encoded with the png crate (plotters' own encoder would
+            // bring the whole `image` crate into the first build).
+            let mut rgb = vec![0u8; 900 * h as usize * 3];
             draw(
-                BitMapBackend::new(&png, (900, h)).into_drawing_area(),
+                BitMapBackend::with_buffer(&mut rgb, (900, h)).into_drawing_area(),
                 panels,
             )
-            .map_err(err(&png))
+            .map_err(err(&png))?;
+            write_png(&png, 900, h, &rgb).map_err(err(&png))
         },
     );
     drawn_svg?;
     drawn_png?;
     Ok(vec![svg, png])
+}
+
+/// An 8-bit RGB image to `path` as PNG.
+fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> Result<(), String> {
+    let file = std::fs::File::create(path).map_err(|e| e.to_string())?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header().map_err(|e| e.to_string())?;
+    writer.write_image_data(rgb).map_err(|e| e.to_string())?;
+    writer.finish().map_err(|e| e.to_string())
 }
 
 fn pts(s: &[Sample], f: impl Fn(&Sample) -> (f64, f64)) -> Vec<(f64, f64)> {
