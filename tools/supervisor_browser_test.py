@@ -219,11 +219,10 @@ def main():
                 # Each pair on its own strip of the field: origins 40 m apart, east.
                 f.write(f'[link]\nmaster_ids = ["master{i}"]\nslave_id = "slave{i}"\n'
                         f'supervisor_ids = ["supervisor1"]\n\n[origin]\n'
-                        f'lat_deg = 43.0731\nlon_deg = {141.3375 + 0.00049 * (i - 1):.6f}\n'
-                        # 2N+1 realtime processes share 2 busy cores: the embedded tractor
-                        # is late now and then; looser plausibility keeps FOLLOW engaged
-                        # (the check itself is tested elsewhere).
-                        '\n[plausibility]\nsustain_s = 3.0\ncurvature_tolerance_per_m = 0.1\n')
+                        # Default plausibility: the envelope follows each feedback's receive
+                        # time (issue #25 item 3), so a late embedded tractor is judged by
+                        # what it could have shown then.
+                        f'lat_deg = 43.0731\nlon_deg = {141.3375 + 0.00049 * (i - 1):.6f}\n')
             port = free_port()
             spawn(f"gateway{i}", [f"{a.bin}/gateway", "--key", key, "--config", cfg,
                                   "--listen", f"127.0.0.1:{port}", "--telemetry",

@@ -3,12 +3,19 @@
 //! (openpilot keeps commanded values close to measured ones; here the measured ones must stay
 //! close to what the commanded ones can have produced).
 //!
+//! The envelope (issue #25 item 3): a feedback frame received at `seen` may show any value
+//! between the command and the profile's rate-limited response over `[seen - latency_s, now]`
+//! (bus and ECU latency, default 100 ms), ± the tolerance. An actuator faster than the profile
+//! lies between the two and passes; one slower than the profile, or elsewhere, falls behind
+//! the window's oldest value and trips once that lasts `sustain_s`.
+//!
 //! - Steering: a reference of the steering actuator (angle limit, rate limit, first-order lag;
 //!   profile `[steering]`) is driven by the commanded curvature (PGN 44288); the estimated
-//!   curvature (AGMI, PGN 44032, SPN 5238) must lie within the range the reference took over the
-//!   last `delay_window_s`, widened by the tolerance.
+//!   curvature (AGMI, PGN 44032, SPN 5238) must lie within the envelope of the reference and
+//!   the command (clamped to the angle limit).
 //! - Engine: a reference governor (100 rpm grid, slew; profile `[engine]`) is driven by the TSC1
-//!   request (SPN 898); EEC1 engine speed (SPN 190) must lie in its window range ± tolerance.
+//!   request (SPN 898); EEC1 engine speed (SPN 190) must lie in the envelope of the reference
+//!   and the request (on the grid).
 //! - Transmission: ETC2 current gear (SPN 523) must reach the TC1 requested gear (SPN 525)
 //!   within the profile's shift time plus a margin, counted from the last progress.
 //! - Engine controller: EEC1 SPN 1483 (source address of the controlling device) must name us
@@ -17,7 +24,7 @@
 //! - Tractor ECU (`isobus-tecu` profile, where engine speed and gear are the TECU's choice and
 //!   not checked): Machine Selected Speed (PGN 61474, SPN 4305) must lie between the commanded
 //!   MSSC setpoint (SPN 4310) and a slow reference moving towards it at `min_accel_mps2`, over
-//!   the delay window, ± `speed_tolerance_mps`, sustained for the shift time + gear margin (a
+//!   the envelope's window, ± `speed_tolerance_mps`, sustained for the shift time + gear margin (a
 //!   gear change may dip the speed); and its exit/reason code (SPN 5818) must read "no reason /
 //!   all clear" (a TECU that refuses remote commands says so there).
 //!
@@ -35,8 +42,9 @@ use std::fmt;
 pub struct PlausibilityConfig {
     /// Check the actuators at all.
     pub enabled: bool,
-    /// Feedback may lag the reference by up to this (frame period, bus and ECU delay), s.
-    pub delay_window_s: f64,
+    /// Bus and ECU latency: a feedback frame received at `seen` may show any value the command
+    /// or the profile's response took since `seen - latency_s`, s.
+    pub latency_s: f64,
     /// A steering or engine violation must last this long, s.
     pub sustain_s: f64,
     /// Curvature tolerance around the steering envelope, 1/m.
@@ -58,7 +66,7 @@ impl Default for PlausibilityConfig {
     fn default() -> Self {
         Self {
             enabled: true,
-            delay_window_s: 0.3,
+            latency_s: 0.1,
             sustain_s: 0.5,
             curvature_tolerance_per_m: 0.02,
             rpm_tolerance: 150.0,
@@ -153,6 +161,11 @@ pub struct ReadBack {
     /// The device SPN 1483 must name: our claimed address (j1939-direct) or the tractor
     /// ECU's (isobus-tecu).
     pub our_address: Option<u8>,
+    /// When the AGMI holding `measured_curvature_per_m` was received (our clock), s; `None`:
+    /// now.
+    pub steering_seen_s: Option<f64>,
+    /// When the EEC1 holding `measured_rpm` was received, s; `None`: now.
+    pub engine_seen_s: Option<f64>,
 }
 
 /// The tractor ECU's part of the read-back (isobus-tecu profile).
@@ -164,41 +177,51 @@ pub struct TecuReadBack {
     pub machine_speed_mps: Option<f64>,
     /// MSS exit/reason code.
     pub machine_speed_exit_code: Option<u8>,
+    /// When that MSS was received, s; `None`: now.
+    pub machine_speed_seen_s: Option<f64>,
 }
 
+/// What one control period adds to the envelopes: for each series the least and greatest
+/// value the actuator may show (the reference and the command; for the tractor ECU the
+/// setpoint and the slow reference).
 #[derive(Debug, Clone, Copy)]
 struct Sample {
     t: f64,
-    kappa: f64,
-    rpm: f64,
-    /// Lowest and highest speed of the tractor-ECU envelope (setpoint, slow reference).
+    k_lo: f64,
+    k_hi: f64,
+    r_lo: f64,
+    r_hi: f64,
     v_lo: f64,
     v_hi: f64,
 }
 
-/// Most reference samples kept (a window of 0.3 s at 10 ms is 31).
+/// Most samples a window keeps (10 s at 10 ms); the oldest leave first.
 const MAX_SAMPLES: usize = 1024;
+
+/// The window reaches back at most this much beyond the latency, s (feedback older than
+/// this is stale: the receive-check table disengages first).
+const MAX_FEEDBACK_AGE_S: f64 = 1.0;
 
 /// The least (or greatest) value of a sliding window, NaN values ignored as `f64::min` /
 /// `f64::max` ignore them (NaN when the window holds no other): a monotone queue of
-/// (sample number, value), amortised O(1) per sample instead of a scan of the window.
+/// (time, value), amortised O(1) per sample instead of a scan of the window. The window's
+/// start only moves forward (the receive times it follows do).
 #[derive(Debug, Clone)]
 struct WindowExtreme {
     greatest: bool,
-    queue: VecDeque<(u64, f64)>,
+    queue: VecDeque<(f64, f64)>,
 }
 
 impl WindowExtreme {
     fn new(greatest: bool) -> Self {
         Self {
             greatest,
-            queue: VecDeque::new(),
+            queue: VecDeque::with_capacity(64),
         }
     }
 
-    /// Sample `n` (numbers increase by one per sample) with value `v`; room for `room`
-    /// entries (the window's capacity: grows only when the window does).
-    fn push(&mut self, n: u64, v: f64, room: usize) {
+    /// The value `v` at time `t` (times do not decrease).
+    fn push(&mut self, t: f64, v: f64) {
         if v.is_nan() {
             return;
         }
@@ -210,15 +233,15 @@ impl WindowExtreme {
         {
             self.queue.pop_back();
         }
-        if self.queue.capacity() < room {
-            self.queue.reserve(room - self.queue.len());
+        if self.queue.len() >= MAX_SAMPLES {
+            self.queue.pop_front();
         }
-        self.queue.push_back((n, v));
+        self.queue.push_back((t, v));
     }
 
-    /// Drop the samples numbered below `first` (they left the window).
-    fn expire(&mut self, first: u64) {
-        while self.queue.front().is_some_and(|&(n, _)| n < first) {
+    /// Drop the values from before `from` (they left the window).
+    fn expire(&mut self, from: f64) {
+        while self.queue.front().is_some_and(|&(t, _)| t < from - 1e-9) {
             self.queue.pop_front();
         }
     }
@@ -232,15 +255,13 @@ impl WindowExtreme {
     }
 }
 
-/// The extremes of the window's four series, kept as samples enter and leave.
+/// The envelopes' extremes, kept as samples enter and leave: steering, engine and tractor-ECU
+/// speed, each with its own window start (its feedback's receive time less the latency).
 #[derive(Debug, Clone)]
 struct Extremes {
     kappa: (WindowExtreme, WindowExtreme),
     rpm: (WindowExtreme, WindowExtreme),
-    v_lo: WindowExtreme,
-    v_hi: WindowExtreme,
-    /// Number of the next sample.
-    next: u64,
+    speed: (WindowExtreme, WindowExtreme),
 }
 
 impl Extremes {
@@ -248,9 +269,7 @@ impl Extremes {
         Self {
             kappa: (WindowExtreme::new(false), WindowExtreme::new(true)),
             rpm: (WindowExtreme::new(false), WindowExtreme::new(true)),
-            v_lo: WindowExtreme::new(false),
-            v_hi: WindowExtreme::new(true),
-            next: 0,
+            speed: (WindowExtreme::new(false), WindowExtreme::new(true)),
         }
     }
 
@@ -260,28 +279,28 @@ impl Extremes {
             &mut self.kappa.1,
             &mut self.rpm.0,
             &mut self.rpm.1,
-            &mut self.v_lo,
-            &mut self.v_hi,
+            &mut self.speed.0,
+            &mut self.speed.1,
         ]
     }
 
-    fn push(&mut self, s: &Sample, room: usize) {
-        let n = self.next;
-        self.next += 1;
-        self.kappa.0.push(n, s.kappa, room);
-        self.kappa.1.push(n, s.kappa, room);
-        self.rpm.0.push(n, s.rpm, room);
-        self.rpm.1.push(n, s.rpm, room);
-        self.v_lo.push(n, s.v_lo, room);
-        self.v_hi.push(n, s.v_hi, room);
+    fn push(&mut self, s: &Sample) {
+        self.kappa.0.push(s.t, s.k_lo);
+        self.kappa.1.push(s.t, s.k_hi);
+        self.rpm.0.push(s.t, s.r_lo);
+        self.rpm.1.push(s.t, s.r_hi);
+        self.speed.0.push(s.t, s.v_lo);
+        self.speed.1.push(s.t, s.v_hi);
     }
 
-    /// The window now holds the last `len` samples.
-    fn keep_last(&mut self, len: usize) {
-        let first = self.next.saturating_sub(len as u64);
-        for e in self.all() {
-            e.expire(first);
-        }
+    /// The windows start at these times: (steering, engine, speed).
+    fn expire(&mut self, from: (f64, f64, f64)) {
+        self.kappa.0.expire(from.0);
+        self.kappa.1.expire(from.0);
+        self.rpm.0.expire(from.1);
+        self.rpm.1.expire(from.1);
+        self.speed.0.expire(from.2);
+        self.speed.1.expire(from.2);
     }
 
     fn clear(&mut self) {
@@ -306,8 +325,7 @@ pub struct ActuatorPlausibility {
     shift_delay_s: f64,
     angle_ref: Option<f64>,
     rpm_ref: Option<f64>,
-    window: VecDeque<Sample>,
-    /// The window's extremes, kept with it.
+    /// The envelopes' extremes over their windows.
     extremes: Extremes,
     steering_since: Option<f64>,
     engine_since: Option<f64>,
@@ -334,7 +352,6 @@ impl ActuatorPlausibility {
             shift_delay_s: profile.transmission.shift_delay_s,
             angle_ref: None,
             rpm_ref: None,
-            window: VecDeque::new(),
             extremes: Extremes::new(),
             steering_since: None,
             engine_since: None,
@@ -356,7 +373,6 @@ impl ActuatorPlausibility {
     pub fn reset(&mut self) {
         self.angle_ref = None;
         self.rpm_ref = None;
-        self.window.clear();
         self.extremes.clear();
         self.steering_since = None;
         self.engine_since = None;
@@ -398,6 +414,15 @@ impl ActuatorPlausibility {
         }
         self.angle_ref = Some(next);
         next.tan() / self.wheelbase_m
+    }
+
+    /// The curvature the command asks for, within the angle limit (non-finite: straight).
+    fn commanded_kappa(&self, commanded: f64) -> f64 {
+        if !commanded.is_finite() {
+            return 0.0;
+        }
+        let max = self.max_angle_rad;
+        (self.wheelbase_m * commanded).atan().clamp(-max, max).tan() / self.wheelbase_m
     }
 
     fn step_engine(&mut self, commanded: f64, dt: f64) -> f64 {
@@ -442,7 +467,9 @@ impl ActuatorPlausibility {
             self.rpm_ref = rb.measured_rpm.filter(|r| r.is_finite());
         }
         let kappa = self.step_steering(rb.commanded_curvature_per_m, dt);
+        let kappa_cmd = self.commanded_kappa(rb.commanded_curvature_per_m);
         let rpm = self.step_engine(rb.commanded_rpm, dt);
+        let rpm_cmd = self.quantise(rb.commanded_rpm);
         let (v_lo, v_hi) = match commanded_speed_mps.filter(|v| v.is_finite()) {
             Some(cmd) => {
                 let start = machine_speed_mps.filter(|v| v.is_finite()).unwrap_or(cmd);
@@ -454,27 +481,29 @@ impl ActuatorPlausibility {
             }
             None => (f64::NAN, f64::NAN),
         };
-        if self.window.len() >= MAX_SAMPLES {
-            self.window.pop_front();
-        }
-        let sample = Sample {
+        self.extremes.push(&Sample {
             t,
-            kappa,
-            rpm,
+            k_lo: kappa.min(kappa_cmd),
+            k_hi: kappa.max(kappa_cmd),
+            r_lo: rpm.min(rpm_cmd),
+            r_hi: rpm.max(rpm_cmd),
             v_lo,
             v_hi,
+        });
+        // Each window starts `latency_s` before its feedback was received (now when not
+        // given; never later than now, never more than MAX_FEEDBACK_AGE_S further back).
+        let latency = self.cfg.latency_s;
+        let from = |seen: Option<f64>| {
+            let seen = seen.filter(|x| x.is_finite()).map_or(t, |x| x.min(t));
+            seen.max(t - MAX_FEEDBACK_AGE_S) - latency
         };
-        self.window.push_back(sample);
-        self.extremes.push(&sample, self.window.capacity());
-        while self
-            .window
-            .front()
-            .is_some_and(|s| t - s.t > self.cfg.delay_window_s + 1e-9)
-        {
-            self.window.pop_front();
-        }
-        self.extremes.keep_last(self.window.len());
-        // The least and greatest of each series over the window (NaN ignored, as f64::min /
+        let speed_seen = tecu.and_then(|x| x.machine_speed_seen_s);
+        self.extremes.expire((
+            from(rb.steering_seen_s),
+            from(rb.engine_seen_s),
+            from(speed_seen),
+        ));
+        // The least and greatest of each envelope over its window (NaN ignored, as f64::min /
         // max ignore it: samples without a setpoint do not widen); `window_extremes_equal_a_scan`.
         let e = &self.extremes;
         let (kmin, kmax, rmin, rmax) = (
@@ -483,7 +512,7 @@ impl ActuatorPlausibility {
             e.rpm.0.get(),
             e.rpm.1.get(),
         );
-        let (vmin, vmax) = (e.v_lo.get(), e.v_hi.get());
+        let (vmin, vmax) = (e.speed.0.get(), e.speed.1.get());
         let sustain = self.cfg.sustain_s;
         if let Some(m) = rb.measured_curvature_per_m {
             let tol = self.cfg.curvature_tolerance_per_m;
@@ -588,9 +617,10 @@ mod tests {
 
     const DT: f64 = 0.01;
 
-    /// The monotone queues give the window's extremes as the scan `f64::min` / `max` folds
+    /// The monotone queues give each window's extremes as the scan `f64::min` / `max` folds
     /// give them (NaN ignored; equal as numbers, -0 and 0 alike: they feed comparisons only),
-    /// over windows that shrink and grow, series with NaN, ties and infinities.
+    /// over windows whose starts move forward by random steps, each series its own, with NaN,
+    /// ties and infinities; and no queue holds more than its window.
     #[test]
     fn window_extremes_equal_a_scan() {
         let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
@@ -601,8 +631,9 @@ mod tests {
             x
         };
         let mut e = Extremes::new();
-        let mut window: VecDeque<Sample> = VecDeque::new();
-        for step in 0..50_000 {
+        let mut all: Vec<Sample> = Vec::new();
+        let mut from = (0.0, 0.0, 0.0);
+        for step in 0..20_000 {
             let r = rnd();
             let value = |k: u64| match k % 11 {
                 0 => f64::NAN,
@@ -612,42 +643,69 @@ mod tests {
                 4 => (k % 5) as f64,
                 _ => (k as f64 / 7.0).sin(),
             };
+            let t = f64::from(step);
             let s = Sample {
-                t: f64::from(step),
-                kappa: value(r),
-                rpm: value(r >> 8),
-                v_lo: value(r >> 16),
-                v_hi: value(r >> 24),
+                t,
+                k_lo: value(r),
+                k_hi: value(r >> 6),
+                r_lo: value(r >> 12),
+                r_hi: value(r >> 18),
+                v_lo: value(r >> 24),
+                v_hi: value(r >> 30),
             };
-            window.push_back(s);
-            e.push(&s, window.capacity());
-            // Keep between 1 and 60 samples, changing now and then.
-            let keep = 1 + ((r >> 40) % 60) as usize;
-            while window.len() > keep {
-                window.pop_front();
-            }
-            e.keep_last(window.len());
-            let fold = |f: fn(&Sample) -> f64, greatest: bool| {
-                window.iter().fold(
-                    f(&s),
-                    |a, w| if greatest { a.max(f(w)) } else { a.min(f(w)) },
-                )
+            all.push(s);
+            e.push(&s);
+            // Each start moves forward now and then, up to now, keeping 1 to 60 samples.
+            let advance = |f: f64, k: u64| {
+                if k.is_multiple_of(3) {
+                    f.max(t - (k % 60) as f64)
+                } else {
+                    f
+                }
+            };
+            from = (
+                advance(from.0, r >> 36),
+                advance(from.1, r >> 44),
+                advance(from.2, r >> 52),
+            );
+            e.expire(from);
+            let fold = |f: fn(&Sample) -> f64, greatest: bool, start: f64| {
+                all.iter().filter(|w| w.t >= start).fold(f64::NAN, |a, w| {
+                    if greatest { a.max(f(w)) } else { a.min(f(w)) }
+                })
             };
             let same = |a: f64, b: f64| a == b || (a.is_nan() && b.is_nan());
             for (got, want) in [
-                (e.kappa.0.get(), fold(|w| w.kappa, false)),
-                (e.kappa.1.get(), fold(|w| w.kappa, true)),
-                (e.rpm.0.get(), fold(|w| w.rpm, false)),
-                (e.rpm.1.get(), fold(|w| w.rpm, true)),
-                (e.v_lo.get(), fold(|w| w.v_lo, false)),
-                (e.v_hi.get(), fold(|w| w.v_hi, true)),
+                (e.kappa.0.get(), fold(|w| w.k_lo, false, from.0)),
+                (e.kappa.1.get(), fold(|w| w.k_hi, true, from.0)),
+                (e.rpm.0.get(), fold(|w| w.r_lo, false, from.1)),
+                (e.rpm.1.get(), fold(|w| w.r_hi, true, from.1)),
+                (e.speed.0.get(), fold(|w| w.v_lo, false, from.2)),
+                (e.speed.1.get(), fold(|w| w.v_hi, true, from.2)),
             ] {
                 assert!(same(got, want), "step {step}: {got} vs {want}");
             }
-            for q in e.all() {
-                assert!(q.queue.len() <= window.len());
-            }
+            let held = |start: f64| all.iter().filter(|w| w.t >= start).count();
+            assert!(e.kappa.0.queue.len() <= held(from.0));
+            assert!(e.rpm.1.queue.len() <= held(from.1));
+            assert!(e.speed.0.queue.len() <= held(from.2));
+            // Keep the scan short: samples before every start can go.
+            let oldest = from.0.min(from.1).min(from.2);
+            all.retain(|w| w.t >= oldest);
         }
+    }
+
+    /// A window never holds more than MAX_SAMPLES, however long its start stays put.
+    #[test]
+    fn a_window_that_never_moves_stays_bounded() {
+        let mut w = WindowExtreme::new(true);
+        for k in 0..(3 * MAX_SAMPLES) {
+            // Decreasing values: none replaces another, so only the bound trims the queue.
+            w.push(k as f64, -(k as f64));
+            w.expire(0.0);
+            assert!(w.queue.len() <= MAX_SAMPLES);
+        }
+        assert_eq!(w.get(), -((2 * MAX_SAMPLES) as f64));
     }
 
     fn checker() -> ActuatorPlausibility {
@@ -667,6 +725,8 @@ mod tests {
             measured_gear: Some(3),
             engine_controller: Some(0x80),
             our_address: Some(0x80),
+            steering_seen_s: None,
+            engine_seen_s: None,
         }
     }
 
@@ -707,6 +767,90 @@ mod tests {
         assert_eq!(got, None);
     }
 
+    /// A steering actuator driven by `cmd`, its wheel `speed` times the profile's (rate limit
+    /// x speed, lag / speed), seen by AGMI frames every 100 ms that leave `latency` s after
+    /// their sample; `None` or the first violation.
+    fn steering_run(speed: f64, latency: f64, instant: bool) -> Option<(f64, Violation)> {
+        steering_run_within(speed, latency, instant, PlausibilityConfig::default())
+    }
+
+    fn steering_run_within(
+        speed: f64,
+        latency: f64,
+        instant: bool,
+        cfg: PlausibilityConfig,
+    ) -> Option<(f64, Violation)> {
+        let profile = TractorProfile::default_profile().unwrap();
+        let mut params = profile.steering;
+        params.max_rate_rad_s *= speed;
+        params.lag_s /= speed;
+        let mut plant = plant_like::Steering::new(params, profile.wheelbase_m());
+        let mut c = ActuatorPlausibility::new(cfg, &profile);
+        // A FOLLOW-like command: swings between +-0.24 1/m at the gate's 0.5 1/m/s.
+        let wish = |t: f64| 0.24 * (t * 0.4).sin().signum();
+        let mut cmd = 0.0_f64;
+        let mut history: Vec<(f64, f64)> = Vec::new();
+        let mut frame: Option<(f64, f64)> = None; // (received, value)
+        for k in 0..20_000 {
+            let t = k as f64 * DT;
+            cmd += (wish(t) - cmd).clamp(-0.5 * DT, 0.5 * DT);
+            if instant {
+                plant.set(cmd);
+            } else {
+                plant.step(cmd, DT);
+            }
+            history.push((t, plant.kappa()));
+            // Sampled on the 100 ms grid, received `latency` later.
+            let sampled = ((t - latency) / 0.1).floor() * 0.1;
+            if sampled >= 0.0 && frame.is_none_or(|(r, _)| r < sampled + latency - 1e-9) {
+                let v = history
+                    .iter()
+                    .rev()
+                    .find(|(ht, _)| *ht <= sampled + 1e-9)
+                    .map_or(0.0, |h| h.1);
+                frame = Some((sampled + latency, v));
+            }
+            let (seen, km) = frame.unwrap_or((0.0, 0.0));
+            let r = ReadBack {
+                steering_seen_s: Some(seen),
+                ..rb(cmd, km)
+            };
+            if let Some(v) = c.check(t, DT, &r) {
+                return Some((t, v));
+            }
+        }
+        None
+    }
+
+    /// A tolerance below the reference's own error (Euler steps against the exact actuator).
+    const TIGHT: f64 = 0.005;
+
+    /// Issue #25 item 3: faster than the profile is fine, slower is not.
+    #[test]
+    fn a_fast_or_profile_rate_steering_passes_and_a_slow_one_trips() {
+        // Wheels at the command at once, reported 30 ms later (AgIsoStack++'s actuator).
+        assert_eq!(steering_run(1.0, 0.03, true), None);
+        // At the profile's own rate, up to the latency late.
+        assert_eq!(steering_run(1.0, 0.03, false), None);
+        assert_eq!(steering_run(1.0, 0.1, false), None);
+        // Twice as fast as the profile.
+        assert_eq!(steering_run(2.0, 0.05, false), None);
+        // With almost no tolerance and no sustain the envelope alone decides: the profile's
+        // actuator, its frames received up to the latency after their sample and judged for
+        // a frame period after that, still passes because each window starts at its frame's
+        // receive time less the latency, not at now less it.
+        let tight = PlausibilityConfig {
+            curvature_tolerance_per_m: TIGHT,
+            sustain_s: 0.02,
+            ..PlausibilityConfig::default()
+        };
+        assert_eq!(steering_run_within(1.0, 0.1, false, tight), None);
+        // Twice as slow: falls behind the envelope in the first swing.
+        let (t, v) = steering_run(0.5, 0.03, false).unwrap();
+        assert_eq!(v.actuator, Actuator::Steering);
+        assert!(t < 10.0, "tripped only at {t}");
+    }
+
     #[test]
     fn stuck_steering_trips_within_the_bound_and_names_the_values() {
         let mut c = checker();
@@ -716,7 +860,8 @@ mod tests {
         assert_eq!(v.actuator, Actuator::Steering);
         assert_eq!(v.measured, 0.0);
         assert!(v.for_s > 0.5);
-        // Reference leaves the tolerance after ~0.2 s, then the 0.3 s window, then 0.5 s.
+        // Command and reference leave the tolerance after ~0.05 s, then the 0.1 s latency, then
+        // the 0.5 s sustain.
         assert!(t < 1.2, "tripped at {t}");
         assert!(v.to_string().contains("steering does not follow"), "{v}");
     }
@@ -831,6 +976,13 @@ mod tests {
             pub fn kappa(&self) -> f64 {
                 self.a.tan() / self.l
             }
+
+            /// The wheels at the commanded curvature at once (within the angle limit).
+            pub fn set(&mut self, kappa: f64) {
+                self.a = (self.l * kappa)
+                    .atan()
+                    .clamp(-self.p.max_angle_rad, self.p.max_angle_rad);
+            }
         }
     }
 
@@ -848,6 +1000,7 @@ mod tests {
             commanded_speed_mps: cmd,
             machine_speed_mps: Some(m),
             machine_speed_exit_code: Some(code),
+            machine_speed_seen_s: None,
         };
         (r, x)
     }
@@ -885,11 +1038,11 @@ mod tests {
     fn a_stuck_or_refusing_tractor_ecu_trips_and_says_why() {
         let mut c = checker();
         // Stuck at 0.5 m/s while 1.2 m/s is commanded: the slow reference (0.1 m/s^2) leaves
-        // 0.5 + 0.3 after 3 s, the 0.3 s delay window later the envelope, then the 1.5 s hold
-        // (shift time + gear margin): 4.8 s.
+        // 0.5 + 0.3 after 3 s, the 0.1 s latency later the envelope, then the 1.5 s hold
+        // (shift time + gear margin): 4.6 s.
         let got = run_tecu(&mut c, 1000, |_| tecu_rb(1.2, 0.5, 0)).unwrap();
         assert_eq!(got.1.actuator, Actuator::TractorEcuSpeed);
-        assert!((got.0 - 4.8).abs() < 0.03, "{got:?}");
+        assert!((got.0 - 4.6).abs() < 0.03, "{got:?}");
         assert!(
             got.1.to_string().contains("does not follow MSSC"),
             "{}",

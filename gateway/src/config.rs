@@ -295,6 +295,8 @@ pub struct GatewayConfig {
     pub plausibility: crate::actuator_plausibility::PlausibilityConfig,
     /// Operator override settings.
     pub operator: crate::operator_override::OperatorConfig,
+    /// The steering's reports against the vehicle's motion.
+    pub motion_check: crate::safety::MotionCheckConfig,
     /// The master link.
     pub link: LinkConfig,
 }
@@ -314,6 +316,7 @@ impl Default for GatewayConfig {
             predictor: MasterPredictorConfig::default(),
             transmit: Default::default(),
             plausibility: Default::default(),
+            motion_check: Default::default(),
             operator: Default::default(),
             link: LinkConfig::default(),
         }
@@ -544,9 +547,20 @@ impl GatewayConfig {
             1.0,
             10_000.0,
         )?;
+        let m = &self.motion_check;
+        within("motion_check.min_speed_mps", m.min_speed_mps, 0.0, 10.0)?;
+        within("motion_check.window_s", m.window_s, 0.1, 10.0)?;
+        within(
+            "motion_check.abs_tolerance_per_m",
+            m.abs_tolerance_per_m,
+            0.001,
+            1.0,
+        )?;
+        within("motion_check.rel_tolerance", m.rel_tolerance, 0.0, 1.0)?;
+        within("motion_check.sustain_s", m.sustain_s, 0.0, 60.0)?;
         let p = &self.plausibility;
         for (field, v, max) in [
-            ("plausibility.delay_window_s", p.delay_window_s, 10.0),
+            ("plausibility.latency_s", p.latency_s, 10.0),
             ("plausibility.sustain_s", p.sustain_s, 10.0),
             (
                 "plausibility.curvature_tolerance_per_m",

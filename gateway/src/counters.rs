@@ -124,11 +124,12 @@ pub fn reason_name(r: &Reason) -> &'static str {
         Reason::ActuatorImplausible(_) => "actuator_implausible",
         Reason::OperatorOverride(_) => "operator_override",
         Reason::TxCheck(_) => "tx_check",
+        Reason::MotionMismatch(_) => "motion_mismatch",
     }
 }
 
 /// The reasons, in report order.
-pub const REASON_NAMES: [&str; 15] = [
+pub const REASON_NAMES: [&str; 16] = [
     "stop_command",
     "arrived",
     "master_timeout",
@@ -143,6 +144,7 @@ pub const REASON_NAMES: [&str; 15] = [
     "actuator_implausible",
     "operator_override",
     "tx_check",
+    "motion_mismatch",
     "shutdown",
 ];
 

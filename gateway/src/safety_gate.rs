@@ -60,6 +60,8 @@ pub enum Reason {
     BusOff,
     /// The CAN interface went down or disappeared.
     InterfaceLost,
+    /// The steering reports a curvature the vehicle's motion does not show.
+    MotionMismatch(crate::safety::MotionMismatch),
     /// GNSS position frozen while the wheels turn.
     GnssFrozen {
         /// Wheel speed, m/s.
@@ -109,6 +111,12 @@ impl fmt::Display for Reason {
             }
             Reason::BusOff => write!(f, "CAN bus-off"),
             Reason::InterfaceLost => write!(f, "CAN interface down or gone"),
+            Reason::MotionMismatch(m) => write!(
+                f,
+                "steering report contradicts the motion: reported curvature {:.4} 1/m, \
+                 GNSS heading rate over speed {:.4} 1/m for {:.2} s",
+                m.reported_per_m, m.motion_per_m, m.for_s
+            ),
             Reason::GnssFrozen {
                 wheel_speed_mps,
                 moved_m,

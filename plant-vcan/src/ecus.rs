@@ -143,6 +143,8 @@ pub struct PlantEcus {
     speed_controlled: bool,
     /// Values an actuator holds while a fault makes it disobey.
     held_curvature: Option<f64>,
+    /// The commanded curvature AGMI reports under `wheels_stuck_reporting_command_at_s`.
+    reported_curvature: Option<f64>,
     held_rpm: Option<f64>,
     /// The tractor ECU, when the plant plays one.
     tecu: Option<TractorEcu>,
@@ -192,9 +194,16 @@ impl PlantEcus {
             let name = Name::from_fields(&fields).map_err(bad)?;
             claimers.push((*role, AddressClaimer::new(name, *addr).map_err(bad)?));
         }
+        let mut tractor = Tractor::new(profile);
+        if cfg.faults.steering_speed_factor.is_some() || cfg.faults.steering_follows_at_once {
+            tractor.set_steering_response(
+                cfg.faults.steering_speed_factor.unwrap_or(1.0),
+                cfg.faults.steering_follows_at_once,
+            );
+        }
         Ok(Self {
             cfg,
-            tractor: Tractor::new(profile),
+            tractor,
             ltp,
             claimers,
             rpm: Stream::default(),
@@ -213,6 +222,7 @@ impl PlantEcus {
             tsc1_source: None,
             speed_controlled: false,
             held_curvature: None,
+            reported_curvature: None,
             held_rpm: None,
             tecu: cfg.tractor_ecu.map(|_| TractorEcu::new()),
             tecu_controls: false,
@@ -432,6 +442,11 @@ impl PlantEcus {
         };
         self.speed_controlled = rpm.is_some();
         // Disobeying actuators (faults): each holds where it was when the fault began.
+        self.reported_curvature = if self.faults.wheels_stuck_reporting_command(t) {
+            Some(curv.unwrap_or(0.0))
+        } else {
+            None
+        };
         let curv = if self.faults.steering_ignores_commands(t) {
             Some(
                 *self
@@ -538,10 +553,11 @@ impl PlantEcus {
         {
             let manual = self.faults.cfg.manual_steering_at_s.is_some_and(|a| t >= a);
             let grabbed = self.faults.operator_holds(t);
+            let reported = self
+                .reported_curvature
+                .unwrap_or(s.estimated_curvature_per_m);
             let m = Agmi {
-                estimated_curvature: Sig::Value(
-                    (s.estimated_curvature_per_m * 1000.0).clamp(-8032.0, 8031.75),
-                ),
+                estimated_curvature: Sig::Value((reported * 1000.0).clamp(-8032.0, 8031.75)),
                 mechanical_system_lockout: Agmi::MECHANICAL_SYSTEM_LOCKOUT_NOT_ACTIVE,
                 steering_readiness: if manual {
                     Agmi::STEERING_READINESS_NOT_READY

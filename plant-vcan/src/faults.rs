@@ -80,6 +80,15 @@ pub struct FaultConfig {
     pub engine_held_at_s: Option<f64>,
     /// From this time on the transmission refuses gear changes (neutral still engages), s.
     pub gear_refused_at_s: Option<f64>,
+    /// The steering actuator's speed against the profile's: rate limit x factor, lag / factor
+    /// (0.5: twice as slow; `None`: the profile's).
+    pub steering_speed_factor: Option<f64>,
+    /// The wheels take the commanded angle at once (a steering ECU faster than the profile;
+    /// with `extra_delay_s`, reported that much later).
+    pub steering_follows_at_once: bool,
+    /// From this time on the wheels stay where they are while AGMI reports the commanded
+    /// curvature (stuck wheels, a wrong report: the motion cross-check's fault), s.
+    pub wheels_stuck_reporting_command_at_s: Option<f64>,
 }
 
 /// The source address of the other controller that holds the engine in the
@@ -131,10 +140,19 @@ impl FaultConfig {
                 "gear refused time, s",
                 self.gear_refused_at_s.unwrap_or(0.0),
             ),
+            (
+                "stuck wheels (reporting the command) time, s",
+                self.wheels_stuck_reporting_command_at_s.unwrap_or(0.0),
+            ),
         ] {
             if !v.is_finite() {
                 return bad(what, v, "finite");
             }
+        }
+        if let Some(f) = self.steering_speed_factor
+            && !(f.is_finite() && (0.01..=100.0).contains(&f))
+        {
+            return bad("steering speed factor", f, "0.01..=100");
         }
         Ok(())
     }
@@ -185,10 +203,18 @@ impl Faults {
             && self.cfg.operator_releases_at_s.is_none_or(|r| t < r)
     }
 
+    /// Whether the wheels stay put while AGMI reports the commanded curvature at `t`.
+    pub fn wheels_stuck_reporting_command(&self, t: f64) -> bool {
+        self.cfg
+            .wheels_stuck_reporting_command_at_s
+            .is_some_and(|a| t >= a)
+    }
+
     /// Whether the steering ignores guidance commands at `t` (stuck, manual or operator).
     pub fn steering_ignores_commands(&self, t: f64) -> bool {
         let from = |o: Option<f64>| o.is_some_and(|a| t >= a);
-        from(self.cfg.stuck_steering_at_s)
+        self.wheels_stuck_reporting_command(t)
+            || from(self.cfg.stuck_steering_at_s)
             || from(self.cfg.manual_steering_at_s)
             || self.operator_holds(t)
     }

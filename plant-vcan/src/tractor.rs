@@ -65,6 +65,8 @@ pub struct Tractor {
     transmission: Transmission,
     speed_mps: f64,
     distance_m: f64,
+    /// The wheels take the commanded angle at once (fault `steering_follows_at_once`).
+    steering_at_once: bool,
 }
 
 impl Tractor {
@@ -79,7 +81,23 @@ impl Tractor {
             profile,
             speed_mps: 0.0,
             distance_m: 0.0,
+            steering_at_once: false,
         }
+    }
+
+    /// A steering actuator `factor` times as fast as the profile's (rate limit x factor,
+    /// lag / factor), or one that takes the commanded angle at once (`at_once`): steering ECUs
+    /// other than the profile's model, for the gateway's plausibility check.
+    pub fn set_steering_response(&mut self, factor: f64, at_once: bool) {
+        let mut p = self.profile.steering;
+        if factor.is_finite() && factor > 0.0 {
+            p.max_rate_rad_s *= factor;
+            p.lag_s /= factor;
+        }
+        let angle = self.steering.angle_rad();
+        self.steering = SteeringActuator::new(p, self.profile.wheelbase_m());
+        self.steering.set_angle(angle);
+        self.steering_at_once = at_once;
     }
 
     /// The profile the tractor was built from.
@@ -121,7 +139,13 @@ impl Tractor {
     /// [`PlantError::InvalidTimeStep`] unless dt is finite and > 0.
     pub fn step(&mut self, cmds: &PlantCommands, dt: f64) -> Result<(), PlantError> {
         check_dt(dt)?;
-        self.steering.step(cmds.curvature_per_m, dt)?;
+        if self.steering_at_once {
+            let k = cmds.curvature_per_m.unwrap_or(0.0);
+            self.steering
+                .set_angle(self.steering.angle_for_curvature(k));
+        } else {
+            self.steering.step(cmds.curvature_per_m, dt)?;
+        }
         self.governor.step(cmds.engine_rpm, dt)?;
         self.transmission.step(cmds.gear, self.speed_mps, dt)?;
         let target = self

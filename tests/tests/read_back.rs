@@ -132,7 +132,7 @@ fn read_back_stuck_steering_lockstep() {
             ..FaultConfig::default()
         },
         onset,
-        0.3 + p.delay_window_s + p.sustain_s + AGMI_PERIOD_S + CONTROL_PERIOD_S,
+        0.3 + p.latency_s + AGMI_PERIOD_S + p.sustain_s + AGMI_PERIOD_S + CONTROL_PERIOD_S,
         "actuator implausible: steering does not follow",
     );
 }

@@ -62,6 +62,8 @@ fn assert_tripped(name: &str, out: &RunOutput, onset_s: f64, bound_s: f64, why: 
 const CONTROL_PERIOD_S: f64 = 0.01;
 /// AGMI and ETC2 period, s.
 const FEEDBACK_100MS: f64 = 0.1;
+/// EEC1 period, s (the envelope's window trails the newest EEC1 by up to one).
+const EEC1_PERIOD_S: f64 = 0.02;
 
 #[test]
 fn stuck_steering_trips_the_steering_plausibility() {
@@ -76,9 +78,11 @@ fn stuck_steering_trips_the_steering_plausibility() {
         RunOptions::default(),
     );
     let p = GatewayConfig::default().plausibility;
-    // The reference leaves the tolerance (< 0.3 s at the actuator's rate), stays out for the
-    // delay window, then the violation is sustained; one AGMI period, one control period.
-    let bound = 0.3 + p.delay_window_s + p.sustain_s + FEEDBACK_100MS + CONTROL_PERIOD_S;
+    // The reference leaves the tolerance (< 0.3 s at the actuator's rate), the envelope's
+    // window (latency and the AGMI's age, up to a period) trails it, then the violation is
+    // sustained; one AGMI period to see it, one control period.
+    let bound =
+        0.3 + p.latency_s + FEEDBACK_100MS + p.sustain_s + FEEDBACK_100MS + CONTROL_PERIOD_S;
     assert_tripped(
         "stuck steering",
         &out,
@@ -192,7 +196,8 @@ fn an_engine_that_ignores_tsc1_trips_the_governor_envelope() {
         .unwrap();
     let bound = (departs - onset)
         + (p.rpm_tolerance + profile.engine.step_rpm) / profile.engine.slew_rpm_per_s
-        + p.delay_window_s
+        + p.latency_s
+        + EEC1_PERIOD_S
         + p.sustain_s
         + 0.02
         + CONTROL_PERIOD_S;
@@ -326,4 +331,138 @@ fn no_false_trips_in_follow_with_10_percent_loss_and_50_ms_delay() {
             assert!(out.gateway.last().is_some_and(|g| g.engaged));
         }
     }
+}
+
+/// Issue #25 items 3-4: steering ECUs other than the profile's model, in lockstep for 200 s
+/// of FOLLOW (Fig. 13) and GOTO (Fig. 12); the verdict: no implausibility or motion trip.
+fn assert_no_steering_trip(name: &str, faults: FaultConfig) {
+    for scenario in ["follow", "goto-pathchange"] {
+        let mut sc = Scenario::load(scenario).unwrap();
+        sc.duration_s = 200.0;
+        let opts = RunOptions {
+            law: FollowLaw::Smc,
+            faults,
+            key: Some(bench_key().unwrap()),
+            ..RunOptions::default()
+        };
+        let out = run_embedded(&sc, &opts).unwrap();
+        let engaged = out.gateway.iter().filter(|g| g.engaged).count();
+        eprintln!(
+            "{name}, {scenario}: engaged {:.1} s of {:.0}; transitions {:?}",
+            engaged as f64 * CONTROL_PERIOD_S,
+            sc.duration_s,
+            out.transitions
+        );
+        assert!(engaged > 1000, "{name}, {scenario}: never engaged");
+        for (t, text) in &out.transitions {
+            assert!(
+                !text.contains("actuator implausible") && !text.contains("contradicts the motion"),
+                "{name}, {scenario}: tripped at {t:.2} s: {text}"
+            );
+        }
+        if scenario == "follow" {
+            assert!(
+                out.transitions
+                    .iter()
+                    .all(|(_, t)| !t.starts_with("disengaged")),
+                "{name}: FOLLOW disengaged: {:?}",
+                out.transitions
+            );
+        }
+    }
+}
+
+#[test]
+fn a_steering_ecu_that_follows_at_once_30_ms_late_does_not_trip() {
+    // AgIsoStack++'s steering controller: the commanded curvature reported ~30 ms later.
+    assert_no_steering_trip(
+        "at once, 30 ms late",
+        FaultConfig {
+            steering_follows_at_once: true,
+            extra_delay_s: 0.03,
+            ..FaultConfig::default()
+        },
+    );
+}
+
+#[test]
+fn a_steering_ecu_at_the_profiles_rate_does_not_trip() {
+    assert_no_steering_trip("the profile's rate", FaultConfig::default());
+    assert_no_steering_trip(
+        "twice the profile's rate",
+        FaultConfig {
+            steering_speed_factor: Some(2.0),
+            ..FaultConfig::default()
+        },
+    );
+}
+
+#[test]
+fn a_steering_ecu_twice_as_slow_as_the_profile_trips() {
+    let out = follow(
+        20.0,
+        FaultConfig {
+            steering_speed_factor: Some(0.5),
+            ..FaultConfig::default()
+        },
+        RunOptions::default(),
+    );
+    let (t, text) = first_disengagement(&out);
+    eprintln!("twice as slow: safe state at {t:.2} s: {text}");
+    assert!(
+        text.contains("actuator implausible: steering does not follow"),
+        "{text}"
+    );
+    // In the FOLLOW transient (the 2 m / 5 deg start, command at 1 s).
+    assert!(t < 10.0, "{t}");
+}
+
+#[test]
+fn wheels_stuck_while_reporting_the_command_trip_the_motion_check() {
+    // 0.5 s into the FOLLOW transient: the report follows the command, the wheels do not.
+    let onset = 1.5;
+    let out = follow(
+        15.0,
+        FaultConfig {
+            wheels_stuck_reporting_command_at_s: Some(onset),
+            ..FaultConfig::default()
+        },
+        RunOptions::default(),
+    );
+    let m = GatewayConfig::default().motion_check;
+    let held = out
+        .plant
+        .iter()
+        .find(|r| r.t >= onset - 1e-9)
+        .unwrap()
+        .state
+        .estimated_curvature_per_m;
+    // When the command (= the report) first leaves the held curvature by the band.
+    let departs = out
+        .gateway
+        .iter()
+        .find(|g| {
+            g.engaged && g.trace.t >= onset && {
+                let k = g.trace.curvature_per_m;
+                (k - held).abs() > m.abs_tolerance_per_m + m.rel_tolerance * k.abs()
+            }
+        })
+        .map(|g| g.trace.t)
+        .unwrap();
+    // Then the window's mean crosses the band (one window), a heading and an AGMI period to
+    // see it, the sustain, a control period.
+    let bound = (departs - onset)
+        + m.window_s
+        + FEEDBACK_100MS
+        + FEEDBACK_100MS
+        + m.sustain_s
+        + CONTROL_PERIOD_S;
+    eprintln!("stuck wheels reporting the command: held {held:.4} 1/m, departs at {departs:.2} s");
+    assert_tripped(
+        "stuck wheels reporting the command",
+        &out,
+        onset,
+        bound,
+        "steering report contradicts the motion",
+    );
 }

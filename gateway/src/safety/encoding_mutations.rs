@@ -76,7 +76,7 @@ impl Rig {
         self.step as f64 * DT
     }
 
-    fn from_slave(&mut self, frames: Vec<Frame>, t: f64) {
+    fn take_from_slave(&mut self, frames: Vec<Frame>, t: f64) {
         for f in frames {
             self.slave_ep.transmit(&f).unwrap();
             self.on_bus.push((t, f));
@@ -95,7 +95,7 @@ impl Rig {
             while let Some(f) = self.slave_ep.receive().unwrap() {
                 moved = true;
                 let out = self.slave.on_frame(&f, t);
-                self.from_slave(out, t);
+                self.take_from_slave(out, t);
             }
             if !moved {
                 break;
@@ -114,7 +114,7 @@ impl Rig {
             let t = self.t();
             if self.step == 0 {
                 let out = self.slave.start(t);
-                self.from_slave(out, t);
+                self.take_from_slave(out, t);
                 for f in self.plant.start(t) {
                     self.plant_ep.transmit(&f).unwrap();
                 }
@@ -122,7 +122,7 @@ impl Rig {
             for f in self.plant.step(t, DT).unwrap() {
                 self.plant_ep.transmit(&f).unwrap();
             }
-            if self.step % 10 == 0 {
+            if self.step.is_multiple_of(10) {
                 let (lat, lon) = self.slave.plane().to_wgs84(0.0, t);
                 self.command(&LinkMessage::MasterState {
                     t,
@@ -134,7 +134,7 @@ impl Rig {
             }
             self.deliver(t);
             let out = self.slave.tick(t);
-            self.from_slave(out, t);
+            self.take_from_slave(out, t);
             self.deliver(t);
             self.step += 1;
         }
@@ -281,7 +281,7 @@ fn a_gear_two_steps_up_is_caught() {
     };
     // Two steps above what the gate asked; the gate may itself be moving one step then.
     assert!(to - from >= 2, "{v:?}");
-    assert!(t_trip >= 2.0 && t_trip < 2.0 + 0.05 + 1e-9, "{t_trip}");
+    assert!((2.0..2.0 + 0.05 + 1e-9).contains(&t_trip), "{t_trip}");
     // The gears on the bus move one step at a time; the refused one never appears after 2 s.
     let gears: Vec<(f64, i32)> = rig
         .frames(Tc1::PGN)

@@ -27,7 +27,7 @@ impl Slave {
     pub fn start(&mut self, t: f64) -> Vec<Frame> {
         let mut out = self.claimer.start(t);
         self.observe_claim(t);
-        self.to_bus(&mut out, 0, t);
+        self.judge_outbox(&mut out, 0, t);
         out
     }
 
@@ -96,7 +96,7 @@ impl Slave {
 
     /// Hand `out[first..]` to the bus: the transmit check, then the bookkeeping. A failure
     /// while engaged puts the release frames out at once (they pass by rule).
-    pub(super) fn to_bus(&mut self, out: &mut Vec<Frame>, first: usize, t: f64) {
+    pub(super) fn judge_outbox(&mut self, out: &mut Vec<Frame>, first: usize, t: f64) {
         if self.judge(out, first, t) && self.claimer.may_transmit(t) {
             let from = out.len();
             self.emitter.all_due_at(t);
@@ -153,7 +153,7 @@ impl Slave {
         self.emitter.all_due_at(t);
         self.last_cmd = Command::Release;
         self.emit(Command::Release, t, &mut out);
-        self.to_bus(&mut out, 0, t);
+        self.judge_outbox(&mut out, 0, t);
         out
     }
 }

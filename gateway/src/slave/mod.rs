@@ -123,6 +123,7 @@ pub struct Slave {
     log: LogLimits,
     confirmation: TransmitConfirmation,
     plausibility: ActuatorPlausibility,
+    motion: crate::safety::MotionCheck,
     /// The transmit check every frame passes last.
     tx: TxCheck,
     /// Our monotonic time of the last authenticated datagram from a master (liveness).
@@ -172,6 +173,7 @@ impl Slave {
         let neighbours = Neighbours::new(cfg.predictor)?;
         let confirmation = TransmitConfirmation::new(cfg.transmit);
         let plausibility = ActuatorPlausibility::new(cfg.plausibility, &profile);
+        let motion = crate::safety::MotionCheck::new(cfg.motion_check);
         let mut verifier = verifier;
         if let Some(s) = signer.as_ref().filter(|s| s.sender() != cfg.link.slave_id) {
             return Err(GatewayError::Config {
@@ -217,6 +219,7 @@ impl Slave {
             log: LogLimits::default(),
             confirmation,
             plausibility,
+            motion,
             tx,
             last_master_rx: None,
             report: LinkReport::default(),
@@ -439,7 +442,7 @@ impl Slave {
                 &format!("rejected GNSS fix jumping {jump_m:.1} m"),
             ),
         }
-        self.to_bus(out, first, t);
+        self.judge_outbox(out, first, t);
     }
 
     /// A bus error from the interface.
@@ -473,8 +476,13 @@ impl Slave {
             self.refresh_whitelist();
         }
         let read_back = self.read_back(t, dt);
+        let motion = self.motion_mismatch(t);
         if self.gate.is_engaged() {
-            let fault = self.fault(t).or(read_back).or_else(|| self.gnss_frozen(t));
+            let fault = self
+                .fault(t)
+                .or(read_back)
+                .or(motion)
+                .or_else(|| self.gnss_frozen(t));
             if let Some(r) = fault {
                 self.disengage(t, r);
                 self.mode = Mode::Idle;
@@ -518,7 +526,7 @@ impl Slave {
         if cmd != Command::Silent && self.claimer.may_transmit(t) {
             self.emit(cmd, t, out);
         }
-        self.to_bus(out, first, t);
+        self.judge_outbox(out, first, t);
     }
 
     /// The control period of the configuration, s.

@@ -4,6 +4,7 @@
 
 use super::Slave;
 use crate::actuator_plausibility::{ActuatorPlausibility, ReadBack, TecuReadBack};
+use crate::feedback::FeedbackKind;
 use crate::safety_gate::{Command, Reason};
 impl Slave {
     /// The first safety precondition that fails at `t`.
@@ -82,6 +83,8 @@ impl Slave {
             measured_gear: self.feedback.current_gear,
             engine_controller: self.feedback.engine_controller,
             our_address: self.claimer.address(),
+            steering_seen_s: self.feedback.last_seen(FeedbackKind::Steering),
+            engine_seen_s: self.feedback.last_seen(FeedbackKind::EngineSpeed),
         };
         if !self.cfg.command_profile.uses_tecu() {
             return self
@@ -105,10 +108,28 @@ impl Slave {
             ),
             machine_speed_mps: self.feedback.machine_speed_mps,
             machine_speed_exit_code: self.feedback.machine_speed_exit_code,
+            machine_speed_seen_s: self.feedback.last_seen(FeedbackKind::MachineSpeed),
         };
         self.plausibility
             .check_with_tecu(t, dt, &rb, Some(&tecu))
             .map(Reason::ActuatorImplausible)
+    }
+
+    /// The steering's reported curvature against the vehicle's motion (GNSS heading rate
+    /// over ground speed); resets while not engaged.
+    pub(super) fn motion_mismatch(&mut self, t: f64) -> Option<Reason> {
+        if !self.gate.is_engaged() {
+            self.motion.reset();
+            return None;
+        }
+        let f = &self.feedback;
+        let seen = |k: FeedbackKind| f.last_seen(k);
+        let input = crate::safety::MotionInput {
+            reported: f.curvature_per_m.zip(seen(FeedbackKind::Steering)),
+            heading: f.heading.zip(seen(FeedbackKind::Heading)),
+            speed_mps: f.ground_speed_mps.or(f.sog).or(f.wheel_speed_mps),
+        };
+        self.motion.check(t, &input).map(Reason::MotionMismatch)
     }
 
     /// Actuator plausibility settings in force.
