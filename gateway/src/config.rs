@@ -154,6 +154,11 @@ pub struct LinkConfig {
     pub max_stamp_ahead_s: f64,
     /// Largest lag of a master stamp behind our clock, s, in [0.5, 60].
     pub max_stamp_age_s: f64,
+    /// Datagrams stamped before this gateway started plus this much are a previous run's and
+    /// rejected (`stamp_before_start`), s, in [0, 5]. 0 is exact for clocks in step; a master
+    /// clock that may run ahead of ours by up to g needs g here (at the cost of ignoring the
+    /// master for g after the start).
+    pub restart_guard_s: f64,
     /// UDP receive buffer (SO_RCVBUF) asked for, bytes, in [65536, 67108864].
     pub receive_buffer_bytes: u32,
     /// This slave's id in a fleet: the recipient of addressed commands, the id of its own
@@ -182,6 +187,7 @@ impl Default for LinkConfig {
             missed_updates: 3,
             max_stamp_ahead_s: 0.5,
             max_stamp_age_s: 5.0,
+            restart_guard_s: 0.0,
             receive_buffer_bytes: 4 << 20,
             slave_id: "slave1".to_owned(),
             fleet_slave_ids: Vec::new(),
@@ -408,6 +414,7 @@ impl GatewayConfig {
         )?;
         within("link.max_stamp_ahead_s", l.max_stamp_ahead_s, 0.0, 5.0)?;
         within("link.max_stamp_age_s", l.max_stamp_age_s, 0.5, 60.0)?;
+        within("link.restart_guard_s", l.restart_guard_s, 0.0, 5.0)?;
         within(
             "link.receive_buffer_bytes",
             f64::from(l.receive_buffer_bytes),

@@ -157,6 +157,9 @@ pub struct LinkReport {
     pub stamp_ahead: u64,
     /// Authentic datagrams whose stamp was older than the bound (a previous run's).
     pub stamp_stale: u64,
+    /// Authentic datagrams stamped before this gateway started (+ `link.restart_guard_s`):
+    /// a previous run's, however fresh their stamp.
+    pub stamp_before_start: u64,
     /// Datagrams accepted per sender.
     pub accepted_by: Vec<(String, u64)>,
     /// Engagements after a master-link timeout.
@@ -190,7 +193,11 @@ impl LinkReport {
 
     /// All rejections, verifier and stamp checks.
     pub fn rejected(&self) -> u64 {
-        self.verifier.rejected() + self.stamp_ahead + self.stamp_stale + self.role_refused
+        self.verifier.rejected()
+            + self.stamp_ahead
+            + self.stamp_stale
+            + self.stamp_before_start
+            + self.role_refused
     }
 
     /// One line: `rejected: too_long=0 ...; accepted: master1=1203; reengaged=2; disengaged: ...`.
@@ -210,6 +217,7 @@ impl LinkReport {
             ("malformed", v.malformed),
             ("stamp_ahead", self.stamp_ahead),
             ("stamp_stale", self.stamp_stale),
+            ("stamp_before_start", self.stamp_before_start),
             ("role_refused", self.role_refused),
         ];
         let mut first = true;

@@ -268,7 +268,15 @@ fn build_slave(args: &Args) -> Result<Slave, String> {
         }
         (None, false) => return Err("no master-link key: give --key FILE (make one with `keygen`), or --insecure on a bench".into()),
     };
-    Slave::new(cfg, profile, verifier, signer).map_err(|e| e.to_string())
+    // The restart-safe link's floor: this run's start on the control loop's clock (lockstep:
+    // the bench clock starts at 0; realtime: the wall clock, as the master's stamps).
+    let started_s = match args.clock {
+        Clock::Lockstep => 0.0,
+        Clock::Realtime => std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64()),
+    };
+    Slave::new(cfg, profile, verifier, signer, started_s).map_err(|e| e.to_string())
 }
 
 fn open_recorder(args: &Args, iface: &str) -> Result<Option<Recorder<File>>, String> {

@@ -288,6 +288,7 @@ fn a_fleet_configuration_is_checked() {
             profile.clone(),
             Verifier::new(test_key()),
             Some(Signer::new(signer, test_key(), 1).unwrap()),
+            0.0,
         )
     };
     let mut cfg = fleet_cfg();

@@ -151,6 +151,7 @@ fn a_configuration_naming_our_own_id_as_master_is_refused() {
         profile,
         Verifier::new(test_key()),
         Some(Signer::new("slave1", test_key(), 1).unwrap()),
+        0.0,
     )
     .unwrap_err();
     assert!(e.to_string().contains("slave1"), "{e}");

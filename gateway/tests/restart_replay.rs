@@ -178,3 +178,105 @@ fn a_restarted_gateway_and_its_master_reject_the_previous_run_both_ways() {
     assert!(summary.contains("disengaged 0"), "{summary}");
     assert!(!text2.contains("engaged t="), "run 2 engaged: {text2}");
 }
+
+/// Issue #25 item 5, at the default stamp bound (5 s, so every stamp below is fresh): the
+/// previous run is stopped with SIGTERM, the next started at once, and everything captured
+/// from the previous run is replayed within 1 s of the new start. All of it is rejected and
+/// counted (`stamp_before_start` for the master's, `reflected` for the old replies), nothing
+/// engages and nothing is answered; the live master is heard after it.
+#[test]
+fn datagrams_from_before_a_restart_are_rejected_however_fresh_their_stamp() {
+    let d = dir().join("fresh");
+    std::fs::create_dir_all(&d).unwrap();
+    let key_path = key_file(&d);
+    let key = gateway::link::Key::load(&key_path).unwrap();
+    let cfg = d.join("gw.toml");
+    std::fs::write(&cfg, "[link]\n").unwrap();
+    let to: SocketAddr = UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let master = UdpSocket::bind("127.0.0.1:0").unwrap();
+    master.set_nonblocking(true).unwrap();
+    let mut signer = Signer::new("master1", key.clone(), first_seq_now()).unwrap();
+
+    let (child, err) = start(&d, 1, &key_path, &cfg, to);
+    let mut old = Vec::new();
+    for m in [
+        status(unix_now()),
+        LinkMessage::FollowCommand {
+            t: unix_now(),
+            distance_m: 2.0,
+            offset_angle_deg: 45.0,
+        },
+        LinkMessage::SituationRequest { t: unix_now() },
+    ] {
+        let dg = signer.sign(&m).unwrap().to_string();
+        master.send_to(dg.as_bytes(), to).unwrap();
+        old.push(dg);
+    }
+    let old_replies = replies(&master, Duration::from_secs(3), 2);
+    assert_eq!(old_replies.len(), 2, "{old_replies:?}"); // SF, S
+    let stop = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(stop.success());
+    let text1 = finish(child, &err);
+    assert!(text1.contains("accepted 3 (master1=3)"), "{text1}");
+
+    // At once: the new run, and the replay within 1 s of its start.
+    let (child, err) = start(&d, 2, &key_path, &cfg, to);
+    let started = Instant::now();
+    for dg in old.iter().chain(&old_replies) {
+        master.send_to(dg.as_bytes(), to).unwrap();
+    }
+    let newest_stamp_age = unix_now()
+        - old
+            .iter()
+            .map(|dg| {
+                let v = Verifier::new(key.clone());
+                let mut v = v;
+                v.verify(dg.as_bytes()).unwrap().message.t()
+            })
+            .fold(f64::NEG_INFINITY, f64::max);
+    assert!(started.elapsed() < Duration::from_secs(1));
+    eprintln!(
+        "replayed {:.3} s after the new run started; the newest stamp was {newest_stamp_age:.3} s old (bound 5 s)",
+        started.elapsed().as_secs_f64()
+    );
+    assert!(
+        newest_stamp_age < 5.0,
+        "the stamps must be fresh for this test to mean anything"
+    );
+    assert_eq!(
+        replies(&master, Duration::from_millis(400), usize::MAX),
+        Vec::<String>::new()
+    );
+    master
+        .send_to(
+            signer
+                .sign(&LinkMessage::SituationRequest { t: unix_now() })
+                .unwrap()
+                .as_bytes(),
+            to,
+        )
+        .unwrap();
+    assert_eq!(replies(&master, Duration::from_secs(3), 1).len(), 1);
+    let stop = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(stop.success());
+    let text2 = finish(child, &err);
+    let summary = text2
+        .lines()
+        .find(|l| l.starts_with("gateway: link rejected"))
+        .unwrap();
+    assert!(
+        summary.starts_with("gateway: link rejected 5 (reflected=2 stamp_before_start=3)"),
+        "{summary}"
+    );
+    assert!(text2.contains("before this gateway started"), "{text2}");
+    assert!(!text2.contains("engaged t="), "run 2 engaged: {text2}");
+}

@@ -347,6 +347,7 @@ pub fn run_fleet(sc: &FleetScenario, opts: &RunOptions) -> Result<FleetOutput, R
             profile.clone(),
             Verifier::new(key.clone()),
             Some(signer),
+            0.0,
         )
         .map_err(|e| setup(e.to_string()))?;
         let plant = plant_for(&ls.scenario, &profile, &cfg, opts.faults)?;

@@ -243,7 +243,7 @@ impl EmbeddedRun {
             ),
             None => (Verifier::insecure(), None, MasterLink::Plain),
         };
-        let slave = Slave::new(cfg.clone(), profile.clone(), verifier, slave_signer)
+        let slave = Slave::new(cfg.clone(), profile.clone(), verifier, slave_signer, 0.0)
             .map_err(|e| RunError::Setup(e.to_string()))?;
         let plant = plant_for(sc, &profile, &cfg, opts.faults)?;
         let bus = LocalBus::new();

@@ -44,6 +44,7 @@ impl Rig {
             profile.clone(),
             Verifier::new(key.clone()),
             Some(Signer::new("slave1", key.clone(), 1).unwrap()),
+            0.0,
         )
         .unwrap();
         let pc = PlantConfig {

@@ -146,6 +146,19 @@ impl Slave {
             self.rate_limited_warn(t, LogKind::StampStale, &text);
             return None;
         }
+        // Restart-safe (issue #25 item 5): a datagram stamped before this run started is a
+        // previous run's, however fresh its stamp (threat model, docs/threat-model.md).
+        let floor = self.started_s + lk.restart_guard_s;
+        if stamp < floor {
+            self.report.stamp_before_start += 1;
+            self.counts.datagrams_rejected += 1;
+            let text = format!(
+                "dropped datagram from {}: stamp {stamp:.3} is before this gateway started ({floor:.3})",
+                verified.sender
+            );
+            self.rate_limited_warn(t, LogKind::StampStale, &text);
+            return None;
+        }
         match self.admit(&verified) {
             Admission::Refused(why) => {
                 self.report.role_refused += 1;

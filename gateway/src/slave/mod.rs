@@ -118,6 +118,8 @@ pub struct Slave {
     last_tick: Option<f64>,
     last_cmd: Command,
     frozen_ref: Option<(f64, f64, f64)>,
+    /// When this run started, our clock (the restart-safe link's floor).
+    started_s: f64,
     trace: ControlTrace,
     counts: SlaveCounts,
     log: LogLimits,
@@ -138,12 +140,14 @@ impl std::fmt::Debug for dyn FollowController + Send {
 }
 
 impl Slave {
-    /// A new slave. `signer` is `None` for the insecure link (plain replies).
+    /// A new slave started at `started_s` on our clock (datagrams stamped before it are a
+    /// previous run's). `signer` is `None` for the insecure link (plain replies).
     pub fn new(
         cfg: GatewayConfig,
         profile: TractorProfile,
         verifier: Verifier,
         signer: Option<Signer>,
+        started_s: f64,
     ) -> Result<Self, GatewayError> {
         cfg.validate()?;
         let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)?;
@@ -214,6 +218,7 @@ impl Slave {
             last_tick: None,
             last_cmd: Command::Silent,
             frozen_ref: None,
+            started_s,
             trace: ControlTrace::default(),
             counts: SlaveCounts::default(),
             log: LogLimits::default(),

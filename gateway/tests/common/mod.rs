@@ -155,7 +155,7 @@ impl Rig {
             ),
             None => (Verifier::insecure(), None),
         };
-        let slave = Slave::new(opts.cfg.clone(), profile.clone(), verifier, signer).unwrap();
+        let slave = Slave::new(opts.cfg.clone(), profile.clone(), verifier, signer, 0.0).unwrap();
         let pc = PlantConfig {
             origin_lat_deg: opts.cfg.origin.lat_deg,
             origin_lon_deg: opts.cfg.origin.lon_deg,
