@@ -278,7 +278,7 @@ pub struct GatewayConfig {
     pub identity: Identity,
     /// Which messages carry the speed command: `j1939-direct` (TSC1 + TC1) or `isobus-tecu`
     /// (Machine Selected Speed Command to the tractor ECU); AGSC steers in both.
-    pub command_profile: crate::command_profile::CommandProfile,
+    pub command_profile: crate::command::profile::CommandProfile,
     /// Trusted ECU addresses.
     pub ecus: EcuAddresses,
     /// Safety limits.
@@ -296,11 +296,11 @@ pub struct GatewayConfig {
     /// Master predictor settings.
     pub predictor: MasterPredictorConfig,
     /// Transmit confirmation (own-frame echo) settings.
-    pub transmit: crate::transmit_confirmation::TransmitConfig,
+    pub transmit: crate::safety::transmit_confirmation::TransmitConfig,
     /// Actuator plausibility settings.
-    pub plausibility: crate::actuator_plausibility::PlausibilityConfig,
+    pub plausibility: crate::safety::actuator_plausibility::PlausibilityConfig,
     /// Operator override settings.
-    pub operator: crate::operator_override::OperatorConfig,
+    pub operator: crate::safety::operator_override::OperatorConfig,
     /// The steering's reports against the vehicle's motion.
     pub motion_check: crate::safety::MotionCheckConfig,
     /// The master link.

@@ -4,7 +4,7 @@
 //! reason so a flood of one kind cannot hide another.
 
 use crate::link::RejectCounts;
-use crate::safety_gate::Reason;
+use crate::safety::gate::Reason;
 use std::fmt::Write as _;
 
 /// Warnings allowed in a burst, per reason.

@@ -63,7 +63,7 @@ pub struct Feedback {
     /// Steering readiness reported.
     pub steering_ready: bool,
     /// The operator-related AGMI fields (lockout, readiness, input, reset, exit code, switch).
-    pub steering_status: Option<crate::operator_override::SteeringStatus>,
+    pub steering_status: Option<crate::safety::operator_override::SteeringStatus>,
     /// EEC1 SPN 1483: source address of the device controlling the engine, when reported.
     pub engine_controller: Option<u8>,
     /// Wheel-based speed, m/s, signed by the direction.
@@ -200,8 +200,9 @@ impl Feedback {
                 let m = Agmi::from_frame(frame)?;
                 self.curvature_per_m = m.estimated_curvature.value().map(|k| k / 1000.0);
                 self.steering_ready = m.steering_readiness == Agmi::STEERING_READINESS_READY;
-                self.steering_status =
-                    Some(crate::operator_override::SteeringStatus::from_agmi(&m));
+                self.steering_status = Some(
+                    crate::safety::operator_override::SteeringStatus::from_agmi(&m),
+                );
             }
             FeedbackKind::WheelSpeed => {
                 let m = Wbsd::from_frame(frame)?;

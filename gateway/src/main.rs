@@ -12,10 +12,10 @@ use dbc::bus::{Bus, BusError};
 use dbc::profile::TractorProfile;
 use dbc::socketcan_bus::SocketCanBus;
 use gateway::config::{FollowLaw, GatewayConfig};
+use gateway::io::recorder::{Direction, Recorder};
 use gateway::link::{Key, Signer, Verifier};
 use gateway::lockstep::{GatewayNode, trace_csv};
-use gateway::recorder::{Direction, Recorder};
-use gateway::safety_gate::StopCause;
+use gateway::safety::gate::StopCause;
 use gateway::slave::Slave;
 use std::fs::File;
 use std::net::{SocketAddr, UdpSocket};
@@ -128,18 +128,8 @@ struct Args {
     /// `tractor/<fleet>/<slave_id>/link`, replies on `…/reply`; UDP stays open too).
     #[arg(long, value_enum, default_value = "udp")]
     link: LinkTransport,
-    /// Zenoh mode: peer (default, LAN, no router) or client (through a router).
-    #[arg(long, value_name = "MODE")]
-    zenoh_mode: Option<String>,
-    /// Zenoh endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable).
-    #[arg(long, value_name = "ENDPOINT")]
-    zenoh_connect: Vec<String>,
-    /// Zenoh endpoint to listen on (repeatable).
-    #[arg(long, value_name = "ENDPOINT")]
-    zenoh_listen: Vec<String>,
-    /// Turn zenoh's multicast scouting off (loopback tests; networks without multicast).
-    #[arg(long)]
-    zenoh_no_multicast: bool,
+    #[command(flatten)]
+    zenoh: gateway::io::telemetry_zenoh::ZenohOptions,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
@@ -303,11 +293,11 @@ fn run(args: Args) -> Result<(), String> {
             let rec = open_recorder(&args, iface.as_deref().unwrap_or("embedded"))?;
             #[cfg(feature = "telemetry")]
             let telemetry = args.telemetry.then(|| service::TelemetrySetup {
-                zenoh: gateway::telemetry_zenoh::ZenohOptions {
-                    mode: args.zenoh_mode.clone(),
-                    connect: args.zenoh_connect.clone(),
-                    listen: args.zenoh_listen.clone(),
-                    no_multicast: args.zenoh_no_multicast,
+                zenoh: gateway::io::telemetry_zenoh::ZenohOptions {
+                    mode: args.zenoh.mode.clone(),
+                    connect: args.zenoh.connect.clone(),
+                    listen: args.zenoh.listen.clone(),
+                    no_multicast: args.zenoh.no_multicast,
                 },
                 tap: service::telemetry_tap::TapOptions {
                     fleet: args.fleet.clone(),
@@ -354,14 +344,14 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
         .map_err(|e| format!("signal handlers: {e}"))?;
     let mut bus = SocketCanBus::open(iface).map_err(|e| e.to_string())?;
     bus.set_receive_own(true).map_err(|e| e.to_string())?;
-    bus.set_filters(&gateway::read_filter::read_filters())
+    bus.set_filters(&gateway::j1939::read_filter::read_filters())
         .map_err(|e| e.to_string())?;
     // Commands before GatewayDone on every receiver (see dbc::realtime::pin_to_current_cpu).
     dbc::realtime::pin_for_lockstep();
     let udp = UdpSocket::bind(args.listen).map_err(|e| format!("UDP {}: {e}", args.listen))?;
     udp.set_nonblocking(true).map_err(|e| e.to_string())?;
     let mut rec = open_recorder(args, iface)?;
-    let mut error_frames = gateway::error_frame_log::ErrorFrameLog::default();
+    let mut error_frames = gateway::j1939::error_frame_log::ErrorFrameLog::default();
     let mut node = GatewayNode::new(
         slave,
         period_s,

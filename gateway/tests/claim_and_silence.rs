@@ -8,8 +8,8 @@ use common::{Rig, RigOptions, is_network_management, source};
 use dbc::address_claim::{AddressClaimer, DYNAMIC_FIRST, DYNAMIC_LAST, Name};
 use dbc::j1939::{NULL_ADDRESS, PGN_ADDRESS_CLAIMED, pgn_of};
 use dbc::messages::{Agsc, Tc1, Tsc1};
-use gateway::claim_log::ClaimEvent;
-use gateway::safety_gate::{GateState, Reason};
+use gateway::j1939::claim_log::ClaimEvent;
+use gateway::safety::gate::{GateState, Reason};
 
 /// The slave's NAME, read off its claim on the bus.
 fn slave_name(opts: &RigOptions) -> Name {

@@ -3,7 +3,7 @@
 //! standstill-shift rule at its threshold, the "clipped" counter.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use gateway::safety_gate::{Command, GEAR_STEP_MIN_INTERVAL_S, Limits, SafetyGate, Wish};
+use gateway::safety::gate::{Command, GEAR_STEP_MIN_INTERVAL_S, Limits, SafetyGate, Wish};
 
 /// docs/states.md: engine speed within [idle, rated], <= 2000 rpm/s; curvature <= 0.5 1/m/s.
 const LIMITS: Limits = Limits {

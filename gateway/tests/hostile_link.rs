@@ -8,7 +8,7 @@ mod common;
 
 use common::{Rig, RigOptions, envelope, other_key, test_key, test_key_bytes};
 use gateway::link::{LinkError, LinkMessage, Signer, Verifier};
-use gateway::safety_gate::GateState;
+use gateway::safety::gate::GateState;
 use gateway::slave::{LOG_BURST, LOG_PER_S};
 
 #[test]
@@ -253,7 +253,7 @@ fn a_silent_master_still_times_out() {
     );
     assert!(matches!(
         rig.slave.gate_state(),
-        GateState::Disengaged(gateway::safety_gate::Reason::MasterTimeout { .. })
+        GateState::Disengaged(gateway::safety::gate::Reason::MasterTimeout { .. })
     ));
 }
 

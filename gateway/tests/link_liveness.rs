@@ -10,7 +10,7 @@ mod common;
 use common::{DT, Rig, RigOptions, assert_safe_within_one_period, test_key, test_key_bytes};
 use gateway::config::LinkConfig;
 use gateway::link::{LinkError, LinkMessage, Signer, Verifier};
-use gateway::safety_gate::{GateState, Reason};
+use gateway::safety::gate::{GateState, Reason};
 
 /// The paper's 2 Hz status.
 fn opts_2hz() -> RigOptions {

@@ -8,8 +8,8 @@ mod common;
 
 use common::{Rig, RigOptions};
 use gateway::config::GatewayConfig;
-use gateway::operator_override::{OperatorConfig, OperatorPresentInput};
-use gateway::safety_gate::{GateState, Reason};
+use gateway::safety::gate::{GateState, Reason};
+use gateway::safety::operator_override::{OperatorConfig, OperatorPresentInput};
 use plant_vcan::FaultConfig;
 
 fn texts(rig: &Rig) -> Vec<String> {

@@ -18,7 +18,7 @@ use dbc::messages::{
 use dbc::profile::TractorProfile;
 use gateway::config::GatewayConfig;
 use gateway::link::LinkMessage;
-use gateway::safety_gate::{Command, GateState, Limits, Reason, SafetyGate, Wish};
+use gateway::safety::gate::{Command, GateState, Limits, Reason, SafetyGate, Wish};
 use plant_vcan::FaultConfig;
 
 /// docs/states.md: "≤ 2000 rpm/s change".

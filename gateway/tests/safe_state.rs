@@ -11,7 +11,7 @@ use dbc::bus::BusError;
 use dbc::j1939::pgn_of;
 use dbc::messages::{Agmi, Agsc, Eec1, Etc2, Gbsd, PositionRapid, Tsc1, Wbsd};
 use gateway::link::LinkMessage;
-use gateway::safety_gate::{GateState, Reason};
+use gateway::safety::gate::{GateState, Reason};
 use plant_vcan::{EcuRole, FaultConfig};
 
 const T_TRIGGER: f64 = 3.0;
@@ -362,12 +362,12 @@ fn recorder_log_reads_back_identically() {
     rig.run_until(2.0);
     let mut buf = Vec::new();
     {
-        let mut r = gateway::recorder::Recorder::new(&mut buf, "vcan0");
+        let mut r = gateway::io::recorder::Recorder::new(&mut buf, "vcan0");
         for s in &rig.seen {
             r.record(
                 1_765_000_000.0 + s.t,
                 &s.frame,
-                gateway::recorder::Direction::Tx,
+                gateway::io::recorder::Direction::Tx,
             )
             .unwrap();
         }
@@ -385,12 +385,12 @@ fn recorder_log_reads_back_identically() {
     let again: String = back
         .iter()
         .map(|r| {
-            assert_eq!(r.direction, Some(gateway::recorder::Direction::Tx));
+            assert_eq!(r.direction, Some(gateway::io::recorder::Direction::Tx));
             dbc::candump::format_record_with_direction(
                 r.time_s,
                 &r.iface,
                 &r.frame,
-                gateway::recorder::Direction::Tx,
+                gateway::io::recorder::Direction::Tx,
             ) + "\n"
         })
         .collect();
@@ -404,7 +404,7 @@ fn shutdown_sends_one_release_round_and_then_only_address_claim_answers() {
     rig.run_until(3.0);
     assert!(rig.slave.gate().is_engaged());
     let t = rig.t();
-    let cause = gateway::safety_gate::StopCause::Signal("SIGTERM");
+    let cause = gateway::safety::gate::StopCause::Signal("SIGTERM");
     let frames = rig.slave.shutdown(t, cause);
     assert_eq!(
         rig.slave.gate_state(),
@@ -454,7 +454,7 @@ fn a_shutdown_that_disengages_is_counted_in_the_link_report() {
     let before = rig.slave.link_report();
     assert_eq!(before.disengaged.iter().sum::<u64>(), 0);
     let t = rig.t();
-    let cause = gateway::safety_gate::StopCause::Signal("SIGTERM");
+    let cause = gateway::safety::gate::StopCause::Signal("SIGTERM");
     assert!(!rig.slave.shutdown(t, cause).is_empty());
     let report = rig.slave.link_report();
     assert_eq!(rig.slave.gate().counts().disengaged, 1);

@@ -10,9 +10,9 @@
 #![cfg(feature = "telemetry")]
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+use gateway::io::telemetry_zenoh::{ZenohOptions, open_session};
 use gateway::link::{Key, LinkMessage, Signer, Verifier};
 use gateway::telemetry::{self, VehicleState};
-use gateway::telemetry_zenoh::{ZenohOptions, open_session};
 use std::io::Read;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};

@@ -1,5 +1,5 @@
 //! CAN_RAW_FILTER on a real vcan0: a socket with the gateway's receive filters
-//! (`gateway::read_filter`) gets exactly the frames of the PGNs the gateway reads, from any
+//! (`gateway::j1939::read_filter`) gets exactly the frames of the PGNs the gateway reads, from any
 //! source address, and none of the others (11-bit frames, other PGNs).
 
 #![allow(clippy::panic, clippy::expect_used, clippy::unwrap_used)]
@@ -7,7 +7,7 @@
 use dbc::Frame;
 use dbc::bus::Bus;
 use dbc::socketcan_bus::SocketCanBus;
-use gateway::read_filter::{is_read, read_filters};
+use gateway::j1939::read_filter::{is_read, read_filters};
 use std::time::Duration;
 use vcan_tests::{IFACE, bus_lock};
 

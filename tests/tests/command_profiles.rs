@@ -5,7 +5,7 @@
 
 #![allow(clippy::panic, clippy::expect_used, clippy::unwrap_used)]
 
-use gateway::command_profile::CommandProfile;
+use gateway::command::profile::CommandProfile;
 use gateway::config::FollowLaw;
 use tools::metrics::{follow_metrics, goto_metrics, samples};
 use tools::processes::RunFiles;

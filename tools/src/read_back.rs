@@ -2,7 +2,7 @@
 //! ("commands not reaching the bus"), actuator plausibility and operator override. A clean run
 //! must have none (no false trips).
 
-/// The phrases the gate logs for the read-back reasons (`gateway::safety_gate::Reason`).
+/// The phrases the gate logs for the read-back reasons (`gateway::safety::gate::Reason`).
 pub const READ_BACK_REASONS: [&str; 3] = [
     "commands not reaching the bus",
     "actuator implausible",

@@ -170,7 +170,7 @@ pub struct Scenario {
     /// `isobus-tecu` (Machine Selected Speed Command to the plant's tractor ECU). Every
     /// scenario runs in both (`scenario --command-profile`).
     #[serde(default)]
-    pub command_profile: gateway::command_profile::CommandProfile,
+    pub command_profile: gateway::command::profile::CommandProfile,
 }
 
 /// Every number of a command within its range (`leave`: the second command's field names).

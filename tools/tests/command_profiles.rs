@@ -9,7 +9,7 @@
 use dbc::j1939::{J1939Id, pgn_of};
 use dbc::messages::{Agsc, Eec1, Mss, Mssc, Tc1, Tsc1};
 use dbc::{Frame, Sig};
-use gateway::command_profile::CommandProfile;
+use gateway::command::profile::CommandProfile;
 use gateway::config::FollowLaw;
 use tools::metrics::{follow_metrics, goto_metrics, samples};
 use tools::report::paper;

@@ -118,7 +118,7 @@ fn isobus_tecu_follow_is_the_same_with_sync_as_events_or_frames() {
     // The tractor ECU's MSSC -> MSS path (vcan0 diverged from the embedded run at 99.31 s).
     let mut sc = Scenario::load("follow").unwrap();
     sc.duration_s = 110.0;
-    sc.command_profile = gateway::command_profile::CommandProfile::IsobusTecu;
+    sc.command_profile = gateway::command::profile::CommandProfile::IsobusTecu;
     same_both_ways_for("follow (isobus-tecu)", sc, RunOptions::default());
 }
 
@@ -154,10 +154,10 @@ fn a_tick_reaching_the_gateway_after_the_plants_answer_changes_nothing() {
     let mut sc = Scenario::load("follow").unwrap();
     sc.duration_s = 20.0;
     same_with_tick_last("follow", sc.clone());
-    sc.command_profile = gateway::command_profile::CommandProfile::IsobusTecu;
+    sc.command_profile = gateway::command::profile::CommandProfile::IsobusTecu;
     same_with_tick_last("follow (isobus-tecu)", sc);
     let mut sc = Scenario::load("goto-slowdown").unwrap();
     sc.duration_s = 30.0;
-    sc.command_profile = gateway::command_profile::CommandProfile::IsobusTecu;
+    sc.command_profile = gateway::command::profile::CommandProfile::IsobusTecu;
     same_with_tick_last("goto-slowdown (isobus-tecu)", sc);
 }

@@ -40,7 +40,6 @@
 //! There is no default key: a gateway without a key file runs only with `--insecure`.
 
 use std::fmt;
-use std::path::Path;
 
 use hmac::{Hmac, KeyInit, Mac};
 use sha2::Sha256;
@@ -125,47 +124,12 @@ impl Key {
         Self::from_bytes(bytes)
     }
 
-    /// Load a key file. A file readable or writable by group or others is refused.
-    pub fn load(path: &Path) -> Result<Self, LinkError> {
-        Self::load_with(path, false)
-    }
-
-    /// Load a key file; with `allow_insecure_permissions` a file that group or others may
-    /// access is loaded with a `tracing` warning instead of being refused (tests only).
-    pub fn load_with(path: &Path, allow_insecure_permissions: bool) -> Result<Self, LinkError> {
-        // A regular file of at most 1 MiB first (a directory or /dev/null is not a key file
-        // whatever its mode), then its mode, then its text.
-        let file = dbc::side_file::open(path, dbc::side_file::FileKind::Key)?;
-        let mode = permissions_mode(file.metadata());
-        if let Some(warning) = key_file_mode_warning(mode) {
-            if !allow_insecure_permissions {
-                return Err(LinkError::KeyPermissions {
-                    path: path.display().to_string(),
-                    mode: mode & 0o7777,
-                });
-            }
-            tracing::warn!(path = %path.display(), "{warning}");
-        }
-        Self::from_file_contents(&file.read_to_string()?)
-    }
-
     /// A fresh HMAC-SHA256 instance under this key (HMAC accepts any key length, so the
     /// error is unreachable in practice).
     fn mac(&self) -> Result<HmacSha256, LinkError> {
         <HmacSha256 as KeyInit>::new_from_slice(&self.0)
             .map_err(|_| LinkError::KeyFormat("key rejected by HMAC-SHA256"))
     }
-}
-
-#[cfg(unix)]
-fn permissions_mode(meta: &std::fs::Metadata) -> u32 {
-    use std::os::unix::fs::PermissionsExt;
-    meta.permissions().mode()
-}
-
-#[cfg(not(unix))]
-fn permissions_mode(_meta: &std::fs::Metadata) -> u32 {
-    0o600
 }
 
 /// The warning for a key file's Unix mode, if group or others have any access to it.
@@ -221,14 +185,6 @@ pub fn first_seq_at(unix_s: f64) -> u64 {
     } else {
         1
     }
-}
-
-/// [`first_seq_at`] now.
-pub fn first_seq_now() -> u64 {
-    let unix_s = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64());
-    first_seq_at(unix_s)
 }
 
 /// Signs outgoing messages as one sender, with strictly increasing sequence numbers.
@@ -1072,44 +1028,6 @@ mod tests {
         assert_eq!(first_seq_at(f64::NAN), 1);
         assert_eq!(first_seq_at(-5.0), 1);
         assert_eq!(first_seq_at(1e300), u64::MAX);
-        assert!(first_seq_now() > 1_700_000_000_000_000);
-    }
-
-    #[test]
-    fn load_reads_a_key_file() -> Result<(), LinkError> {
-        let dir = std::env::temp_dir().join(format!("link-key-test-{}", std::process::id()));
-        let _ = std::fs::create_dir_all(&dir);
-        let path = dir.join("link.key");
-        let random = [0x42u8; 32];
-        let text = generate_key_file_contents(&random)?;
-        std::fs::write(&path, text).map_err(|_| LinkError::KeyFormat("write"))?;
-        let chmod = |mode: u32| {
-            use std::os::unix::fs::PermissionsExt;
-            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode))
-        };
-        for mode in [0o644, 0o640, 0o604, 0o660, 0o602] {
-            chmod(mode).map_err(|_| LinkError::KeyFormat("chmod"))?;
-            assert_eq!(
-                Key::load(&path),
-                Err(LinkError::KeyPermissions {
-                    path: path.display().to_string(),
-                    mode
-                }),
-                "{mode:o}"
-            );
-            // Tests may opt in explicitly.
-            assert_eq!(Key::load_with(&path, true)?, Key(random));
-        }
-        for mode in [0o600, 0o400] {
-            chmod(mode).map_err(|_| LinkError::KeyFormat("chmod"))?;
-            assert_eq!(Key::load(&path)?, Key(random));
-        }
-        let _ = std::fs::remove_dir_all(&dir);
-        assert!(matches!(
-            Key::load(&dir.join("missing")),
-            Err(LinkError::KeyFile(_))
-        ));
-        Ok(())
     }
 
     proptest! {
@@ -1294,31 +1212,6 @@ mod tests {
             let e = Key::from_file_contents(&bad).unwrap_err().to_string();
             assert!(e.contains("exactly one line"), "{bad:?}: {e}");
         }
-    }
-
-    /// A directory, /dev/null or a device is "not a regular file" before its mode is looked
-    /// at (they are all mode 0666 or 0755); a 2 MiB file is too large (issue 26 item 5).
-    #[test]
-    fn a_key_path_that_is_no_regular_file_is_named_so_before_its_mode() {
-        let dir = std::env::temp_dir().join(format!("link-key-kind-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        for (path, what) in [
-            (dir.as_path(), "a directory"),
-            (Path::new("/dev/null"), "a character device"),
-            (Path::new("/dev/zero"), "a character device"),
-        ] {
-            let e = Key::load(path).unwrap_err();
-            assert!(matches!(e, LinkError::KeyFile(_)), "{e:?}");
-            assert_eq!(
-                e.to_string(),
-                format!("key file {}: not a regular file ({what})", path.display())
-            );
-        }
-        let big = dir.join("big.key");
-        std::fs::write(&big, vec![b'a'; 2 << 20]).unwrap();
-        let e = Key::load(&big).unwrap_err().to_string();
-        assert!(e.contains("too large: 2097152 bytes"), "{e}");
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

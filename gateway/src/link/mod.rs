@@ -2,7 +2,7 @@
 //! inside an authenticated envelope (HMAC-SHA256, per-sender sequence numbers).
 //!
 //! [`message`] holds the message grammar, [`auth`] the envelope, the key file and the
-//! verifier. Transport (UDP) lives in the gateway binary.
+//! verifier. Transport (UDP) and key files are the binaries' ([`crate::io`]).
 
 pub mod auth;
 pub mod datagram;
@@ -10,11 +10,13 @@ pub mod error;
 pub mod message;
 pub mod node_id;
 pub mod slave_state;
-pub mod udp;
 
+/// The wall clock's first sequence number, for the binaries (feature `io`).
+#[cfg(feature = "io")]
+pub use crate::io::clock::first_seq_now;
 pub use auth::{
     Key, MAX_FLEET_PEERS, RejectCounts, Signer, Verified, Verifier, check_sender, first_seq_at,
-    first_seq_now, generate_key_file_contents, key_file_mode_warning,
+    generate_key_file_contents, key_file_mode_warning,
 };
 pub use datagram::Datagram;
 pub use error::LinkError;

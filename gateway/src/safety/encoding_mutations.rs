@@ -4,11 +4,11 @@
 //! its safe state and the reason names the check.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use crate::command_profile::EncodeFault;
+use crate::command::profile::EncodeFault;
 use crate::config::GatewayConfig;
 use crate::link::{Key, LinkMessage, Signer, Verifier};
 use crate::safety::TxViolation;
-use crate::safety_gate::{GateState, Reason};
+use crate::safety::gate::{GateState, Reason};
 use crate::slave::Slave;
 use dbc::Frame;
 use dbc::bus::Bus;

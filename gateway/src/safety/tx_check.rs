@@ -20,9 +20,9 @@
 //! Values are compared after the bus encoding: a range allows half an LSB (one value rounded
 //! to nearest), a rate one LSB (two values rounded).
 
-use crate::command_profile::CommandProfile;
+use crate::command::profile::CommandProfile;
 use crate::config::EcuAddresses;
-use crate::safety_gate::{GEAR_STEP_MIN_INTERVAL_S, Limits};
+use crate::safety::gate::{GEAR_STEP_MIN_INTERVAL_S, Limits};
 use dbc::drivetrain::DrivetrainTable;
 use dbc::j1939::{GLOBAL, J1939Id, NULL_ADDRESS, PGN_ADDRESS_CLAIMED, PGN_REQUEST};
 use dbc::messages::{Acknowledgment, Agsc, Mssc, Request, Tc1, Tsc1};

@@ -4,8 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use super::*;
-use crate::command_profile::CommandEmitter;
-use crate::safety_gate::{Command, SafetyGate, Wish};
+use crate::command::profile::CommandEmitter;
+use crate::safety::gate::{Command, SafetyGate, Wish};
 use dbc::profile::TractorProfile;
 use proptest::prelude::*;
 
@@ -599,7 +599,7 @@ fn each_violation_names_its_check() {
         limit_per_s: 0.5,
     };
     assert_eq!(v.check(), "curvature_rate");
-    let text = crate::safety_gate::Reason::TxCheck(v).to_string();
+    let text = crate::safety::gate::Reason::TxCheck(v).to_string();
     assert!(
         text.starts_with("transmit check curvature_rate: curvature 0.00000 -> 0.10000"),
         "{text}"
@@ -682,7 +682,7 @@ proptest! {
             t += dt;
             match toggle {
                 Some(true) => { let _ = gate.request_engage(t, None); }
-                Some(false) => gate.disengage(t, crate::safety_gate::Reason::StopCommand),
+                Some(false) => gate.disengage(t, crate::safety::gate::Reason::StopCommand),
                 None => {}
             }
             // The transmission reports the requested gear, the previous one or a bogus one.

@@ -40,8 +40,8 @@ fn open(iface: &str) -> Result<CanSocket, BusError> {
     let s = CanSocket::open(iface).map_err(|e| classify_io(iface, &e))?;
     s.set_error_filter_accept_all()
         .map_err(|e| classify_io(iface, &e))?;
-    // The kernel delivers only what the gateway reads (gateway::read_filter).
-    set_raw_filters(&s, &gateway::read_filter::read_filters())
+    // The kernel delivers only what the gateway reads (gateway::j1939::read_filter).
+    set_raw_filters(&s, &gateway::j1939::read_filter::read_filters())
         .map_err(|e| classify_io(iface, &e))?;
     s.set_read_timeout(READ_TIMEOUT)
         .map_err(|e| classify_io(iface, &e))?;

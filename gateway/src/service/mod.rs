@@ -24,8 +24,8 @@ use dbc::Frame;
 use dbc::bus::{Bus, BusError};
 use dbc::embedded_bus::{EmbeddedBus, EmbeddedEndpoint};
 use dbc::realtime::{DeadlineSchedule, PeriodStats, RealtimeOutcome};
-use gateway::recorder::{Direction, Recorder};
-use gateway::safety_gate::{GateState, StopCause};
+use gateway::io::recorder::{Direction, Recorder};
+use gateway::safety::gate::{GateState, StopCause};
 use gateway::slave::Slave;
 use std::fs::File;
 use std::net::{SocketAddr, UdpSocket};
@@ -40,7 +40,7 @@ const MAX_DATAGRAM: usize = 2048;
 const CAN_QUEUE: usize = 4096;
 const UDP_QUEUE: usize = 16384;
 /// Datagrams handled per wake-up at most (then the loop looks at its deadline again).
-const MAX_DRAIN: usize = gateway::link::udp::MAX_DRAIN;
+const MAX_DRAIN: usize = gateway::io::udp::MAX_DRAIN;
 /// How often the release round is retried while the transmit queue is full, 1 ms apart.
 const RELEASE_RETRIES: u32 = 50;
 /// How long the service waits for the release frames' echoes before it exits.
@@ -73,7 +73,7 @@ pub struct ServiceOptions {
 #[derive(Debug)]
 pub struct TelemetrySetup {
     /// How to join zenoh.
-    pub zenoh: gateway::telemetry_zenoh::ZenohOptions,
+    pub zenoh: gateway::io::telemetry_zenoh::ZenohOptions,
     /// What to publish.
     pub tap: telemetry_tap::TapOptions,
     /// Also take master-link envelopes from `tractor/<fleet>/<vehicle>/link` and answer on
@@ -138,7 +138,7 @@ struct Service {
     iface_name: String,
     counts: Counts,
     down_reported: bool,
-    error_frames: gateway::error_frame_log::ErrorFrameLog,
+    error_frames: gateway::j1939::error_frame_log::ErrorFrameLog,
     t0_wall: f64,
     start: Instant,
     fleet_addr: Option<SocketAddr>,
@@ -405,7 +405,7 @@ pub fn run(
     // A large receive buffer (SO_RCVBUF), so a burst of junk does not push a master datagram
     // out of the kernel's queue; the reader thread drains it as fast as it fills.
     let rcvbuf = slave.config().link.receive_buffer_bytes as usize;
-    let (udp, granted) = gateway::link::udp::bind(opts.listen, rcvbuf)
+    let (udp, granted) = gateway::io::udp::bind(opts.listen, rcvbuf)
         .map_err(|e| format!("UDP {}: {e}", opts.listen))?;
     tracing::info!(
         requested = rcvbuf,
@@ -520,7 +520,7 @@ pub fn run(
         iface_name,
         counts: Counts::default(),
         down_reported: false,
-        error_frames: gateway::error_frame_log::ErrorFrameLog::default(),
+        error_frames: gateway::j1939::error_frame_log::ErrorFrameLog::default(),
         t0_wall: wall_s(),
         start,
         fleet_addr: opts.fleet_addr,
@@ -720,7 +720,7 @@ fn start_telemetry(
 ) -> Result<ZenohParts, String> {
     use gateway::telemetry::key_expr;
     use zenoh::Wait;
-    let session = gateway::telemetry_zenoh::open_session(&setup.zenoh)?;
+    let session = gateway::io::telemetry_zenoh::open_session(&setup.zenoh)?;
     let (fleet, vehicle) = (&setup.tap.fleet, &setup.tap.vehicle);
     let (subscriber, reply) = if setup.link_over_zenoh {
         let tx = link_tx.clone();
@@ -754,7 +754,7 @@ fn start_telemetry(
     } else {
         (None, None)
     };
-    let sender = gateway::telemetry_zenoh::spawn_publisher(session, fleet, vehicle)?;
+    let sender = gateway::io::telemetry_zenoh::spawn_publisher(session, fleet, vehicle)?;
     tracing::info!(
         key = %key_expr(fleet, vehicle, "state"),
         "publishing telemetry on zenoh"

@@ -1,7 +1,7 @@
 //! SIGTERM (systemd's stop), SIGINT (Ctrl-C) and SIGHUP: the first one asks the control loop to
 //! release the tractor and stop cleanly; a second one exits at once (status 128 + signal).
 
-use gateway::safety_gate::StopCause;
+use gateway::safety::gate::StopCause;
 use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicI32, Ordering};

@@ -1,18 +1,18 @@
 //! The control thread's telemetry tap: every state period it reads the slave (a few fields,
 //! no allocation beyond the sample) and hands a [`VehicleState`] to the publisher thread; every
 //! signals period it decodes the latest frame of each identifier seen and hands a
-//! [`SignalSample`] over. Handing over never blocks (see `gateway::telemetry_zenoh`).
+//! [`SignalSample`] over. Handing over never blocks (see `gateway::io::telemetry_zenoh`).
 
 use dbc::Frame;
 use gateway::control::Pose;
 use gateway::control::point_follower::target_point;
-use gateway::safety_gate::GateState;
+use gateway::io::telemetry_zenoh::{Outgoing, TelemetrySender};
+use gateway::safety::gate::GateState;
 use gateway::slave::{Mode, Slave};
 use gateway::telemetry::{
     Gate, MAX_PATH_POINTS, MAX_TRANSITIONS, PlanePose, Role, SignalSample, SignalValue,
     TELEMETRY_VERSION, TelemetryCounters, VehicleState,
 };
-use gateway::telemetry_zenoh::{Outgoing, TelemetrySender};
 
 /// Distinct CAN identifiers remembered for the signals sample (a bus with more is cut off;
 /// the tractor's DBC has a dozen).

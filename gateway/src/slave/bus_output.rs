@@ -1,13 +1,13 @@
 //! What goes on the bus: the whitelist of our command identifiers, the command frames of the
-//! configured command profile when due ([`crate::command_profile`]: TSC1 / TC1 / guidance at
+//! configured command profile when due ([`crate::command::profile`]: TSC1 / TC1 / guidance at
 //! 10 / 50 / 100 ms, or MSSC / guidance at 100 ms), the release frames at shutdown, the
 //! transmit check every frame passes last ([`crate::safety::tx_check`]), and the bookkeeping
 //! of frames handed to the bus (counted, their echoes awaited).
 
 use super::{Mode, Slave};
 use crate::counters::LogKind;
+use crate::safety::gate::{Command, GateState, Reason, StopCause};
 use crate::safety::{EngagedState, TxContext, TxViolation};
-use crate::safety_gate::{Command, GateState, Reason, StopCause};
 use dbc::Frame;
 impl Slave {
     /// Make the gate's whitelist that of our current address (none without one); replaced

@@ -11,7 +11,7 @@ use crate::control::{
     SlidingModeFollow, Threat, Vehicle, VehicleGeometry, VehicleMotion, most_dangerous,
     slot_way_threat,
 };
-use crate::safety_gate::{Reason, Wish};
+use crate::safety::gate::{Reason, Wish};
 
 /// What the slave is doing.
 #[derive(Debug)]

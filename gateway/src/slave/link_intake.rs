@@ -10,7 +10,7 @@ use super::{Mode, ReplySigner, Slave};
 use crate::control::{GotoController, MasterStatus, Pose};
 use crate::counters::LogKind;
 use crate::link::{Datagram, LinkMessage, NodeId, Verified};
-use crate::safety_gate::{GateState, Reason};
+use crate::safety::gate::{GateState, Reason};
 
 /// What the link makes of one authentic, timely datagram.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -23,18 +23,18 @@ pub use control_mode::{Mode, ModeOutcome};
 pub use link_intake::{Admission, Refusal};
 pub use neighbours::{Neighbours, Obstacle, SlaveNeighbour};
 
-use crate::actuator_plausibility::ActuatorPlausibility;
-use crate::claim_log::{ClaimEvent, ClaimLog};
-use crate::command_profile::CommandEmitter;
+use crate::command::profile::CommandEmitter;
 use crate::config::GatewayConfig;
 use crate::control::{FollowController, Pose};
 use crate::counters::{LinkReport, LogKind, LogLimits};
 use crate::error::GatewayError;
 use crate::feedback::{Feedback, FeedbackKind, Intake};
+use crate::j1939::claim_log::{ClaimEvent, ClaimLog};
 use crate::link::{NodeId, Signer, Verifier};
 use crate::safety::TxCheck;
-use crate::safety_gate::{Command, GateState, Limits, Reason, SafetyGate};
-use crate::transmit_confirmation::TransmitConfirmation;
+use crate::safety::actuator_plausibility::ActuatorPlausibility;
+use crate::safety::gate::{Command, GateState, Limits, Reason, SafetyGate};
+use crate::safety::transmit_confirmation::TransmitConfirmation;
 use dbc::Frame;
 use dbc::address_claim::{AddressClaimer, Name};
 use dbc::bus::BusError;
@@ -246,7 +246,7 @@ impl Slave {
 
     /// Break the encoding path (the transmit check's tests).
     #[cfg(test)]
-    pub(crate) fn inject_encode_fault(&mut self, fault: crate::command_profile::EncodeFault) {
+    pub(crate) fn inject_encode_fault(&mut self, fault: crate::command::profile::EncodeFault) {
         self.emitter.fault = Some(fault);
     }
 
@@ -408,7 +408,10 @@ impl Slave {
         let before = self.claimer.address();
         let first = out.len();
         out.extend(self.claimer.on_frame(frame, t));
-        out.extend(crate::request_nack::nack_for(frame, self.claimer.address()));
+        out.extend(crate::j1939::request_nack::nack_for(
+            frame,
+            self.claimer.address(),
+        ));
         if self.claimer.address() != before {
             self.refresh_whitelist();
             if self.claimer.address().is_none() {

@@ -3,9 +3,9 @@
 //! actuators obeying the command, GNSS moving with the wheels.
 
 use super::Slave;
-use crate::actuator_plausibility::{ActuatorPlausibility, ReadBack, TecuReadBack};
 use crate::feedback::FeedbackKind;
-use crate::safety_gate::{Command, Reason};
+use crate::safety::actuator_plausibility::{ActuatorPlausibility, ReadBack, TecuReadBack};
+use crate::safety::gate::{Command, Reason};
 impl Slave {
     /// The first safety precondition that fails at `t`.
     pub(super) fn fault(&self, t: f64) -> Option<Reason> {
@@ -38,11 +38,10 @@ impl Slave {
                 limit_s,
             });
         }
-        if let Some(c) = self
-            .feedback
-            .steering_status
-            .as_ref()
-            .and_then(|s| crate::operator_override::override_cause(s, &self.cfg.operator))
+        if let Some(c) =
+            self.feedback.steering_status.as_ref().and_then(|s| {
+                crate::safety::operator_override::override_cause(s, &self.cfg.operator)
+            })
         {
             return Some(Reason::OperatorOverride(c));
         }
@@ -102,7 +101,7 @@ impl Slave {
             ..rb
         };
         let tecu = TecuReadBack {
-            commanded_speed_mps: crate::command_profile::speed_setpoint_mps(
+            commanded_speed_mps: crate::command::profile::speed_setpoint_mps(
                 &self.profile.drivetrain,
                 self.last_cmd,
             ),

@@ -4,7 +4,7 @@
 
 use super::{Mode, ReplySigner, Slave};
 use crate::link::{Datagram, GateWord, LinkMessage, VehicleMode};
-use crate::safety_gate::GateState;
+use crate::safety::gate::GateState;
 
 impl Slave {
     /// Our state as the fleet sees it at `t` (`None` while GNSS gives no pose).

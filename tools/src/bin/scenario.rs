@@ -102,7 +102,7 @@ struct Args {
     /// scenario's (j1939-direct). Output files of isobus-tecu runs carry the suffix
     /// `-isobus-tecu`.
     #[arg(long, value_name = "PROFILE")]
-    command_profile: Option<gateway::command_profile::CommandProfile>,
+    command_profile: Option<gateway::command::profile::CommandProfile>,
 }
 
 fn main() {
@@ -542,7 +542,7 @@ fn run(args: &Args) -> Result<(), String> {
         sc.command_profile = p;
     }
     let suffix = match sc.command_profile {
-        gateway::command_profile::CommandProfile::J1939Direct => String::new(),
+        gateway::command::profile::CommandProfile::J1939Direct => String::new(),
         p => format!("-{p}"),
     };
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;

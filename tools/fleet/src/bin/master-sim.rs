@@ -108,18 +108,8 @@ struct Args {
     /// replies on `…/reply`; needs --telemetry for the session). Realtime clock.
     #[arg(long, default_value = "udp", value_parser = ["udp", "zenoh"])]
     link: String,
-    /// Zenoh mode: peer (default) or client.
-    #[arg(long, value_name = "MODE")]
-    zenoh_mode: Option<String>,
-    /// Zenoh endpoint to connect to (repeatable).
-    #[arg(long, value_name = "ENDPOINT")]
-    zenoh_connect: Vec<String>,
-    /// Zenoh endpoint to listen on (repeatable).
-    #[arg(long, value_name = "ENDPOINT")]
-    zenoh_listen: Vec<String>,
-    /// Turn zenoh's multicast scouting off.
-    #[arg(long)]
-    zenoh_no_multicast: bool,
+    #[command(flatten)]
+    zenoh: gateway::io::telemetry_zenoh::ZenohOptions,
     #[arg(long, default_value = "info,zenoh=warn", help = dbc::log_filter::LOG_HELP)]
     log: String,
 }
@@ -127,7 +117,7 @@ struct Args {
 /// The zenoh side of a realtime run: the telemetry publisher and, for `--link zenoh`, the
 /// link's publisher and its replies.
 struct ZenohSide {
-    telemetry: gateway::telemetry_zenoh::TelemetrySender,
+    telemetry: gateway::io::telemetry_zenoh::TelemetrySender,
     link: Option<(
         zenoh::pubsub::Publisher<'static>,
         crossbeam_channel::Receiver<Vec<u8>>,
@@ -148,13 +138,14 @@ fn open_zenoh(args: &Args) -> Result<Option<ZenohSide>, MasterSimError> {
         }
         return Ok(None);
     }
-    let session = gateway::telemetry_zenoh::open_session(&gateway::telemetry_zenoh::ZenohOptions {
-        mode: args.zenoh_mode.clone(),
-        connect: args.zenoh_connect.clone(),
-        listen: args.zenoh_listen.clone(),
-        no_multicast: args.zenoh_no_multicast,
-    })
-    .map_err(MasterSimError::Setup)?;
+    let session =
+        gateway::io::telemetry_zenoh::open_session(&gateway::io::telemetry_zenoh::ZenohOptions {
+            mode: args.zenoh.mode.clone(),
+            connect: args.zenoh.connect.clone(),
+            listen: args.zenoh.listen.clone(),
+            no_multicast: args.zenoh.no_multicast,
+        })
+        .map_err(MasterSimError::Setup)?;
     let (link, replies) = if args.link == "zenoh" {
         let publisher = session
             .declare_publisher(key_expr(&args.fleet, &args.slave_id, "link"))
@@ -174,7 +165,7 @@ fn open_zenoh(args: &Args) -> Result<Option<ZenohSide>, MasterSimError> {
         (None, None)
     };
     let telemetry =
-        gateway::telemetry_zenoh::spawn_publisher(session, &args.fleet, &args.sender_id)
+        gateway::io::telemetry_zenoh::spawn_publisher(session, &args.fleet, &args.sender_id)
             .map_err(MasterSimError::Setup)?;
     Ok(Some(ZenohSide {
         telemetry,
@@ -240,7 +231,7 @@ impl ZenohSide {
         };
         self.seq += 1;
         self.telemetry
-            .offer(gateway::telemetry_zenoh::Outgoing::State(Box::new(s)));
+            .offer(gateway::io::telemetry_zenoh::Outgoing::State(Box::new(s)));
     }
 }
 

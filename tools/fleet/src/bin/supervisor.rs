@@ -18,9 +18,9 @@ use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use clap::Parser;
 use fleet::supervisor::{FleetView, Token, parse_key};
+use gateway::io::telemetry_zenoh::ZenohOptions;
 use gateway::link::{Key, LinkMessage, Signer, Verifier};
 use gateway::telemetry::{self, SignalSample, VehicleState};
-use gateway::telemetry_zenoh::ZenohOptions;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
@@ -60,18 +60,8 @@ struct Args {
     /// UDP address STOPs are sent from (the vehicles' SS replies come back here).
     #[arg(long, default_value = "0.0.0.0:0")]
     bind: SocketAddr,
-    /// Zenoh mode: peer (default) or client.
-    #[arg(long, value_name = "MODE")]
-    zenoh_mode: Option<String>,
-    /// Zenoh endpoint to connect to (repeatable).
-    #[arg(long, value_name = "ENDPOINT")]
-    zenoh_connect: Vec<String>,
-    /// Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447.
-    #[arg(long, value_name = "ENDPOINT")]
-    zenoh_listen: Vec<String>,
-    /// Turn zenoh's multicast scouting off.
-    #[arg(long)]
-    zenoh_no_multicast: bool,
+    #[command(flatten)]
+    zenoh: gateway::io::telemetry_zenoh::ZenohOptions,
     /// Load key and token files that group or others may read (tests only).
     #[arg(long)]
     allow_insecure_key_permissions: bool,
@@ -154,11 +144,11 @@ fn run(args: &Args) -> Result<(), String> {
     let token = Token::from_file_contents(&token_text).map_err(|e| e.to_string())?;
     let signer = Signer::new(&args.sender_id, key.clone(), gateway::link::first_seq_now())
         .map_err(|e| e.to_string())?;
-    let session = gateway::telemetry_zenoh::open_session(&ZenohOptions {
-        mode: args.zenoh_mode.clone(),
-        connect: args.zenoh_connect.clone(),
-        listen: args.zenoh_listen.clone(),
-        no_multicast: args.zenoh_no_multicast,
+    let session = gateway::io::telemetry_zenoh::open_session(&ZenohOptions {
+        mode: args.zenoh.mode.clone(),
+        connect: args.zenoh.connect.clone(),
+        listen: args.zenoh.listen.clone(),
+        no_multicast: args.zenoh.no_multicast,
     })?;
     let udp = UdpSocket::bind(args.bind).map_err(|e| format!("UDP {}: {e}", args.bind))?;
     udp.set_read_timeout(Some(Duration::from_millis(100)))

@@ -19,7 +19,7 @@
 //! control (P32), the slower rates for P1..P31.
 
 use crate::config::EcuAddresses;
-use crate::safety_gate::Command;
+use crate::safety::gate::Command;
 use dbc::drivetrain::DrivetrainTable;
 use dbc::messages::{Agsc, Mssc, Tc1, Tsc1};
 use dbc::{DbcError, Frame, Sig, tsc1_checksum};

@@ -19,16 +19,22 @@ use zenoh::Wait;
 /// Samples that may wait for the publisher thread.
 pub const QUEUE_DEPTH: usize = 64;
 
-/// How to join the zenoh network.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+/// How to join the zenoh network: the `--zenoh-*` options of every binary that takes them
+/// (gateway, master-sim, supervisor: `#[command(flatten)]`), defined once here.
+#[derive(Debug, Clone, Default, PartialEq, Eq, clap::Args)]
 pub struct ZenohOptions {
-    /// `peer` (default) or `client` (through a router).
+    /// Zenoh mode: peer (default, LAN, no router) or client (through a router).
+    #[arg(id = "zenoh_mode", long = "zenoh-mode", value_name = "MODE")]
     pub mode: Option<String>,
-    /// Endpoints to connect to, e.g. `tcp/192.168.1.10:7447` (a router, or a peer).
+    /// Zenoh endpoint to connect to, e.g. tcp/192.168.1.10:7447 (a router or a peer;
+    /// repeatable).
+    #[arg(id = "zenoh_connect", long = "zenoh-connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
-    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    /// Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
+    #[arg(id = "zenoh_listen", long = "zenoh-listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
-    /// Turn multicast scouting off (tests on loopback; networks without multicast).
+    /// Turn zenoh's multicast scouting off (loopback tests; networks without multicast).
+    #[arg(id = "zenoh_no_multicast", long = "zenoh-no-multicast")]
     pub no_multicast: bool,
 }
 

@@ -83,9 +83,9 @@ pub enum Reason {
         for_s: f64,
     },
     /// An actuator does not obey its command (sustained).
-    ActuatorImplausible(crate::actuator_plausibility::Violation),
+    ActuatorImplausible(crate::safety::actuator_plausibility::Violation),
     /// The operator took over, or the steering system left guidance (AGMI).
-    OperatorOverride(crate::operator_override::OverrideCause),
+    OperatorOverride(crate::safety::operator_override::OverrideCause),
     /// A frame about to be sent failed the transmit check (it was not sent).
     TxCheck(crate::safety::TxViolation),
 }
