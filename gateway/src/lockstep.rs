@@ -83,8 +83,8 @@ impl GatewayNode {
     }
 
     /// Whether the node sends `GatewayDone` on the bus (the default, as on vcan0). An
-    /// in-process run turns it off and passes the sync as events ([`Self::on_tick_into`],
-    /// [`Self::on_plant_done_into`], [`Self::done_step`]): nothing is encoded that never goes
+    /// in-process run turns it off and passes the sync as events ([`Self::on_tick`],
+    /// [`Self::on_plant_done`], [`Self::done_step`]): nothing is encoded that never goes
     /// on a real bus.
     pub fn set_sync_frames(&mut self, on: bool) {
         self.sync_frames = on;
@@ -160,15 +160,9 @@ impl GatewayNode {
         self.replies.drain(..)
     }
 
-    /// A datagram from the master link (buffered until its step runs).
-    pub fn on_datagram(&mut self, bytes: &[u8]) -> Vec<Frame> {
-        let mut out = Vec::new();
-        self.on_datagram_into(bytes, &mut out);
-        out
-    }
-
-    /// [`Self::on_datagram`] appending the frames to send to `out`.
-    pub fn on_datagram_into(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
+    /// A datagram from the master link (buffered until its step runs); frames to send are
+    /// appended to the caller's `out`.
+    pub fn on_datagram(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
         if self.datagrams.len() < MAX_PENDING_DATAGRAMS {
             // Room for the longest valid datagram from the start, so a longer one than any
             // before does not grow it (only an over-long, invalid one does).
@@ -183,26 +177,19 @@ impl GatewayNode {
         self.try_run(out);
     }
 
-    /// A frame from the bus; returns frames to send.
-    pub fn on_frame(&mut self, frame: &Frame) -> Vec<Frame> {
-        let mut out = Vec::new();
-        self.on_frame_into(frame, &mut out);
-        out
-    }
-
-    /// [`Self::on_frame`] appending the frames to send to `out` (a lockstep step reuses one
-    /// buffer and allocates nothing).
-    pub fn on_frame_into(&mut self, frame: &Frame, out: &mut Vec<Frame>) {
+    /// A frame from the bus; frames to send are appended to the caller's `out` (a lockstep
+    /// step reuses one buffer and allocates nothing).
+    pub fn on_frame(&mut self, frame: &Frame, out: &mut Vec<Frame>) {
         match Sync::from_frame(frame) {
-            Some(Sync::Tick { step, datagrams }) => self.on_tick_into(step, datagrams, out),
-            Some(Sync::PlantDone(step)) => self.on_plant_done_into(step, out),
+            Some(Sync::Tick { step, datagrams }) => self.on_tick(step, datagrams, out),
+            Some(Sync::PlantDone(step)) => self.on_plant_done(step, out),
             Some(Sync::End(_)) => self.finished = true,
             Some(Sync::GatewayDone { .. }) => {}
             None => {
                 // Answers wait for the next control period, at most MAX_DEFERRED of them.
                 let held = self.deferred.len();
                 let t = self.frame_time(frame);
-                self.slave.on_frame_into(frame, t, &mut self.deferred);
+                self.slave.on_frame(frame, t, &mut self.deferred);
                 self.deferred.truncate(held.max(MAX_DEFERRED));
             }
         }
@@ -224,14 +211,14 @@ impl GatewayNode {
     }
 
     /// The clock's `Tick(step, datagrams sent)` (as a frame or an in-process event).
-    pub fn on_tick_into(&mut self, step: u32, datagrams: u16, out: &mut Vec<Frame>) {
+    pub fn on_tick(&mut self, step: u32, datagrams: u16, out: &mut Vec<Frame>) {
         self.t = f64::from(step) * self.dt;
         self.tick = Some((step, datagrams));
         self.try_run(out);
     }
 
     /// The plant's `PlantDone(step)` (as a frame or an in-process event).
-    pub fn on_plant_done_into(&mut self, step: u32, out: &mut Vec<Frame>) {
+    pub fn on_plant_done(&mut self, step: u32, out: &mut Vec<Frame>) {
         self.plant_done = Some(step);
         self.try_run(out);
     }
@@ -262,7 +249,7 @@ impl GatewayNode {
         if step == 0 {
             out.extend(self.slave.start(self.t));
         }
-        self.slave.tick_into(self.t, out);
+        self.slave.tick(self.t, out);
         if self.record {
             self.trace.push(TraceRow {
                 step,

@@ -383,7 +383,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
             match udp.recv_from(&mut buf) {
                 Ok((n, from)) => {
                     master_addr = Some(from);
-                    out.extend(node.on_datagram(&buf[..n]));
+                    node.on_datagram(&buf[..n], &mut out);
                     last_activity = Instant::now();
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
@@ -402,7 +402,7 @@ fn run_lockstep(args: &Args, slave: Slave, iface: &str, period_s: f64) -> Result
                 {
                     let _ = r.record(node.time(), &f, Direction::Rx);
                 }
-                out.extend(node.on_frame(&f));
+                node.on_frame(&f, &mut out);
             }
             Ok(None) => {}
             Err(BusError::ErrorFrame(bits)) => {

@@ -29,7 +29,7 @@ pub struct PlantNode {
     record: bool,
     deferred: Vec<Frame>,
     /// Send `PlantDone` as a frame (false: an in-process run knows the step is done when
-    /// [`PlantNode::on_tick_into`] returns).
+    /// [`PlantNode::on_tick`] returns).
     sync_frames: bool,
 }
 
@@ -82,18 +82,11 @@ impl PlantNode {
         }
     }
 
-    /// Take one frame from the bus; returns the frames to send.
-    pub fn on_frame(&mut self, frame: &Frame) -> Vec<Frame> {
-        let mut out = Vec::new();
-        self.on_frame_into(frame, &mut out);
-        out
-    }
-
-    /// [`Self::on_frame`] appending the frames to send to `out` (a lockstep step reuses one
-    /// buffer and allocates nothing).
-    pub fn on_frame_into(&mut self, frame: &Frame, out: &mut Vec<Frame>) {
+    /// Take one frame from the bus; the frames to send are appended to the caller's `out` (a
+    /// lockstep step reuses one buffer and allocates nothing).
+    pub fn on_frame(&mut self, frame: &Frame, out: &mut Vec<Frame>) {
         match Sync::from_frame(frame) {
-            Some(Sync::Tick { step, .. }) => self.on_tick_into(step, out),
+            Some(Sync::Tick { step, .. }) => self.on_tick(step, out),
             Some(Sync::End(_)) => self.finished = true,
             Some(_) => {}
             None => {
@@ -106,7 +99,7 @@ impl PlantNode {
 
     /// The clock's `Tick(step)` (as a frame or an in-process event): step the model, append
     /// the answers of the last step, the feedback due and (with sync frames) `PlantDone`.
-    pub fn on_tick_into(&mut self, step: u32, out: &mut Vec<Frame>) {
+    pub fn on_tick(&mut self, step: u32, out: &mut Vec<Frame>) {
         self.t = f64::from(step) * self.dt;
         // Answers to frames of the last step go first, so every frame is sent in
         // response to a sync frame and the bus order is the same on every run.

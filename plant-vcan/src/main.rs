@@ -609,6 +609,8 @@ fn run_lockstep(cli: &Cli, iface: &str, ecus: PlantEcus) -> Result<(), PlantErro
     dbc::realtime::pin_for_lockstep();
     let mut link = Link::new(iface);
     let mut last_frame = Instant::now();
+    // The caller-owned outbox the node appends its frames to (one buffer for the run).
+    let mut outbox: Vec<Frame> = Vec::new();
     tracing::info!(
         iface,
         dt_s = cli.period,
@@ -633,8 +635,10 @@ fn run_lockstep(cli: &Cli, iface: &str, ecus: PlantEcus) -> Result<(), PlantErro
         match bus.receive_timeout(Duration::from_millis(200)) {
             Ok(Some(f)) => {
                 last_frame = Instant::now();
-                for out in node.on_frame(&f) {
-                    link.send_retrying(&out);
+                outbox.clear();
+                node.on_frame(&f, &mut outbox);
+                for out in &outbox {
+                    link.send_retrying(out);
                 }
             }
             Ok(None) => {}

@@ -629,7 +629,8 @@ fn lockstep_node_answers_every_tick_and_logs_the_truth() {
         let tick = Sync::Tick { step, datagrams: 0 }
             .to_frame(BENCH_ADDRESS)
             .unwrap();
-        let out = node.on_frame(&tick);
+        let mut out = Vec::new();
+        node.on_frame(&tick, &mut out);
         let last = out.last().and_then(Sync::from_frame);
         assert_eq!(
             last,
@@ -649,10 +650,9 @@ fn lockstep_node_answers_every_tick_and_logs_the_truth() {
         }
     }
     assert!(!node.finished());
-    assert!(
-        node.on_frame(&Sync::End(101).to_frame(BENCH_ADDRESS).unwrap())
-            .is_empty()
-    );
+    let mut out = Vec::new();
+    node.on_frame(&Sync::End(101).to_frame(BENCH_ADDRESS).unwrap(), &mut out);
+    assert!(out.is_empty());
     assert!(node.finished());
     assert_eq!(node.truth().len(), 101);
     let csv = truth_csv(node.truth());

@@ -183,8 +183,10 @@ impl Lane {
     fn step(&mut self, k: u32) -> Result<(), RunError> {
         let io = |e: dbc::bus::BusError| RunError::Setup(e.to_string());
         let (dgs, tick) = self.master.begin_step(k);
+        let mut out = Vec::new();
         for d in dgs {
-            for f in self.gw.on_datagram(d.as_bytes()) {
+            self.gw.on_datagram(d.as_bytes(), &mut out);
+            for f in out.drain(..) {
                 self.g_ep.transmit(&f).map_err(io)?;
             }
         }
@@ -196,13 +198,15 @@ impl Lane {
             let mut moved = false;
             while let Some(f) = self.p_ep.receive().map_err(io)? {
                 moved = true;
-                for o in self.plant.on_frame(&f) {
+                self.plant.on_frame(&f, &mut out);
+                for o in out.drain(..) {
                     self.p_ep.transmit(&o).map_err(io)?;
                 }
             }
             while let Some(f) = self.g_ep.receive().map_err(io)? {
                 moved = true;
-                for o in self.gw.on_frame(&f) {
+                self.gw.on_frame(&f, &mut out);
+                for o in out.drain(..) {
                     self.g_ep.transmit(&o).map_err(io)?;
                 }
             }
@@ -230,7 +234,9 @@ impl Lane {
         let io = |e: dbc::bus::BusError| RunError::Setup(e.to_string());
         while let Some(d) = pop_due(&mut self.inbox, t) {
             self.master.count_relayed(1);
-            for f in self.gw.on_datagram(d.as_bytes()) {
+            let mut out = Vec::new();
+            self.gw.on_datagram(d.as_bytes(), &mut out);
+            for f in out {
                 self.g_ep.transmit(&f).map_err(io)?;
             }
         }

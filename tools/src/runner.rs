@@ -322,7 +322,7 @@ impl EmbeddedRun {
         for d in dgs {
             if !silent {
                 self.out.clear();
-                self.gw.on_datagram_into(d.as_bytes(), &mut self.out);
+                self.gw.on_datagram(d.as_bytes(), &mut self.out);
                 for f in &self.out {
                     self.g_ep.transmit(f).map_err(io)?;
                 }
@@ -341,7 +341,7 @@ impl EmbeddedRun {
             while let Some(f) = self.p_ep.receive().map_err(io)? {
                 moved = true;
                 self.out.clear();
-                self.plant.on_frame_into(&f, &mut self.out);
+                self.plant.on_frame(&f, &mut self.out);
                 for o in &self.out {
                     self.p_ep.transmit(o).map_err(io)?;
                 }
@@ -359,14 +359,14 @@ impl EmbeddedRun {
                     continue;
                 }
                 self.out.clear();
-                self.gw.on_frame_into(&f, &mut self.out);
+                self.gw.on_frame(&f, &mut self.out);
                 for o in &self.out {
                     self.g_ep.transmit(o).map_err(io)?;
                 }
             }
             if let Some(f) = late_tick {
                 self.out.clear();
-                self.gw.on_frame_into(&f, &mut self.out);
+                self.gw.on_frame(&f, &mut self.out);
                 for o in &self.out {
                     self.g_ep.transmit(o).map_err(io)?;
                 }
@@ -398,25 +398,25 @@ impl EmbeddedRun {
         let (step, datagrams) = self.master.awaited_tick().ok_or(RunError::Stalled(k))?;
         self.drain_gateway()?;
         self.out.clear();
-        self.gw.on_tick_into(step, datagrams, &mut self.out);
+        self.gw.on_tick(step, datagrams, &mut self.out);
         for o in &self.out {
             self.g_ep.transmit(o).map_err(io)?;
         }
         while let Some(f) = self.p_ep.receive().map_err(io)? {
             self.out.clear();
-            self.plant.on_frame_into(&f, &mut self.out);
+            self.plant.on_frame(&f, &mut self.out);
             for o in &self.out {
                 self.p_ep.transmit(o).map_err(io)?;
             }
         }
         self.out.clear();
-        self.plant.on_tick_into(step, &mut self.out);
+        self.plant.on_tick(step, &mut self.out);
         for o in &self.out {
             self.p_ep.transmit(o).map_err(io)?;
         }
         self.drain_gateway()?;
         self.out.clear();
-        self.gw.on_plant_done_into(step, &mut self.out);
+        self.gw.on_plant_done(step, &mut self.out);
         for o in &self.out {
             self.g_ep.transmit(o).map_err(io)?;
         }
@@ -438,7 +438,7 @@ impl EmbeddedRun {
     fn drain_gateway(&mut self) -> Result<(), RunError> {
         while let Some(f) = self.g_ep.receive().map_err(bus_error)? {
             self.out.clear();
-            self.gw.on_frame_into(&f, &mut self.out);
+            self.gw.on_frame(&f, &mut self.out);
             for o in &self.out {
                 self.g_ep.transmit(o).map_err(bus_error)?;
             }

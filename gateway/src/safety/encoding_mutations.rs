@@ -95,7 +95,8 @@ impl Rig {
             }
             while let Some(f) = self.slave_ep.receive().unwrap() {
                 moved = true;
-                let out = self.slave.on_frame(&f, t);
+                let mut out = Vec::new();
+                self.slave.on_frame(&f, t, &mut out);
                 self.take_from_slave(out, t);
             }
             if !moved {
@@ -134,7 +135,8 @@ impl Rig {
                 });
             }
             self.deliver(t);
-            let out = self.slave.tick(t);
+            let mut out = Vec::new();
+            self.slave.tick(t, &mut out);
             self.take_from_slave(out, t);
             self.deliver(t);
             self.step += 1;

@@ -224,7 +224,8 @@ impl Service {
                 if let Some(tap) = self.tap.as_mut() {
                     tap.on_frame(&frame);
                 }
-                let out = self.slave.on_frame(&frame, t);
+                let mut out = Vec::new();
+                self.slave.on_frame(&frame, t, &mut out);
                 self.send_all(out);
             }
             CanEvent::Error(e) => {
@@ -289,11 +290,13 @@ impl Service {
                 if let Some(tap) = self.tap.as_mut() {
                     tap.on_frame(&f);
                 }
-                let out = self.slave.on_frame(&f, t);
+                let mut out = Vec::new();
+                self.slave.on_frame(&f, t, &mut out);
                 self.send_all(out);
             }
         }
-        let out = self.slave.tick(t);
+        let mut out = Vec::new();
+        self.slave.tick(t, &mut out);
         self.send_all(out);
         if let Some(addr) = self.fleet_addr
             && let Some(d) = self.slave.state_broadcast(t)
@@ -374,7 +377,7 @@ impl Service {
                 seen += 1;
                 self.record(at_s, &frame, Direction::Tx);
                 let t = self.now_s();
-                let _ = self.slave.on_frame(&frame, t);
+                self.slave.on_frame(&frame, t, &mut Vec::new());
             } else {
                 let dir = if self.slave.is_own_echo(&frame) {
                     Direction::Tx

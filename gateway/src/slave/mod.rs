@@ -390,16 +390,10 @@ impl Slave {
         }
     }
 
-    /// A received CAN frame. Returns frames to send at once (address-claim answers).
-    pub fn on_frame(&mut self, frame: &Frame, t: f64) -> Vec<Frame> {
-        let mut out = Vec::new();
-        self.on_frame_into(frame, t, &mut out);
-        out
-    }
-
-    /// [`Self::on_frame`] appending the frames to send to `out` (no allocation of its own
-    /// for a feedback frame: the lockstep step reuses one buffer).
-    pub fn on_frame_into(&mut self, frame: &Frame, t: f64, out: &mut Vec<Frame>) {
+    /// A received CAN frame; the frames to send at once (address-claim answers) are appended
+    /// to the caller's `out` (no allocation of its own for a feedback frame: the lockstep step
+    /// reuses one buffer).
+    pub fn on_frame(&mut self, frame: &Frame, t: f64, out: &mut Vec<Frame>) {
         // Our own frame back from the bus: the confirmation, not another node's frame.
         if self.confirmation.on_received(frame, t) {
             return;
@@ -463,16 +457,10 @@ impl Slave {
         }
     }
 
-    /// One control period at time `t`: safety checks, control, and the frames that are due.
-    pub fn tick(&mut self, t: f64) -> Vec<Frame> {
-        let mut out = Vec::new();
-        self.tick_into(t, &mut out);
-        out
-    }
-
-    /// [`Self::tick`] appending the frames that are due to `out` (the control period itself
-    /// allocates nothing: the lockstep step reuses one buffer).
-    pub fn tick_into(&mut self, t: f64, out: &mut Vec<Frame>) {
+    /// One control period at time `t`: safety checks, control, and the frames that are due,
+    /// appended to the caller's `out` (the control period itself allocates nothing: the
+    /// lockstep step reuses one buffer).
+    pub fn tick(&mut self, t: f64, out: &mut Vec<Frame>) {
         let dt = self
             .last_tick
             .map_or(self.cfg.control_period_s, |l| (t - l).max(0.0));

@@ -262,7 +262,8 @@ impl Rig {
             }
             while let Some(f) = self.slave_ep.receive().unwrap() {
                 moved = true;
-                let out = self.slave.on_frame(&f, t);
+                let mut out = Vec::new();
+                self.slave.on_frame(&f, t, &mut out);
                 self.send(Node::Slave, out, t);
             }
             while let Some(f) = self.aux_ep.receive().unwrap() {
@@ -353,7 +354,8 @@ impl Rig {
             self.datagram(d.as_bytes());
         }
         self.deliver(t);
-        let out = self.slave.tick(t);
+        let mut out = Vec::new();
+        self.slave.tick(t, &mut out);
         self.send(Node::Slave, out, t);
         self.deliver(t);
         let mut tr = self.slave.trace();
