@@ -695,6 +695,28 @@ mod tests {
         }
     }
 
+    /// `clear` (at every reset) empties every window: nothing of an earlier engagement
+    /// widens the next one's envelopes.
+    #[test]
+    fn clear_empties_every_window() {
+        let mut e = Extremes::new();
+        for k in 0..10 {
+            let v = f64::from(k);
+            e.push(&Sample {
+                t: v,
+                k_lo: v,
+                k_hi: v,
+                r_lo: v,
+                r_hi: v,
+                v_lo: v,
+                v_hi: v,
+            });
+        }
+        assert!(e.all().iter().all(|w| !w.get().is_nan()));
+        e.clear();
+        assert!(e.all().iter().all(|w| w.get().is_nan() && w.queue.is_empty()));
+    }
+
     /// A window never holds more than MAX_SAMPLES, however long its start stays put.
     #[test]
     fn a_window_that_never_moves_stays_bounded() {
@@ -945,6 +967,84 @@ mod tests {
         assert_eq!(run(&mut off, 500, |_| rb(0.3, 0.0)), None);
     }
 
+    /// `reset` restarts the references and the sustain timers: a violation that had run for
+    /// most of its sustain before the reset trips only a whole sustain after it.
+    #[test]
+    fn reset_restarts_every_reference_and_timer() {
+        let stuck = |t: f64| rb((0.5 * t).min(0.3), 0.0);
+        let (t_trip, _) = run(&mut checker(), 500, stuck).unwrap();
+        let mut c = checker();
+        let reset_at = t_trip - 0.1;
+        let mut tripped = None;
+        for k in 0..500 {
+            let t = k as f64 * DT;
+            if (t - reset_at).abs() < DT / 2.0 {
+                c.reset();
+            }
+            if let Some(v) = c.check(t, DT, &stuck(t)) {
+                tripped = Some((t, v));
+                break;
+            }
+        }
+        let (t, v) = tripped.unwrap();
+        assert_eq!(v.actuator, Actuator::Steering);
+        assert!(t > reset_at + c.config().sustain_s, "{t} vs reset at {reset_at}");
+    }
+
+    #[test]
+    fn config_is_the_one_given() {
+        let cfg = PlausibilityConfig {
+            latency_s: 0.25,
+            sustain_s: 0.75,
+            ..PlausibilityConfig::default()
+        };
+        let c = ActuatorPlausibility::new(cfg, &TractorProfile::default_profile().unwrap());
+        assert_eq!(c.config(), cfg);
+    }
+
+    /// The governor's grid: non-finite requests are idle, others round to the 100 rpm grid
+    /// within [idle, rated].
+    #[test]
+    fn quantise_puts_requests_on_the_grid() {
+        let c = checker();
+        let p = TractorProfile::default_profile().unwrap().engine;
+        for (req, want) in [
+            (f64::NAN, p.idle_rpm),
+            (f64::INFINITY, p.idle_rpm),
+            (f64::NEG_INFINITY, p.idle_rpm),
+            (p.idle_rpm + 0.49 * p.step_rpm, p.idle_rpm),
+            (p.idle_rpm + 0.51 * p.step_rpm, p.idle_rpm + p.step_rpm),
+            (p.rated_rpm + 10.0 * p.step_rpm, p.rated_rpm),
+            (0.0, p.idle_rpm),
+        ] {
+            assert_eq!(c.quantise(req), want, "{req}");
+        }
+    }
+
+    /// A profile without a steering lag (allowed: lag_s >= 0) keeps a finite reference: an
+    /// actuator at the rate limit passes a step from standstill, and a stuck one trips.
+    #[test]
+    fn a_steering_profile_without_lag_keeps_its_reference() {
+        let mut profile = TractorProfile::default_profile().unwrap();
+        profile.steering.lag_s = 0.0;
+        let mut plant = plant_like::Steering::new(profile.steering, profile.wheelbase_m());
+        let mut c = ActuatorPlausibility::new(PlausibilityConfig::default(), &profile);
+        // Straight for 1 s (target = angle), then a step to 0.2 1/m; every period is judged
+        // twice, the second time with dt = 0 (a repeated time stamp), which must not lose
+        // the reference either.
+        let cmd = |t: f64| if t < 1.0 { 0.0 } else { 0.2 };
+        for k in 0..600 {
+            let t = k as f64 * DT;
+            plant.step_rate_limited(cmd(t), DT);
+            let r = rb(cmd(t), plant.kappa());
+            assert_eq!(c.check(t, DT, &r), None, "at {t}");
+            assert_eq!(c.check(t, 0.0, &r), None, "at {t}, dt 0");
+        }
+        let mut c = ActuatorPlausibility::new(PlausibilityConfig::default(), &profile);
+        let (_, v) = run(&mut c, 600, |t| rb(cmd(t), 0.0)).unwrap();
+        assert_eq!(v.actuator, Actuator::Steering);
+    }
+
     /// An independent exact steering actuator (as plant-vcan's, which the library may not use).
     mod plant_like {
         use dbc::profile::SteeringParams;
@@ -975,6 +1075,15 @@ mod tests {
 
             pub fn kappa(&self) -> f64 {
                 self.a.tan() / self.l
+            }
+
+            /// One step at the rate limit alone (a profile without lag).
+            pub fn step_rate_limited(&mut self, kappa: f64, dt: f64) {
+                let target = (self.l * kappa)
+                    .atan()
+                    .clamp(-self.p.max_angle_rad, self.p.max_angle_rad);
+                let max = self.p.max_rate_rad_s * dt;
+                self.a += (target - self.a).clamp(-max, max);
             }
 
             /// The wheels at the commanded curvature at once (within the angle limit).
