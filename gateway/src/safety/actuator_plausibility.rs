@@ -967,6 +967,22 @@ mod tests {
         assert_eq!(run(&mut off, 500, |_| rb(0.3, 0.0)), None);
     }
 
+    /// "Elsewhere" is implausible too: a steering that reports twice the curvature it was
+    /// given, or the opposite turn, is outside the envelope (the command bounds it).
+    #[test]
+    fn a_steering_beyond_the_command_or_the_other_way_trips() {
+        for (name, measured) in [("twice", 0.2), ("opposite", -0.1)] {
+            let mut c = checker();
+            let got = run(&mut c, 500, |t| {
+                // Following the command until 1 s, then the fault.
+                rb(0.1, if t < 1.0 { 0.1 } else { measured })
+            });
+            let (t, v) = got.unwrap_or_else(|| panic!("{name}: no trip"));
+            assert_eq!(v.actuator, Actuator::Steering, "{name}");
+            assert!(t > 1.0 && t < 1.0 + 0.1 + 0.5 + 0.05, "{name}: {t}");
+        }
+    }
+
     /// `reset` restarts the references and the sustain timers: a violation that had run for
     /// most of its sustain before the reset trips only a whole sustain after it.
     #[test]
