@@ -983,6 +983,41 @@ mod tests {
         }
     }
 
+    /// The references move towards the request both ways: an engine that races up when the
+    /// request drops, or a tractor ECU whose speed rises when the setpoint drops, trips.
+    #[test]
+    fn actuators_that_go_the_wrong_way_trip() {
+        let mut c = checker();
+        let got = run(&mut c, 600, |t| {
+            let (cmd, m) = if t < 1.0 {
+                (2000.0, 2000.0)
+            } else {
+                // Asked for 1000 rpm; climbs at 800 rpm/s instead.
+                (1000.0, (2000.0 + 800.0 * (t - 1.0)).min(2400.0))
+            };
+            ReadBack {
+                commanded_rpm: cmd,
+                measured_rpm: Some(m),
+                ..rb(0.0, 0.0)
+            }
+        });
+        let (t, v) = got.expect("the engine going up does not trip");
+        assert_eq!(v.actuator, Actuator::Engine);
+        assert!(t < 2.5, "{t}");
+        let mut c = checker();
+        let got = run_tecu(&mut c, 1000, |t| {
+            if t < 1.0 {
+                tecu_rb(1.2, 1.2, 0)
+            } else {
+                // Asked for 0.5 m/s; speeds up at 0.2 m/s^2 instead.
+                tecu_rb(0.5, (1.2 + 0.2 * (t - 1.0)).min(2.0), 0)
+            }
+        });
+        let (t, v) = got.expect("the tractor ECU speeding up does not trip");
+        assert_eq!(v.actuator, Actuator::TractorEcuSpeed);
+        assert!(t < 6.0, "{t}");
+    }
+
     /// `reset` restarts the references and the sustain timers: a violation that had run for
     /// most of its sustain before the reset trips only a whole sustain after it.
     #[test]
