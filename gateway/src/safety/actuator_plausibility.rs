@@ -714,7 +714,11 @@ mod tests {
         }
         assert!(e.all().iter().all(|w| !w.get().is_nan()));
         e.clear();
-        assert!(e.all().iter().all(|w| w.get().is_nan() && w.queue.is_empty()));
+        assert!(
+            e.all()
+                .iter()
+                .all(|w| w.get().is_nan() && w.queue.is_empty())
+        );
     }
 
     /// A window never holds more than MAX_SAMPLES, however long its start stays put.
@@ -1039,7 +1043,10 @@ mod tests {
         }
         let (t, v) = tripped.unwrap();
         assert_eq!(v.actuator, Actuator::Steering);
-        assert!(t > reset_at + c.config().sustain_s, "{t} vs reset at {reset_at}");
+        assert!(
+            t > reset_at + c.config().sustain_s,
+            "{t} vs reset at {reset_at}"
+        );
     }
 
     #[test]
