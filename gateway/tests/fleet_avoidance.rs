@@ -106,6 +106,7 @@ impl Neighbour {
                 speed_mps: 0.0,
                 mode: self.mode,
                 gate: self.gate,
+                way: None,
             };
             let d = self.signer.sign(&m).unwrap();
             assert_eq!(rig.datagram(d.as_bytes()), None);

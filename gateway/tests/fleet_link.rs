@@ -48,6 +48,7 @@ fn state_of(rig: &Rig, who: &str, t: f64, x: f64, y: f64) -> LinkMessage {
         speed_mps: 1.0,
         mode: VehicleMode::Follow,
         gate: GateWord::Engaged,
+        way: None,
     }
 }
 

@@ -16,6 +16,9 @@ use vcan_tests::{
 
 /// A wake-up of the probe this much later than asked is a stall of the whole guest.
 const STALL_THRESHOLD: Duration = Duration::from_millis(15);
+/// The gateway's feedback staleness limit (tractor.dbc `StaleTimeoutMs` of EEC1, the
+/// receive-check table's entry), ms.
+const FEEDBACK_STALE_LIMIT_MS: f64 = 60.0;
 /// EEC1's staleness bound (tractor.dbc `StaleTimeoutMs`, 3 periods) plus one control period,
 /// s: the longest look-back from a staleness disengagement to the stall that caused it.
 const STALE_LOOKBACK_S: f64 = 0.060 + 0.010 + 0.020;
@@ -29,6 +32,33 @@ const SIGTERM_STALL_THRESHOLD: Duration = Duration::from_millis(2);
 const GW_SA: u8 = 0x80;
 /// PGN of Address Claimed (J1939-81).
 const PGN_ADDRESS_CLAIMED: u32 = 60928;
+
+/// For a gateway line `feedback NAME stale: newest N ms old, limit L ms` logged at `t`: if
+/// candump's newest NAME frame before `t` is older than L (the frame really was missing on
+/// the bus), a sentence saying so; `None` for any other line, or a gap the bus does not show.
+fn stale_confirmed_by_the_bus(line: &str, t: f64, frames: &[(f64, Frame)]) -> Option<String> {
+    let rest = line.split_once("feedback ")?.1;
+    let (name, rest) = rest.split_once(" stale: ")?;
+    let limit_ms: f64 = rest
+        .split_once("limit ")?
+        .1
+        .split_once(" ms")?
+        .0
+        .trim()
+        .parse()
+        .ok()?;
+    let newest = frames
+        .iter()
+        .filter(|(ft, f)| *ft < t && name_of(f) == Some(name))
+        .map(|(ft, _)| *ft)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let gap_ms = (t - newest) * 1e3;
+    // Against the configured limit too (feedback staleness 60 ms, docs/safety.md), so a
+    // gateway that judged by a wrong, shorter limit is not excused by its own number.
+    (gap_ms > limit_ms.max(FEEDBACK_STALE_LIMIT_MS)).then(|| {
+        format!("the bus confirms it: candump's newest {name} {gap_ms:.1} ms before the verdict, limit {limit_ms:.0} ms; the plant was late")
+    })
+}
 
 fn name_of(f: &Frame) -> Option<&'static str> {
     decode(f).ok().map(|d| d.message.name)
@@ -392,7 +422,13 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
             continue;
         }
         let cause = stalls.overlapping(t - STALE_LOOKBACK_S, t);
-        if cause.is_empty() {
+        // A stale-feedback verdict the bus confirms (candump's newest frame of that message
+        // before the verdict is older than the limit) is the gateway doing its job: the plant
+        // was late (seen on a loaded host: plant-vcan's model period max 126 ms with no guest
+        // CPU stalled), not the gateway. Excused, and said so; any other verdict is blamed.
+        if let Some(late) = stale_confirmed_by_the_bus(l, t, &frames) {
+            excused.push(format!("{l} ({late})"));
+        } else if cause.is_empty() {
             blamed.push(l.to_string());
         } else {
             excused.push(format!(
@@ -406,7 +442,7 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
         .filter(|(t, f)| *t >= w0 && *t < w1 && is_release(f) == Some("TSC1"))
         .count();
     println!(
-        "realtime_hog: {releases_in_window} release TSC1 frames in the engaged window; gateway log: {} disengagement(s) {disengaged:?}; excused by a stall of a guest CPU: {excused:?}",
+        "realtime_hog: {releases_in_window} release TSC1 frames in the engaged window; gateway log: {} disengagement(s) {disengaged:?}; excused (a guest CPU stalled, or the bus confirms the stale feedback): {excused:?}",
         disengaged.len()
     );
     let mut tsc1_times = Vec::new();

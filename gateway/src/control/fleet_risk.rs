@@ -28,6 +28,8 @@ pub struct Vehicle {
     pub stale: bool,
     /// Who has the right of way, it or we.
     pub priority: Priority,
+    /// Its way (issue 24), if it told one: see `control::intent`.
+    pub way: Option<super::intent::Way>,
 }
 
 /// The most dangerous vehicle, by the rule above.
@@ -159,6 +161,7 @@ mod tests {
             },
             stale,
             priority: Priority::Master,
+            way: None,
         }
     }
 

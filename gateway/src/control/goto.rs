@@ -162,7 +162,7 @@ impl GotoController {
         master: Option<&MasterEstimate>,
         t: f64,
     ) -> Result<GotoOutput, ControlError> {
-        self.step_holding(slave, slave_speed_mps, master, master, false, t)
+        self.step_holding(slave, slave_speed_mps, master, master, false, None, t)
     }
 
     /// What the master's line asks of the slave at `slave` ([`master_line`] with this
@@ -192,7 +192,10 @@ impl GotoController {
     /// another vehicle was rated more dangerous, nor stop on it by Eq. 26 against the master
     /// itself (then the master, as `threat`, is not avoided). With `hold` (a stale vehicle
     /// within range: maximally risky) the speed target is 0 — the slave slows to a stop on
-    /// its path — and the risk reported is 1.
+    /// its path — and the risk reported is 1. `cap` (issue 24: stop short of another slave's
+    /// way, `control::intent`) caps the speed target while avoiding (slow-down or pathway
+    /// change; not with avoidance off).
+    #[allow(clippy::too_many_arguments)] // one event: the slave's state, the threats, the caps
     pub fn step_holding(
         &mut self,
         slave: &Pose,
@@ -200,6 +203,7 @@ impl GotoController {
         threat: Option<&MasterEstimate>,
         master: Option<&MasterEstimate>,
         hold: bool,
+        cap: Option<f64>,
         t: f64,
     ) -> Result<GotoOutput, ControlError> {
         slave.validate("slave pose")?;
@@ -298,6 +302,9 @@ impl GotoController {
             }
         }
 
+        if let (Some(c), false) = (cap, self.config.avoidance_mode == AvoidanceMode::None) {
+            speed_target = speed_target.min(c.max(0.0));
+        }
         if hold {
             speed_target = 0.0;
         }
@@ -413,6 +420,7 @@ mod tests {
                 Some(&other),
                 Some(&master),
                 false,
+                None,
                 0.0,
             )
             .unwrap();
@@ -427,10 +435,33 @@ mod tests {
                 Some(&other),
                 None,
                 false,
+                None,
                 0.0,
             )
             .unwrap();
         assert!((o.speed_mps - 0.2).abs() < 1e-12, "{o:?}");
+    }
+
+    /// Issue 24: the cap of a slave holding short of another's way lowers the speed target
+    /// while avoiding, never raises it, and does nothing with avoidance off.
+    #[test]
+    fn the_intent_cap_lowers_the_speed_target_while_avoiding() {
+        let at = Pose::new(0.0, 10.0, 0.0);
+        let run = |g: &mut GotoController, cap| {
+            g.step_holding(&at, 1.0, None, None, false, cap, 0.0)
+                .unwrap()
+                .speed_mps
+        };
+        let free = run(&mut straight(), None);
+        assert!(free > 0.5, "{free}");
+        assert!((run(&mut straight(), Some(0.3)) - 0.3).abs() < 1e-12);
+        assert_eq!(run(&mut straight(), Some(0.0)), 0.0);
+        assert_eq!(run(&mut straight(), Some(-1.0)), 0.0);
+        assert!((run(&mut straight(), Some(50.0)) - free).abs() < 1e-12);
+        let mut off = straight();
+        off.config.avoidance_mode = AvoidanceMode::None;
+        let off_free = run(&mut off.clone(), None);
+        assert!((run(&mut off, Some(0.0)) - off_free).abs() < 1e-12);
     }
 
     #[test]

@@ -18,6 +18,7 @@ pub mod error;
 pub mod fleet_risk;
 pub mod follow_controller;
 pub mod goto;
+pub mod intent;
 pub mod master_predictor;
 pub mod pd_follow;
 pub mod pd_steering;

@@ -116,6 +116,7 @@ mod tests {
             },
             stale: false,
             priority,
+            way: None,
         }
     }
 

@@ -236,6 +236,42 @@ impl SplinePath {
         out
     }
 
+    /// The point of the path at arc length `s` (clamped to the path), interpolated between
+    /// samples.
+    #[must_use]
+    pub fn point_at(&self, s: f64) -> Vector2<f64> {
+        let len = self.length();
+        let s = if s.is_finite() {
+            s.clamp(0.0, len)
+        } else {
+            0.0
+        };
+        let j = self.arc.partition_point(|&a| a < s);
+        match (j.checked_sub(1), self.points.get(j)) {
+            (Some(i), Some(&b)) => {
+                let (sa, sb) = (self.arc[i], self.arc[j]);
+                let a = self.points[i];
+                if sb > sa {
+                    a + (b - a) * ((s - sa) / (sb - sa))
+                } else {
+                    b
+                }
+            }
+            (None, Some(&b)) => b,
+            _ => self.points.last().copied().unwrap_or_default(),
+        }
+    }
+
+    /// Into `out` (cleared first): the points of the path every `step_m` from the cursor on,
+    /// `count` of them, the first at the cursor, held at the path's end once it is reached
+    /// (issue 24: the way ahead a slave tells, and the one it tests against others').
+    pub fn ahead_into(&self, step_m: f64, count: usize, out: &mut Vec<Vector2<f64>>) {
+        out.clear();
+        for k in 0..count {
+            out.push(self.point_at(self.cursor_s + k as f64 * step_m));
+        }
+    }
+
     /// Moves the projection cursor back to the start.
     pub fn reset_projection(&mut self) {
         self.cursor_s = 0.0;

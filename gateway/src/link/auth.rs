@@ -1367,12 +1367,13 @@ mod tests {
     }
 
     #[test]
-    fn the_longest_signed_datagram_is_201_bytes_below_the_256_byte_limit() -> Result<(), LinkError>
+    fn the_longest_signed_datagram_is_249_bytes_below_the_256_byte_limit() -> Result<(), LinkError>
     {
-        // The longest message of the grammar is a slave state with a 16-character id and
-        // every field at its widest (92 bytes); with a 16-character sender and a 20-digit
-        // sequence number the envelope is 6 + 17 + 21 + 93 + 64 = 201 bytes, so the Signer's
-        // TooLong guard (> 256) cannot trigger for any message the grammar allows.
+        // The longest message of the grammar is a slave state with a 16-character id, every
+        // field at its widest and the way ahead (issue 24: 8 x ",-99.9", 48 bytes): 140 bytes;
+        // with a 16-character sender and a 20-digit sequence number the envelope is
+        // 6 + 17 + 21 + 141 + 64 = 249 bytes, so the Signer's TooLong guard (> 256) cannot
+        // trigger for any message the grammar allows.
         let widest = LinkMessage::SlaveState {
             id: NodeId::new("aaaaaaaaaaaaaaaa")?,
             t: 1e10,
@@ -1382,10 +1383,13 @@ mod tests {
             speed_mps: -10.0,
             mode: crate::link::VehicleMode::Follow,
             gate: crate::link::GateWord::Disengaged,
+            way: Some(crate::link::WayAhead(
+                [[-99.9; 2]; crate::link::WAY_AHEAD_POINTS],
+            )),
         };
         let mut s = signer("bbbbbbbbbbbbbbbb", 1, u64::MAX);
         let d = s.sign(&widest)?;
-        assert_eq!(d.len(), 201);
+        assert_eq!(d.len(), 249);
         assert!(d.len() <= MAX_DATAGRAM_LEN);
         Ok(())
     }

@@ -20,8 +20,11 @@
 //! master-state      = "M"  , "," , time , "," , latitude , "," , longitude , "," , heading ,
 //!                     "," , speed ;                     (* extension, not in Table 1 *)
 //! slave-state       = "V"  , "," , node-id , "," , time , "," , latitude , "," , longitude ,
-//!                     "," , heading , "," , speed , "," , mode , "," , gate ;
-//!                                                       (* extension: the fleet, issue 13 *)
+//!                     "," , heading , "," , speed , "," , mode , "," , gate ,
+//!                     [ way-ahead ] ;                   (* extension: the fleet, issue 13 *)
+//! way-ahead         = 4 * ( "," , offset , "," , offset ) ;
+//!                     (* issue 24: four points of the path the slave will drive next, each
+//!                        east then north of the position above; absent: no path known *)
 //! addressed         = [ "@" , node-id , "," ] , message ; (* what a datagram carries *)
 //! node-id           = id-char , { id-char } ;           (* 1 to 16 characters *)
 //! id-char           = "A".."Z" | "a".."z" | "0".."9" | "_" | "-" ;
@@ -34,6 +37,7 @@
 //! distance          = decimal ;  (* m, master to slave,        0 < d <= 100,    written .3f *)
 //! offset-angle      = decimal ;  (* deg, relative angle,    -180 <= g <= 180,   written .2f *)
 //! speed             = decimal ;  (* m/s, master speed V_m,   -10 <= v <= 10,    written .3f *)
+//! offset            = decimal ;  (* m, east or north,      -99.9 <= o <= 99.9,  written .1f *)
 //! decimal           = [ "-" ] , digit , { digit } , [ "." , digit , { digit } ] ;
 //! digit             = "0" | "1" | "2" | "3" | "4" | "5" | "6" | "7" | "8" | "9" ;
 //! ```
@@ -72,6 +76,16 @@ use crate::link::MAX_DATAGRAM_LEN;
 use crate::link::node_id::NodeId;
 use crate::link::slave_state::{GateWord, VehicleMode};
 use crate::link::{Datagram, LinkError};
+
+/// Points of a slave's way ahead in `V` (issue 24).
+pub const WAY_AHEAD_POINTS: usize = 4;
+
+/// What a slave will do next, in its state `V` (issue 24): [`WAY_AHEAD_POINTS`] points of the
+/// path it is driving, in order, each `[east, north]` of the position the `V` states, m, in
+/// [-99.9, 99.9] (0.1 m on the wire). The others yield to it only where this way and theirs
+/// meet (`control::intent`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WayAhead(pub [[f64; 2]; WAY_AHEAD_POINTS]);
 
 /// One master-link message (Table 1 of the paper, plus `M`). Angles in degrees and positions in
 /// WGS 84 degrees, as on the wire; the controllers convert to SI at their edge.
@@ -174,6 +188,8 @@ pub enum LinkMessage {
         mode: VehicleMode,
         /// Its safety gate.
         gate: GateWord,
+        /// The path it will drive next (GOTO), if it has one to tell.
+        way: Option<WayAhead>,
     },
 }
 
@@ -274,8 +290,18 @@ fn write_field(out: &mut Datagram, spec: FieldSpec, v: f64) -> Result<(), LinkEr
 
 /// Most numeric fields of a message (`M` and `V`: time, latitude, longitude, heading, speed).
 const MAX_NUMBERS: usize = 5;
-/// Most fields after the header (`V`: id, five numbers, mode, gate).
-const MAX_FIELDS: usize = MAX_NUMBERS + 3;
+/// Most fields after the header (`V`: id, five numbers, mode, gate, the way ahead).
+const MAX_FIELDS: usize = MAX_NUMBERS + 3 + 2 * WAY_AHEAD_POINTS;
+
+/// A way-ahead offset (issue 24), m.
+const WAY_OFFSET: FieldSpec = FieldSpec {
+    name: "way-ahead offset",
+    min: -99.9,
+    max: 99.9,
+    min_exclusive: false,
+    max_exclusive: false,
+    decimals: 1,
+};
 
 /// Up to `N` values in order, without a heap allocation: a message's fields with their specs,
 /// its parsed or rounded numbers, its comma-separated texts.
@@ -591,7 +617,13 @@ impl LinkMessage {
         }
         let values = rounded.as_slice();
         if let (
-            Self::SlaveState { id, mode, gate, .. },
+            Self::SlaveState {
+                id,
+                mode,
+                gate,
+                way,
+                ..
+            },
             &[t, lat_deg, lon_deg, heading_deg, speed_mps],
         ) = (*self, values)
         {
@@ -604,6 +636,9 @@ impl LinkMessage {
                 speed_mps,
                 mode,
                 gate,
+                way: way.map(|WayAhead(points)| {
+                    WayAhead(points.map(|p| p.map(|o| quantize(WAY_OFFSET, o))))
+                }),
             };
         }
         Self::from_values(self.header(), values).unwrap_or(*self)
@@ -624,11 +659,17 @@ impl LinkMessage {
         for &(spec, v) in self.fields().as_slice() {
             write_field(&mut out, spec, v)?;
         }
-        if let Self::SlaveState { mode, gate, .. } = self {
+        if let Self::SlaveState {
+            mode, gate, way, ..
+        } = self
+        {
             out.push_str(",");
             out.push_str(mode.token());
             out.push_str(",");
             out.push_str(gate.token());
+            for &o in way.iter().flat_map(|w| w.0.iter().flatten()) {
+                write_field(&mut out, WAY_OFFSET, o)?;
+            }
         }
         let out = out.checked()?;
         Self::parse_str(&out)?;
@@ -686,7 +727,10 @@ impl LinkMessage {
         count: usize,
     ) -> Result<Self, LinkError> {
         let expected = specs.len() + 3;
-        let (Some((id_text, rest)), true) = (fields.split_first(), count == expected) else {
+        let with_way = expected + 2 * WAY_AHEAD_POINTS;
+        let (Some((id_text, rest)), true) =
+            (fields.split_first(), count == expected || count == with_way)
+        else {
             return Err(LinkError::WrongFieldCount {
                 header: "V",
                 expected,
@@ -698,7 +742,19 @@ impl LinkMessage {
             text: id_text.chars().take(32).collect(),
         })?;
         let (numbers, words) = rest.split_at(specs.len());
+        let (words, way_texts) = words.split_at(2.min(words.len()));
         let values = parse_numbers(specs, numbers)?;
+        let way = if way_texts.is_empty() {
+            None
+        } else {
+            let mut points = [[0.0; 2]; WAY_AHEAD_POINTS];
+            for (i, text) in way_texts.iter().enumerate() {
+                if let Some(slot) = points.get_mut(i / 2).and_then(|p| p.get_mut(i % 2)) {
+                    *slot = parse_field(WAY_OFFSET, text)?;
+                }
+            }
+            Some(WayAhead(points))
+        };
         let (&[t, lat_deg, lon_deg, heading_deg, speed_mps], &[mode, gate]) =
             (values.as_slice(), words)
         else {
@@ -717,6 +773,7 @@ impl LinkMessage {
             speed_mps,
             mode: VehicleMode::from_token(mode)?,
             gate: GateWord::from_token(gate)?,
+            way,
         })
     }
 }
@@ -1081,9 +1138,12 @@ pub(crate) mod tests {
                 hdg,
                 v,
                 0..3usize,
-                0..3usize
+                0..3usize,
+                proptest::option::of(proptest::array::uniform4(proptest::array::uniform2(
+                    -99.9..=99.9f64
+                )))
             )
-                .prop_map(|(id, t, a, o, h, v, m, g)| LinkMessage::SlaveState {
+                .prop_map(|(id, t, a, o, h, v, m, g, w)| LinkMessage::SlaveState {
                     id: NodeId::new(&id).unwrap_or_else(|e| panic!("{e}")),
                     t,
                     lat_deg: a,
@@ -1092,6 +1152,7 @@ pub(crate) mod tests {
                     speed_mps: v,
                     mode: VehicleMode::ALL[m],
                     gate: GateWord::ALL[g],
+                    way: w.map(WayAhead),
                 }),
         ]
     }
@@ -1115,11 +1176,59 @@ pub(crate) mod tests {
                 speed_mps: 1.0,
                 mode: VehicleMode::Follow,
                 gate: GateWord::Engaged,
+                way: None,
             }
         );
         assert_eq!(m.format()?, text);
         assert_eq!(m.t(), 12.5);
         assert!(!m.is_command());
+        Ok(())
+    }
+
+    /// Issue 24: the way ahead, four points east and north of the stated position.
+    #[test]
+    fn the_slave_state_carries_the_way_ahead() -> Result<(), LinkError> {
+        let text = "V,slave2,12.500,43.0712345,141.3456789,90.00,1.000,goto,engaged,\
+                    8.0,0.0,16.0,0.1,24.0,-0.5,-99.9,99.9";
+        let m = ok(text);
+        let LinkMessage::SlaveState { way, .. } = m else {
+            panic!("{m:?}");
+        };
+        assert_eq!(
+            way,
+            Some(WayAhead([
+                [8.0, 0.0],
+                [16.0, 0.1],
+                [24.0, -0.5],
+                [-99.9, 99.9]
+            ]))
+        );
+        assert_eq!(m.format()?, text);
+        // Out of range, too few or too many points, a bad number: refused, typed.
+        let base = "V,slave2,12.500,43.0712345,141.3456789,90.00,1.000,goto,engaged";
+        for (tail, want) in [
+            (",8.0,0.0,16.0,0.1,24.0,-0.5,-100.0,0.0", "OutOfRange"),
+            (",8.0,0.0,16.0,0.1,24.0,-0.5,100.0,0.0", "OutOfRange"),
+            (",8.0,0.0,16.0,0.1,24.0,-0.5,1.0", "WrongFieldCount"),
+            (",8.0", "WrongFieldCount"),
+            (
+                ",8.0,0.0,16.0,0.1,24.0,-0.5,1.0,1.0,1.0,1.0",
+                "WrongFieldCount",
+            ),
+            (",8.0,0.0,16.0,0.1,24.0,-0.5,nan,1.0", "BadNumber"),
+            (",8.0,0.0,16.0,0.1,24.0,-0.5,1.0,", "BadNumber"),
+        ] {
+            let e = LinkMessage::parse(format!("{base}{tail}").as_bytes())
+                .err()
+                .unwrap_or_else(|| panic!("{tail} was accepted"));
+            assert!(format!("{e:?}").starts_with(want), "{tail}: {e:?}");
+        }
+        // A way that does not fit the wire is refused when formatted, never sent cut.
+        let mut far = m;
+        if let LinkMessage::SlaveState { way, .. } = &mut far {
+            *way = Some(WayAhead([[120.0, 0.0]; WAY_AHEAD_POINTS]));
+        }
+        assert!(far.format().is_err());
         Ok(())
     }
 

@@ -20,7 +20,7 @@ pub use auth::{
 };
 pub use datagram::Datagram;
 pub use error::LinkError;
-pub use message::{Addressed, LinkMessage};
+pub use message::{Addressed, LinkMessage, WAY_AHEAD_POINTS, WayAhead};
 pub use node_id::NodeId;
 pub use slave_state::{GateWord, VehicleMode};
 

@@ -4,6 +4,7 @@
 use super::{ControlTrace, Slave};
 use crate::config::FollowLaw;
 use crate::control::avoidance::slow_down_speed;
+use crate::control::intent::{self, OWN_HORIZON_M, OWN_STEP_M, Yield};
 use crate::control::point_follower::target_point;
 use crate::control::right_of_way::{CLEARING_CORRIDOR_LENGTH_M, Corridor, Priority};
 use crate::control::{
@@ -163,6 +164,37 @@ impl Slave {
                         }
                     }
                 }
+                // Issue 24: a slave with the right of way that told its way is judged by the
+                // two ways (control::intent): no threat where they do not meet or we go
+                // first, a stop short of the zone where they meet; standing in its way
+                // already, the rules before intent.
+                let avoid = &g.config().avoidance;
+                let cruise = g.config().cruise_speed_mps;
+                let path = g.path();
+                let own_points = (OWN_HORIZON_M / OWN_STEP_M) as usize + 1;
+                path.ahead_into(OWN_STEP_M, own_points, &mut self.own_way);
+                if let Some(first) = self.own_way.first_mut() {
+                    *first = pose.position();
+                }
+                let mut intent_cap: Option<f64> = None;
+                // Clearing the master's line we hold for no slave (rule 6 first: the master
+                // never avoids); the rules before intent apply.
+                let judged = if clearing { 0 } else { self.vehicles.len() };
+                for v in self.vehicles.iter_mut().skip(masters).take(judged) {
+                    let (Priority::Theirs, false, Some(way)) = (v.priority, v.stale, v.way) else {
+                        continue;
+                    };
+                    match intent::judge(&self.own_way, cruise, &way) {
+                        Yield::Free | Yield::GoFirst => v.priority = Priority::Ours,
+                        Yield::Hold { stop_in_m } => {
+                            v.priority = Priority::Ours;
+                            // 0 one test step short of the zone: we stop outside it.
+                            let cap = avoid.yield_gain_per_s * (stop_in_m - OWN_STEP_M).max(0.0);
+                            intent_cap = Some(intent_cap.map_or(cap, |c: f64| c.min(cap)));
+                        }
+                        Yield::InZone => {}
+                    }
+                }
                 let (chosen, hold) = match threat(&self.vehicles, clearing) {
                     Ok(Threat::Clear) => (None, false),
                     Ok(Threat::Vehicle { index, .. }) => {
@@ -179,6 +211,7 @@ impl Slave {
                     chosen.as_ref(),
                     right_of_way.as_ref(),
                     hold,
+                    intent_cap,
                     t,
                 ) {
                     Ok(out) => out,

@@ -214,6 +214,7 @@ impl Slave {
             speed_mps,
             mode,
             gate,
+            way,
             ..
         } = msg
         else {
@@ -229,7 +230,10 @@ impl Slave {
             },
             speed: speed_mps,
         };
-        match self.neighbours.on_slave_state(id, status, mode, gate, t) {
+        match self
+            .neighbours
+            .on_slave_state(id, status, mode, gate, way, t)
+        {
             Ok(()) => self.report.neighbour_states += 1,
             Err(e) => self.rate_limited_warn_with(t, LogKind::StatusRejected, || {
                 format!("state of {id} rejected: {e}")

@@ -109,6 +109,8 @@ pub struct Slave {
     next_state_broadcast: f64,
     /// The vehicles around us this period (reused: no allocation per period).
     vehicles: Vec<crate::control::Vehicle>,
+    /// Our own path ahead this period (issue 24, reused).
+    own_way: Vec<nalgebra::Vector2<f64>>,
     mode: Mode,
     verifier: Verifier,
     signer: ReplySigner,
@@ -212,6 +214,7 @@ impl Slave {
             fleet_peers,
             next_state_broadcast: 0.0,
             vehicles: Vec::new(),
+            own_way: Vec::new(),
             mode: Mode::Idle,
             verifier,
             signer: signer.map_or(ReplySigner::Plain, ReplySigner::Signed),

@@ -3,11 +3,13 @@
 //! states each is dead-reckoned from its last two (paper section 2.2). Liveness of a state is
 //! on our own clock (the time it was accepted), never its stamp.
 
+use crate::control::intent::Way;
 use crate::control::right_of_way::{Priority, of_slave};
 use crate::control::{
     ControlError, MasterEstimate, MasterPredictor, MasterPredictorConfig, MasterStatus, Vehicle,
 };
-use crate::link::{GateWord, NodeId, VehicleMode};
+use crate::link::{GateWord, NodeId, VehicleMode, WayAhead};
+use nalgebra::Vector2;
 
 /// Another slave of the fleet, as its last state broadcast told.
 #[derive(Debug, Clone)]
@@ -20,6 +22,8 @@ pub struct SlaveNeighbour {
     pub gate: GateWord,
     /// Our time of the last state accepted, s.
     pub rx_t: f64,
+    /// The points of its way ahead in its last state (issue 24), local (east, north), m.
+    pub way_ahead: Option<[Vector2<f64>; crate::link::WAY_AHEAD_POINTS]>,
     predictor: MasterPredictor,
 }
 
@@ -32,6 +36,17 @@ impl SlaveNeighbour {
     /// The last state accepted (stamp, pose, speed).
     pub fn last_state(&self) -> Option<MasterStatus> {
         self.predictor.last_status()
+    }
+
+    /// Its way as others test it (`control::intent`): its position `now`, then the way ahead
+    /// it told in its last state.
+    pub fn way(&self, now: Vector2<f64>) -> Option<Way> {
+        let ahead = self.way_ahead?;
+        let mut way = [now; crate::control::intent::WAY_LEN];
+        for (slot, p) in way.iter_mut().skip(1).zip(ahead) {
+            *slot = p;
+        }
+        Some(way)
     }
 }
 
@@ -92,14 +107,16 @@ impl Neighbours {
     }
 
     /// A state of the fleet's slave `id` (the caller checked that `id` is one of the fleet's)
-    /// received at our time `t`. A state not newer than the last one, or with a non-finite
-    /// field, is rejected and changes nothing.
+    /// received at our time `t`, with the way ahead it told (offsets from its position). A
+    /// state not newer than the last one, or with a non-finite field, is rejected and changes
+    /// nothing.
     pub fn on_slave_state(
         &mut self,
         id: NodeId,
         status: MasterStatus,
         mode: VehicleMode,
         gate: GateWord,
+        way: Option<WayAhead>,
         t: f64,
     ) -> Result<(), ControlError> {
         let i = match self.slaves.iter().position(|s| s.id == id) {
@@ -110,6 +127,7 @@ impl Neighbours {
                     mode,
                     gate,
                     rx_t: t,
+                    way_ahead: None,
                     predictor: MasterPredictor::new(self.predictor_config)?,
                 });
                 self.slaves.len() - 1
@@ -122,6 +140,9 @@ impl Neighbours {
                 n.mode = mode;
                 n.gate = gate;
                 n.rx_t = t;
+                let (x, y) = (status.pose.x, status.pose.y);
+                n.way_ahead =
+                    way.map(|WayAhead(w)| w.map(|[e, north]| Vector2::new(x + e, y + north)));
                 Ok(())
             }
             Err(e) => {
@@ -158,6 +179,7 @@ impl Neighbours {
                     estimate,
                     stale: !fresh_master,
                     priority: Priority::Master,
+                    way: None,
                 });
                 1
             }
@@ -168,6 +190,7 @@ impl Neighbours {
             if let Some(estimate) = s.at(t, latency_s) {
                 out.push(Vehicle {
                     estimate,
+                    way: s.way(estimate.pose.position()),
                     stale: !fresh,
                     priority: of_slave(
                         me,
@@ -232,6 +255,7 @@ mod tests {
             state(1.0, 0.0, 0.0),
             VehicleMode::Idle,
             GateWord::Silent,
+            None,
             1.0,
         )
         .unwrap();
@@ -240,6 +264,7 @@ mod tests {
             state(1.0, 5.0, 0.0),
             VehicleMode::Goto,
             GateWord::Engaged,
+            None,
             1.0,
         )
         .unwrap();
@@ -248,6 +273,7 @@ mod tests {
             state(1.5, 0.0, 0.5),
             VehicleMode::Follow,
             GateWord::Engaged,
+            None,
             1.5,
         )
         .unwrap();
@@ -260,6 +286,7 @@ mod tests {
                 state(1.2, 9.0, 9.0),
                 VehicleMode::Idle,
                 GateWord::Silent,
+                None,
                 1.6
             )
             .is_err()
@@ -284,6 +311,7 @@ mod tests {
                 state(f64::NAN, 0.0, 0.0),
                 VehicleMode::Idle,
                 GateWord::Silent,
+                None,
                 3.0
             )
             .is_err()

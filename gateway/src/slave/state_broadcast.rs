@@ -3,7 +3,8 @@
 //! other slave know where it is.
 
 use super::{Mode, ReplySigner, Slave};
-use crate::link::{Datagram, GateWord, LinkMessage, VehicleMode};
+use crate::control::intent::WAY_SPACING_M;
+use crate::link::{Datagram, GateWord, LinkMessage, VehicleMode, WAY_AHEAD_POINTS, WayAhead};
 use crate::safety::gate::GateState;
 
 impl Slave {
@@ -34,7 +35,30 @@ impl Slave {
                 .clamp(-10.0, 10.0),
             mode,
             gate,
+            way: self.way_ahead(),
         })
+    }
+
+    /// The way ahead we tell the fleet (issue 24, `control::intent`): while engaged on GOTO,
+    /// the points of our path [`WAY_SPACING_M`] apart from where we are on it, as offsets
+    /// from our position; `None` otherwise, or if one would not fit the wire's range.
+    fn way_ahead(&self) -> Option<WayAhead> {
+        let (Mode::Goto(g), GateState::Engaged, Some(p)) =
+            (&self.mode, self.gate.state(), self.pose())
+        else {
+            return None;
+        };
+        let path = g.path();
+        let mut way = [[0.0; 2]; WAY_AHEAD_POINTS];
+        for (k, slot) in way.iter_mut().enumerate() {
+            let q = path.point_at(path.cursor_s() + (k + 1) as f64 * WAY_SPACING_M);
+            let (e, n) = (q.x - p.x, q.y - p.y);
+            if !(e.abs() <= 99.9 && n.abs() <= 99.9) {
+                return None;
+            }
+            *slot = [e, n];
+        }
+        Some(WayAhead(way))
     }
 
     /// The state datagram to broadcast at `t`, when due (every `link.slave_state_period_s`,

@@ -1,0 +1,226 @@
+//! Yield by intent (issue 24; our rule, the paper has one slave).
+//!
+//! Eq. 26 against another slave slows a GOTO slave whenever the other is inside the
+//! sigma = 10 m / 20 m ellipse, whether or not their paths meet: in the fleet Monte Carlo the
+//! slaves crawled past each other at 0.2-0.5 m/s for minutes and a third of them did not
+//! arrive within 200 s. Here each slave tells the fleet its way ahead (`V`'s
+//! [`crate::link::WayAhead`]: four points of its path, [`WAY_SPACING_M`] apart), and a slave
+//! without the right of way over another (`right_of_way` rule 2) judges that other by the
+//! two ways instead:
+//!
+//! - **Free**: no point of our way within [`CONFLICT_CLEARANCE_M`] of its way: it is no
+//!   threat by Eq. 26 (it still stops us if it stands in our corridor, rule 3).
+//! - **Go first**: the ways meet, but we leave the conflict zone (the part of our way within
+//!   the clearance of its way) at our cruise speed [`GO_FIRST_MARGIN_S`] before it could
+//!   enter the zone at [`ASSUMED_TOP_SPEED_MPS`], whatever speed it has now. Its corridor
+//!   (rule 3) is the backstop should it come sooner.
+//! - **Hold**: otherwise we stop short of the zone (a speed cap falling to 0 at its entry,
+//!   as the yield guard does against the master's line) and wait there, at least the
+//!   clearance from its way, until its way no longer meets ours: it has passed.
+//! - **In the zone**: we already stand within the clearance of its way: the rules before
+//!   intent apply (Eq. 26 and rule 4, clear its corridor), the cautious side.
+//!
+//! Why no wait lasts forever: a slave holds only for a slave with the right of way (the id
+//! order, total), so every chain of holding slaves ends at one that holds for nobody; that
+//! one stops only for the master (which passes), a stale vehicle in range, or a vehicle in its
+//! corridor — and a holding slave waits at least [`CONFLICT_CLEARANCE_M`] (6 m) from the way
+//! of the one it holds for, outside its corridor (4.5 m half width). See docs/fleet.md.
+
+use nalgebra::Vector2;
+
+/// Spacing of the points of the way ahead a slave broadcasts, m (four of them: 32 m, 27 s
+/// at 1.2 m/s).
+pub const WAY_SPACING_M: f64 = 8.0;
+
+/// Two ways conflict where they come within this of each other, m: above the 4.1 m contact
+/// distance of two footprints and the corridor's 4.5 m half width
+/// (`right_of_way::CORRIDOR_HALF_WIDTH_M`), so a slave holding at the zone's edge stands
+/// outside the corridor of the one it waits for, plus 1.5 m for the 0.1 m wire rounding,
+/// the chords of a curved way and the prediction over the 0.5 s state period.
+pub const CONFLICT_CLEARANCE_M: f64 = 6.0;
+
+/// The speed the other slave is assumed to reach when we judge whether we go first, m/s:
+/// above every cruise speed of the fleet (the Monte Carlo draws 0.8-1.2 m/s).
+pub const ASSUMED_TOP_SPEED_MPS: f64 = 1.5;
+
+/// We go first only if we leave the zone this long before the other could enter it, s.
+pub const GO_FIRST_MARGIN_S: f64 = 3.0;
+
+/// Points of another vehicle's way as we test it: where it is predicted to be now, then the
+/// points of the way ahead it told.
+pub const WAY_LEN: usize = crate::link::WAY_AHEAD_POINTS + 1;
+
+/// Another slave's way: its predicted position, then its way ahead, local (east, north), m.
+pub type Way = [Vector2<f64>; WAY_LEN];
+
+/// How far ahead we look along our own path, m.
+pub const OWN_HORIZON_M: f64 = 40.0;
+
+/// Spacing of the points of our own path we test, m.
+pub const OWN_STEP_M: f64 = 1.0;
+
+/// What another slave's way asks of us.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Yield {
+    /// Our ways do not meet.
+    Free,
+    /// They meet, but we leave the zone well before it can enter.
+    GoFirst,
+    /// Stop short of the zone, which begins this far ahead along our path, m.
+    Hold {
+        /// Distance along our path to the first point within the clearance of its way, m.
+        stop_in_m: f64,
+    },
+    /// We stand within the clearance of its way already.
+    InZone,
+}
+
+/// Distance from `p` to the segment `a`-`b`, and how far along it the closest point lies.
+fn to_segment(p: Vector2<f64>, a: Vector2<f64>, b: Vector2<f64>) -> (f64, f64) {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let u = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    ((p - (a + ab * u)).norm(), u * len2.sqrt())
+}
+
+/// Distance from `p` to the polyline `way` and the arc length along it of the closest point.
+fn to_way(p: Vector2<f64>, way: &[Vector2<f64>]) -> (f64, f64) {
+    let mut best = (f64::INFINITY, 0.0);
+    let mut arc = 0.0;
+    if let [only] = way {
+        return ((p - only).norm(), 0.0);
+    }
+    for w in way.windows(2) {
+        let (d, u) = to_segment(p, w[0], w[1]);
+        if d < best.0 {
+            best = (d, arc + u);
+        }
+        arc += (w[1] - w[0]).norm();
+    }
+    best
+}
+
+/// Judge the other slave's `way` (its position first, then its way ahead) against `own`, our
+/// path ahead from our position (`own[0]`), its points [`OWN_STEP_M`] apart; `own_cruise_mps`
+/// is our cruise speed. Non-finite or empty input gives [`Yield::InZone`] (the rules before
+/// intent: the cautious side).
+#[must_use]
+pub fn judge(own: &[Vector2<f64>], own_cruise_mps: f64, way: &[Vector2<f64>]) -> Yield {
+    let finite = |v: &Vector2<f64>| v.x.is_finite() && v.y.is_finite();
+    if own.is_empty() || way.is_empty() || !own.iter().chain(way).all(finite) {
+        return Yield::InZone;
+    }
+    // The bounding test first: no point of ours near any of its points' hull.
+    let mut zone: Option<(f64, f64, f64)> = None; // (s_in, s_out, u_min)
+    let mut s = 0.0;
+    for (k, p) in own.iter().enumerate() {
+        if k > 0 {
+            s += (p - own[k - 1]).norm();
+        }
+        let (d, u) = to_way(*p, way);
+        if d < CONFLICT_CLEARANCE_M {
+            zone = Some(match zone {
+                None => (s, s, u),
+                Some((s_in, _, u_min)) => (s_in, s, u_min.min(u)),
+            });
+        }
+    }
+    let Some((s_in, s_out, u_min)) = zone else {
+        return Yield::Free;
+    };
+    if s_in <= 0.0 {
+        return Yield::InZone;
+    }
+    let other_in_s = (u_min - CONFLICT_CLEARANCE_M).max(0.0) / ASSUMED_TOP_SPEED_MPS;
+    let own_out_s = if own_cruise_mps > 0.0 {
+        (s_out + OWN_STEP_M) / own_cruise_mps
+    } else {
+        f64::INFINITY
+    };
+    if own_out_s + GO_FIRST_MARGIN_S < other_in_s {
+        Yield::GoFirst
+    } else {
+        Yield::Hold { stop_in_m: s_in }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap (CONVENTIONS.md)
+mod tests {
+    use super::*;
+
+    fn line(from: (f64, f64), dir: (f64, f64), n: usize, step: f64) -> Vec<Vector2<f64>> {
+        let d = Vector2::new(dir.0, dir.1).normalize();
+        (0..n)
+            .map(|k| Vector2::new(from.0, from.1) + d * (k as f64 * step))
+            .collect()
+    }
+
+    /// Our way north from (0, -20); theirs east along y = 0 from `x0`, 32 m ahead.
+    fn crossing(x0: f64) -> Yield {
+        let own = line((0.0, -20.0), (0.0, 1.0), 41, 1.0);
+        let way = line((x0, 0.0), (1.0, 0.0), 5, 8.0);
+        judge(&own, 1.0, &way)
+    }
+
+    #[test]
+    fn ways_that_do_not_meet_are_free() {
+        // Theirs runs parallel 7 m to the side: beyond the 6 m clearance.
+        let own = line((0.0, 0.0), (0.0, 1.0), 41, 1.0);
+        let way = line((7.0, 40.0), (0.0, -1.0), 5, 8.0);
+        assert_eq!(judge(&own, 1.0, &way), Yield::Free);
+        // 5.9 m: within it, from where their way ends (40 - 32 = 8 m ahead of us).
+        let way = line((5.9, 40.0), (0.0, -1.0), 5, 8.0);
+        assert!(matches!(judge(&own, 1.0, &way), Yield::Hold { .. }));
+        // Past the crossing: their way starts 7 m beyond our path and leads away.
+        assert_eq!(crossing(7.0), Yield::Free);
+    }
+
+    #[test]
+    fn a_crossing_holds_us_short_of_the_zone() {
+        // They are 10 m before the crossing: we hold 6 m before it (20 - 6 = 14 m ahead).
+        let Yield::Hold { stop_in_m } = crossing(-10.0) else {
+            panic!("{:?}", crossing(-10.0));
+        };
+        assert!((stop_in_m - 15.0).abs() <= 1.0, "{stop_in_m}");
+    }
+
+    #[test]
+    fn we_go_first_when_we_clear_the_zone_long_before_they_can_come() {
+        // Zone from 14 to 26 m at 1 m/s: out at 27 s. They are 32 m off the crossing but the
+        // way they tell ends there: (32 - 6) / 1.5 = 17.3 s: hold.
+        assert!(matches!(crossing(-32.0), Yield::Hold { .. }));
+        // Nearer the crossing at 1.2 m/s: our zone is 3-13 m, out in (13 + 1) / 1.2 = 11.7 s;
+        // they enter no sooner than (32 - 6) / 1.5 = 17.3 s: 11.7 + 3 < 17.3.
+        let own = line((0.0, -8.0), (0.0, 1.0), 41, 1.0);
+        let way = line((-32.0, 0.0), (1.0, 0.0), 5, 8.0);
+        assert_eq!(judge(&own, 1.2, &way), Yield::GoFirst);
+        // Slower, 0.8 m/s: out in 17.5 s: hold.
+        assert!(matches!(judge(&own, 0.8, &way), Yield::Hold { .. }));
+    }
+
+    #[test]
+    fn standing_in_their_way_is_the_cautious_case() {
+        let own = line((0.0, -3.0), (0.0, 1.0), 41, 1.0);
+        let way = line((-10.0, 0.0), (1.0, 0.0), 5, 8.0);
+        assert_eq!(judge(&own, 1.0, &way), Yield::InZone);
+        // Bad input: the cautious case too.
+        assert_eq!(judge(&[], 1.0, &way), Yield::InZone);
+        let nan = vec![Vector2::new(f64::NAN, 0.0)];
+        assert_eq!(judge(&own, 1.0, &nan), Yield::InZone);
+    }
+
+    #[test]
+    fn a_way_of_one_point_is_a_vehicle_standing_there() {
+        let own = line((0.0, 0.0), (0.0, 1.0), 41, 1.0);
+        assert!(matches!(
+            judge(&own, 1.0, &[Vector2::new(0.0, 20.0)]),
+            Yield::Hold { stop_in_m } if (stop_in_m - 15.0).abs() <= 1.0
+        ));
+        assert_eq!(judge(&own, 1.0, &[Vector2::new(10.0, 20.0)]), Yield::Free);
+    }
+}
