@@ -2,8 +2,14 @@
 //!
 //! - `supervisor`: the page's pure parts (login token, the fleet as last heard, key parsing);
 //!   the server (axum), zenoh and the link are in `bin/supervisor.rs`.
-//! - `bin/master-sim.rs`: the bench's simulated master (scenario files, UDP or zenoh link).
+//! - `pose`: a real master's pose (gpsd, the vehicle's NMEA 2000 bus) and the 1 s rule that
+//!   decides when it is broadcast; the sockets and clocks are in `bin/master.rs`.
+//! - `master_link`: the link options and `M` that `master` and `master-sim` share.
+//! - `bin/master-sim.rs`: the bench's simulated master (scenario files, UDP or zenoh link);
+//!   `bin/master.rs`: the master node of a real vehicle (docs/master.md).
 //!
 //! Package `tools` holds the scenario runner and has no zenoh, axum or tokio (issue #26).
 
+pub mod master_link;
+pub mod pose;
 pub mod supervisor;
