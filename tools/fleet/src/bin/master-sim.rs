@@ -11,7 +11,7 @@ use dbc::bus::BusError;
 use dbc::geo::LocalTangentPlane;
 use dbc::socketcan_bus::SocketCanBus;
 use gateway::config::GatewayConfig;
-use gateway::link::{Key, LinkMessage, Signer, Verifier};
+use gateway::link::{LinkMessage, Verifier};
 use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
@@ -41,32 +41,12 @@ enum Clock {
 struct Args {
     /// Scenario name or TOML file.
     scenario: String,
-    /// The gateway's master-link UDP address.
-    #[arg(long, default_value = "127.0.0.1:47800")]
-    target: SocketAddr,
-    /// Own UDP address (replies come back here).
-    #[arg(long, default_value = "127.0.0.1:0")]
-    bind: SocketAddr,
-    /// Pre-shared link key file (the gateway's --key).
-    #[arg(long, value_name = "FILE")]
-    key: Option<PathBuf>,
-    /// Send plain, unauthenticated datagrams (the gateway's --insecure).
-    #[arg(long)]
-    insecure: bool,
-    /// Sender id the datagrams are signed as (not the --slave-id).
-    #[arg(long, default_value = "master1")]
-    sender_id: String,
-    /// First sequence number. Default: the wall clock in microseconds, so a restarted master
-    /// never repeats a sequence number and is not taken for a replay.
-    #[arg(long, value_name = "N")]
-    first_seq: Option<u64>,
+    #[command(flatten)]
+    out: fleet::master_link::LinkOptions,
     /// The gateway's sender id: only its signed replies are believed (its SS after a link
     /// timeout makes the master re-issue its command).
     #[arg(long, default_value = "slave1")]
     slave_id: String,
-    /// Load a key file that group or others may read (tests only; refused otherwise).
-    #[arg(long)]
-    allow_insecure_key_permissions: bool,
     /// realtime (wall clock) or lockstep (bench clock on --iface).
     #[arg(long, value_enum, default_value = "realtime")]
     clock: Clock,
@@ -165,7 +145,7 @@ fn open_zenoh(args: &Args) -> Result<Option<ZenohSide>, MasterSimError> {
         (None, None)
     };
     let telemetry =
-        gateway::io::telemetry_zenoh::spawn_publisher(session, &args.fleet, &args.sender_id)
+        gateway::io::telemetry_zenoh::spawn_publisher(session, &args.fleet, &args.out.sender_id)
             .map_err(MasterSimError::Setup)?;
     Ok(Some(ZenohSide {
         telemetry,
@@ -196,7 +176,7 @@ impl ZenohSide {
         let s = VehicleState {
             v: TELEMETRY_VERSION,
             fleet: args.fleet.clone(),
-            vehicle: args.sender_id.clone(),
+            vehicle: args.out.sender_id.clone(),
             role: Role::Master,
             seq: self.seq,
             t_unix: now_unix,
@@ -275,7 +255,7 @@ fn check_args(args: &Args) -> Result<(), MasterSimError> {
         within("--epoch", v, 0.0, 1e10).map_err(e)?;
     }
     for (option, id) in [
-        ("--sender-id", &args.sender_id),
+        ("--sender-id", &args.out.sender_id),
         ("--slave-id", &args.slave_id),
     ] {
         gateway::link::check_sender(id)
@@ -283,10 +263,10 @@ fn check_args(args: &Args) -> Result<(), MasterSimError> {
     }
     // The gateway refuses a command signed with its own id (a reflection), and a reply
     // verifier that believes our own id would take our datagrams for the gateway's.
-    if args.sender_id == args.slave_id {
+    if args.out.sender_id == args.slave_id {
         return Err(MasterSimError::Setup(format!(
             "--sender-id = {:?}: the master's id must differ from --slave-id (the gateway's id, {:?})",
-            args.sender_id, args.slave_id
+            args.out.sender_id, args.slave_id
         )));
     }
     Ok(())
@@ -328,27 +308,17 @@ fn run(args: &Args) -> Result<(), MasterSimError> {
         None => GatewayConfig::default(),
     };
     let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0).map_err(setup)?;
-    let first_seq = args.first_seq.unwrap_or_else(gateway::link::first_seq_now);
     let mut sim = MasterSim::new(&sc, ltp);
-    let link = match (&args.key, args.insecure) {
-        (Some(path), _) => {
-            let key = Key::load_with(path, args.allow_insecure_key_permissions).map_err(setup)?;
-            let replies = Verifier::with_allowed_senders(key.clone(), &[args.slave_id.as_str()])
-                .map_err(setup)?;
+    let (link, key) = args.out.open(gateway::link::first_seq_now).map_err(setup)?;
+    match key {
+        Some(key) => {
+            let replies =
+                Verifier::with_allowed_senders(key, &[args.slave_id.as_str()]).map_err(setup)?;
             sim.set_reply_verifier(replies);
-            MasterLink::Signed(Signer::new(&args.sender_id, key, first_seq).map_err(setup)?)
         }
-        (None, true) => {
-            sim.accept_plain_replies();
-            MasterLink::Plain
-        }
-        (None, false) => {
-            return Err(MasterSimError::Setup(
-                "no link key: give --key FILE (the gateway's), or --insecure for a gateway started with --insecure".into(),
-            ));
-        }
-    };
-    let udp = UdpSocket::bind(args.bind).map_err(MasterSimError::Udp)?;
+        None => sim.accept_plain_replies(),
+    }
+    let udp = UdpSocket::bind(args.out.bind).map_err(MasterSimError::Udp)?;
     udp.set_nonblocking(true).map_err(MasterSimError::Udp)?;
     // The truth is streamed to disk row by row: memory stays constant over any run length.
     let mut truth = match &args.truth {
@@ -493,7 +463,7 @@ fn run_realtime(
                                 tracing::warn!("zenoh link: {e}");
                             }
                         }
-                        None => send(udp, args.target, &d)?,
+                        None => send(udp, args.out.target, &d)?,
                     }
                 }
             }
@@ -568,7 +538,7 @@ fn run_lockstep(
         // Datagrams first, then the tick: the gateway runs step k only once it has both.
         let (dgs, tick) = master.begin_step_with(k, &extra, silent);
         for d in dgs {
-            send(udp, args.target, d)?;
+            send(udp, args.out.target, d)?;
         }
         if let (Some(w), Some(r)) = (truth.as_mut(), master.truth().last()) {
             w.row(r)?;
