@@ -1,0 +1,527 @@
+//! `master`: the master node of a real vehicle (issue 23 item 1). It takes the vehicle's pose
+//! from gpsd, from its own NMEA 2000 bus, or from the bench's simulated motion, and broadcasts
+//! `M` at 2 Hz from the newest valid fix only: a fix older than 1 s, or a source saying "no
+//! fix", stops the broadcast (a warning, a counter) so every slave times out into its safe
+//! state (docs/master.md).
+//!
+//! The pure parts are `fleet::pose`; this file holds the sockets, the TCP connection, the CAN
+//! socket, the clocks and the signals.
+
+use clap::Parser;
+use crossbeam_channel::{RecvTimeoutError, Sender, bounded};
+use dbc::geo::LocalTangentPlane;
+use fleet::master_link::{LinkOptions, master_state};
+use fleet::pose::gpsd::{GpsdError, GpsdPose, LineSplitter, WATCH_REQUEST};
+use fleet::pose::judge::{Decision, Judge};
+use fleet::pose::n2k::N2kPose;
+use fleet::pose::spec::PoseSpec;
+use fleet::pose::{Fix, FixEvent};
+use gateway::config::GatewayConfig;
+use std::io::{Read, Write};
+use std::net::{TcpStream, ToSocketAddrs, UdpSocket};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tools::master::MasterSim;
+
+/// Longest wait of the main loop between two looks at the stop flag and the clock.
+const LOOP_WAIT: Duration = Duration::from_millis(20);
+/// Pause before connecting to gpsd again.
+const RECONNECT_PAUSE: Duration = Duration::from_secs(1);
+/// A refused input is warned about at most this often (with the count since), s.
+const WARN_EVERY_S: f64 = 5.0;
+
+/// The master node of a real vehicle: its pose from gpsd, its own NMEA 2000 bus, or the
+/// bench's simulation, broadcast as the link's `M` at 2 Hz from the newest valid fix only.
+///
+/// A fix older than 1 s (from its receipt, on this process's clock), a gpsd TPV with mode < 2
+/// or an NMEA 2000 "not available" stops the broadcast with a warning, so that every slave
+/// times out into its safe state; it resumes on the next fresh valid fix. SIGINT, SIGTERM,
+/// SIGHUP or --duration end it with a summary of the counters on stderr.
+#[derive(Debug, Parser)]
+#[command(name = "master", version, about, long_about)]
+struct Args {
+    /// Where the pose comes from: `gpsd` (127.0.0.1:2947) or `gpsd:HOST:PORT` (gpsd's JSON:
+    /// TPV, with the ATT heading of a receiver's HDT where present, else the TPV track);
+    /// `can:IFACE` (NMEA 2000 PGNs 129025, 129026, 127250 from --gnss-source); `sim` (the
+    /// scenario's simulated master path, as master-sim drives it).
+    #[arg(long, value_name = "SOURCE")]
+    pose: PoseSpec,
+    /// --pose can: the GNSS receiver's source address; frames of the three PGNs from any
+    /// other address are refused and counted. Decimal or 0x hex, 0..=253.
+    #[arg(long, value_name = "ADDR", default_value = "0x1C", value_parser = parse_address)]
+    gnss_source: u8,
+    #[command(flatten)]
+    out: LinkOptions,
+    /// --pose sim: the scenario whose master path is driven (name or TOML file).
+    #[arg(long, default_value = "follow")]
+    scenario: String,
+    /// --pose sim: gateway configuration file (only its field origin is used).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Stop after this many seconds (default: run until SIGINT / SIGTERM / SIGHUP).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    #[arg(long, default_value = "info", help = dbc::log_filter::LOG_HELP)]
+    log: String,
+}
+
+fn parse_address(s: &str) -> Result<u8, String> {
+    let v = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(h) => u8::from_str_radix(h, 16),
+        None => s.parse::<u8>(),
+    }
+    .map_err(|_| format!("{s:?}: not an address 0..=253 (decimal or 0x hex)"))?;
+    if v > 253 {
+        return Err(format!(
+            "{s}: 254 and 255 are not source addresses (J1939-81)"
+        ));
+    }
+    Ok(v)
+}
+
+/// Why master stopped early.
+#[derive(Debug, thiserror::Error)]
+enum MasterError {
+    #[error("{0}")]
+    Setup(String),
+    #[error("UDP: {0}")]
+    Udp(std::io::Error),
+}
+
+fn setup<E: std::fmt::Display>(e: E) -> MasterError {
+    MasterError::Setup(e.to_string())
+}
+
+/// The master's clocks: monotonic seconds since the start (the 1 s rule is judged on it) and
+/// the UNIX time they correspond to (the stamps of `M`).
+#[derive(Debug, Clone, Copy)]
+struct Clock {
+    start: Instant,
+    unix_at_start: f64,
+}
+
+impl Clock {
+    fn new() -> Self {
+        Self {
+            start: Instant::now(),
+            unix_at_start: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64()),
+        }
+    }
+    fn now(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+    fn unix(&self, t: f64) -> f64 {
+        self.unix_at_start + t
+    }
+}
+
+/// What the reader threads pass to the main loop.
+#[derive(Debug)]
+enum Input {
+    /// A line from gpsd (or a line over the bound), received at `t`.
+    GpsdLine(Result<Vec<u8>, GpsdError>, f64),
+    /// Connected to gpsd and asked for its reports.
+    GpsdConnected,
+    /// The connection to gpsd closed (`was_connected`) or could not be made.
+    GpsdLost { was_connected: bool, why: String },
+    /// A CAN frame received at `t`.
+    Frame(dbc::Frame, f64),
+    /// The CAN socket failed.
+    CanError(String),
+}
+
+/// Warns about refused inputs at most every [`WARN_EVERY_S`] with the count since.
+#[derive(Debug, Default)]
+struct Warner {
+    last_s: Option<f64>,
+    since: u64,
+}
+
+impl Warner {
+    fn refused(&mut self, t: f64, what: &str, e: &dyn std::fmt::Display) {
+        self.since += 1;
+        if self.last_s.is_none_or(|l| t - l >= WARN_EVERY_S) {
+            tracing::warn!(
+                "{what} refused: {e} ({} refused since the last warning)",
+                self.since
+            );
+            self.last_s = Some(t);
+            self.since = 0;
+        } else {
+            tracing::debug!("{what} refused: {e}");
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if let Err(e) = tools::stderr_log::init(&args.log) {
+        eprintln!("master: {e}");
+        return ExitCode::from(2);
+    }
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("master: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The pose source as the main loop drives it.
+enum Source {
+    Sim {
+        sim: Box<MasterSim>,
+        ltp: LocalTangentPlane,
+    },
+    Gpsd(GpsdPose),
+    Can(N2kPose),
+}
+
+fn run(args: &Args) -> Result<(), MasterError> {
+    args.out.check().map_err(setup)?;
+    if let Some(d) = args.duration {
+        gateway::config::within("--duration", d, 0.0, 1e7).map_err(setup)?;
+    }
+    let (mut link, _key) = args.out.open(gateway::link::first_seq_now).map_err(setup)?;
+    let udp = UdpSocket::bind(args.out.bind).map_err(MasterError::Udp)?;
+    // A broadcast target (the field's WLAN) needs SO_BROADCAST; harmless otherwise.
+    let _ = udp.set_broadcast(true);
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(setup)?;
+    }
+    let clock = Clock::new();
+    let (tx, rx) = bounded::<Input>(1024);
+    let mut source = match &args.pose {
+        PoseSpec::Sim => {
+            let sc = tools::scenario::Scenario::load(&args.scenario).map_err(setup)?;
+            let cfg = match &args.config {
+                Some(p) => GatewayConfig::load(p).map_err(setup)?,
+                None => GatewayConfig::default(),
+            };
+            let ltp = LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)
+                .map_err(setup)?;
+            Source::Sim {
+                sim: Box::new(MasterSim::new(&sc, ltp)),
+                ltp,
+            }
+        }
+        PoseSpec::Gpsd { host, port } => {
+            let (host, port) = (host.clone(), *port);
+            let stop = Arc::clone(&stop);
+            std::thread::Builder::new()
+                .name("gpsd".into())
+                .spawn(move || gpsd_reader(&host, port, clock, &tx, &stop))
+                .map_err(setup)?;
+            Source::Gpsd(GpsdPose::new())
+        }
+        PoseSpec::Can { iface } => {
+            let bus = dbc::socketcan_bus::SocketCanBus::open(iface)
+                .map_err(|e| MasterError::Setup(format!("CAN {iface}: {e}")))?;
+            let stop = Arc::clone(&stop);
+            std::thread::Builder::new()
+                .name("can".into())
+                .spawn(move || can_reader(bus, clock, &tx, &stop))
+                .map_err(setup)?;
+            Source::Can(N2kPose::new(args.gnss_source))
+        }
+    };
+    tracing::info!(
+        "master {}: pose {}, M to {} at 2 Hz from fixes at most 1 s old",
+        args.out.sender_id,
+        describe(&args.pose, args.gnss_source),
+        args.out.target
+    );
+    let mut judge = Judge::new(0.0);
+    let mut warner = Warner::default();
+    let mut connects = 0u64;
+    let mut lost = 0u64;
+    let mut send_errors = 0u64;
+    let mut heading_source = None;
+    loop {
+        let now = clock.now();
+        if stop.load(Ordering::Relaxed) || args.duration.is_some_and(|d| now >= d) {
+            break;
+        }
+        let wait =
+            Duration::from_secs_f64((judge.next_slot_s() - now).clamp(0.0, 1.0)).min(LOOP_WAIT);
+        let first = match rx.recv_timeout(wait) {
+            Ok(i) => Some(i),
+            Err(RecvTimeoutError::Timeout) => None,
+            Err(RecvTimeoutError::Disconnected) => {
+                // The reader thread ended (only on stop); keep the clock going.
+                std::thread::sleep(wait);
+                None
+            }
+        };
+        for input in first.into_iter().chain(rx.try_iter()) {
+            let event = match (input, &mut source) {
+                (Input::GpsdLine(line, t), Source::Gpsd(g)) => {
+                    let line = match &line {
+                        Ok(l) => Ok(&l[..]),
+                        Err(e) => Err(e.clone()),
+                    };
+                    let r = g.on_line(line, t);
+                    if g.heading_source() != heading_source {
+                        heading_source = g.heading_source();
+                        tracing::info!("gpsd: heading from {:?}", heading_source);
+                    }
+                    r.map_err(|e| warner.refused(t, "gpsd line", &e))
+                        .ok()
+                        .flatten()
+                }
+                (Input::GpsdConnected, Source::Gpsd(_)) => {
+                    connects += 1;
+                    tracing::info!("gpsd: connected, watching");
+                    None
+                }
+                (Input::GpsdLost { was_connected, why }, Source::Gpsd(g)) => {
+                    if was_connected {
+                        lost += 1;
+                        g.disconnected();
+                        tracing::warn!("gpsd: {why}; connecting again every {RECONNECT_PAUSE:?}");
+                    } else {
+                        warner.refused(clock.now(), "gpsd connection", &why);
+                    }
+                    None
+                }
+                (Input::Frame(f, t), Source::Can(n)) => n
+                    .on_frame(&f, t)
+                    .map_err(|e| warner.refused(t, "NMEA 2000 frame", &e))
+                    .ok()
+                    .flatten(),
+                (Input::CanError(why), _) => {
+                    warner.refused(clock.now(), "CAN", &why);
+                    None
+                }
+                _ => None,
+            };
+            if let Some(e) = event {
+                judge.on_event(e);
+            }
+        }
+        let now = clock.now();
+        if let Source::Sim { sim, ltp } = &mut source
+            && now >= judge.next_slot_s()
+        {
+            sim.advance(now);
+            let r = sim.row(0);
+            let (lat, lon) = ltp.to_wgs84(r.x, r.y);
+            match Fix::new(lat, lon, r.heading.to_degrees(), r.speed, now) {
+                Ok(f) => judge.on_event(FixEvent::Valid(f)),
+                Err(e) => warner.refused(now, "simulated pose", &e),
+            }
+        }
+        match judge.decide(now) {
+            Decision::Wait => {}
+            Decision::Broadcast { fix, resumed } => {
+                if resumed {
+                    tracing::info!("M broadcast resumes: a fresh valid fix");
+                }
+                let m = master_state(&fix, clock.unix(fix.received_s));
+                match link.encode(&m) {
+                    Some(d) => {
+                        if let Err(e) =
+                            tools::bench_send::send_datagram(&udp, args.out.target, d.as_bytes())
+                        {
+                            send_errors += 1;
+                            warner.refused(now, "UDP send", &e);
+                        }
+                    }
+                    None => warner.refused(now, "M", &"does not format (sequence exhausted?)"),
+                }
+            }
+            Decision::Silent { why, stopped } => {
+                if stopped {
+                    tracing::warn!(
+                        "M broadcast stopped: {why}; the slaves will time out into their safe state"
+                    );
+                } else {
+                    tracing::debug!("silent slot: {why}");
+                }
+            }
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    summary(args, &judge, &source, connects, lost, send_errors);
+    Ok(())
+}
+
+fn describe(p: &PoseSpec, gnss: u8) -> String {
+    match p {
+        PoseSpec::Sim => "sim".into(),
+        PoseSpec::Gpsd { host, port } => format!("gpsd {host}:{port}"),
+        PoseSpec::Can { iface } => format!("NMEA 2000 on {iface} from 0x{gnss:02X}"),
+    }
+}
+
+fn summary(
+    args: &Args,
+    judge: &Judge,
+    source: &Source,
+    connects: u64,
+    lost: u64,
+    send_errors: u64,
+) {
+    let j = judge.counters();
+    eprintln!(
+        "master: pose {}; M sent {}, silent slots {}; stops: stale {}, no fix {}; resumes {}; fixes {}, no-fix reports {}, out of order {}; UDP send errors {}",
+        describe(&args.pose, args.gnss_source),
+        j.broadcasts,
+        j.silent_slots,
+        j.stops_stale,
+        j.stops_no_fix,
+        j.resumes,
+        j.fixes,
+        j.no_fix_reports,
+        j.out_of_order,
+        send_errors
+    );
+    match source {
+        Source::Gpsd(g) => {
+            let c = g.counters();
+            eprintln!(
+                "master: gpsd: lines {}, TPV {} (no fix {}), ATT {}, other {}; fixes {}; refused {} (too long {}, malformed {}, incomplete {}, out of range {}); unpaired TPV {}; connects {}, connection lost {}",
+                c.lines,
+                c.tpv,
+                c.tpv_no_fix,
+                c.att,
+                c.other,
+                c.fixes,
+                c.refused(),
+                c.too_long,
+                c.malformed,
+                c.incomplete,
+                c.out_of_range,
+                c.unpaired,
+                connects,
+                lost
+            );
+        }
+        Source::Can(n) => {
+            let c = n.counters();
+            eprintln!(
+                "master: NMEA 2000: frames {}, fixes {}, not available {}; refused: wrong source {}, bad frames {}, incomplete {}, out of range {}",
+                c.frames,
+                c.fixes,
+                c.not_available,
+                c.wrong_source,
+                c.bad_frames,
+                c.incomplete,
+                c.out_of_range
+            );
+        }
+        Source::Sim { .. } => {}
+    }
+}
+
+/// Connects to gpsd, asks for its reports and passes the lines on, until `stop`; connects
+/// again after a failure or a close.
+fn gpsd_reader(host: &str, port: u16, clock: Clock, tx: &Sender<Input>, stop: &AtomicBool) {
+    let mut splitter = LineSplitter::new();
+    let mut buf = [0u8; 4096];
+    while !stop.load(Ordering::Relaxed) {
+        match gpsd_connect(host, port) {
+            Ok(mut stream) => {
+                if tx.send(Input::GpsdConnected).is_err() {
+                    return;
+                }
+                splitter.reset();
+                let why = loop {
+                    if stop.load(Ordering::Relaxed) {
+                        return;
+                    }
+                    match stream.read(&mut buf) {
+                        Ok(0) => break "gpsd closed the connection".to_string(),
+                        Ok(n) => {
+                            let t = clock.now();
+                            let mut gone = false;
+                            splitter.feed(&buf[..n], |line| {
+                                let line = line.map(<[u8]>::to_vec);
+                                gone |= tx.send(Input::GpsdLine(line, t)).is_err();
+                            });
+                            if gone {
+                                return;
+                            }
+                        }
+                        Err(e)
+                            if matches!(
+                                e.kind(),
+                                std::io::ErrorKind::WouldBlock
+                                    | std::io::ErrorKind::TimedOut
+                                    | std::io::ErrorKind::Interrupted
+                            ) => {}
+                        Err(e) => break format!("reading from gpsd: {e}"),
+                    }
+                };
+                let lost = Input::GpsdLost {
+                    was_connected: true,
+                    why,
+                };
+                if tx.send(lost).is_err() {
+                    return;
+                }
+            }
+            Err(why) => {
+                let failed = Input::GpsdLost {
+                    was_connected: false,
+                    why,
+                };
+                if tx.send(failed).is_err() {
+                    return;
+                }
+            }
+        }
+        std::thread::sleep(RECONNECT_PAUSE);
+    }
+}
+
+fn gpsd_connect(host: &str, port: u16) -> Result<TcpStream, String> {
+    let addr = (host, port)
+        .to_socket_addrs()
+        .map_err(|e| format!("gpsd {host}:{port}: {e}"))?
+        .next()
+        .ok_or_else(|| format!("gpsd {host}:{port}: no address"))?;
+    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(2))
+        .map_err(|e| format!("gpsd {addr}: {e}"))?;
+    s.set_read_timeout(Some(Duration::from_millis(200)))
+        .and_then(|()| s.set_nodelay(true))
+        .and_then(|()| s.write_all(WATCH_REQUEST.as_bytes()))
+        .map_err(|e| format!("gpsd {addr}: {e}"))?;
+    Ok(s)
+}
+
+/// Reads frames until `stop` and passes them on with their receipt time.
+fn can_reader(
+    mut bus: dbc::socketcan_bus::SocketCanBus,
+    clock: Clock,
+    tx: &Sender<Input>,
+    stop: &AtomicBool,
+) {
+    use dbc::bus::BusError;
+    while !stop.load(Ordering::Relaxed) {
+        let input = match bus.receive_timeout(Duration::from_millis(100)) {
+            Ok(Some(f)) => Input::Frame(f, clock.now()),
+            Ok(None) => continue,
+            Err(BusError::ErrorFrame(e)) => Input::CanError(format!("error frame {e:?}")),
+            Err(e) => {
+                let i = Input::CanError(e.to_string());
+                std::thread::sleep(Duration::from_millis(100));
+                i
+            }
+        };
+        if tx.send(input).is_err() {
+            return;
+        }
+    }
+}
