@@ -1,8 +1,7 @@
-//! The `master` binary without a real gpsd: a fake gpsd on loopback that sends hostile lines
-//! (not JSON, NaN, an out-of-range latitude, a 20 KiB line, a TPV without speed, an unterminated
-//! megabyte) between
-//! good ones; only the good fixes reach the link, every bad line is counted, and the broadcast
-//! stops when the fixes stop. Also `--pose sim` and bad `--pose` values.
+//! The `master` binary without a real gpsd: a fake gpsd on loopback sends hostile lines (not
+//! JSON, NaN, an out-of-range latitude, a 20 KiB line, a TPV without speed, an unterminated
+//! megabyte) between good ones; only the good fixes reach the link, every bad line is counted,
+//! and the broadcast stops when the fixes stop. Also `--pose sim` and bad `--pose` values.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use gateway::link::LinkMessage;
