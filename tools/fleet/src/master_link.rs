@@ -14,7 +14,7 @@ pub struct LinkOptions {
     /// The gateway's master-link UDP address (a broadcast or a slave's address).
     #[arg(long, default_value = "127.0.0.1:47800")]
     pub target: SocketAddr,
-    /// Own UDP address (replies come back here).
+    /// Own UDP address (master-sim: the gateway's replies come back here).
     #[arg(long, default_value = "127.0.0.1:0")]
     pub bind: SocketAddr,
     /// Pre-shared link key file (the gateway's --key).
@@ -23,7 +23,8 @@ pub struct LinkOptions {
     /// Send plain, unauthenticated datagrams (the gateway's --insecure).
     #[arg(long)]
     pub insecure: bool,
-    /// Sender id the datagrams are signed as (not the --slave-id).
+    /// Sender id the datagrams are signed as: one of the slaves' `link.master_ids` (master-sim:
+    /// not its --slave-id).
     #[arg(long, default_value = "master1")]
     pub sender_id: String,
     /// First sequence number. Default: the wall clock in microseconds, so a restarted master

@@ -135,7 +135,7 @@ enum Input {
     CanError(String),
 }
 
-/// Warns about refused inputs at most every [`WARN_EVERY_S`] with the count since.
+/// Warns about refused inputs and failures at most every [`WARN_EVERY_S`] with the count since.
 #[derive(Debug, Default)]
 struct Warner {
     last_s: Option<f64>,
@@ -153,7 +153,7 @@ impl Warner {
             self.last_s = Some(t);
             self.since = 0;
         } else {
-            tracing::debug!("{what} refused: {e}");
+            tracing::debug!("{what}: {e}");
         }
     }
 }
@@ -201,7 +201,8 @@ fn run(args: &Args) -> Result<(), MasterError> {
         signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(setup)?;
     }
     let clock = Clock::new();
-    let (tx, rx) = bounded::<Input>(1024);
+    // At most 256 lines of at most 16 KiB in flight: memory stays bounded whatever gpsd sends.
+    let (tx, rx) = bounded::<Input>(256);
     let mut source = match &args.pose {
         PoseSpec::Sim => {
             let sc = tools::scenario::Scenario::load(&args.scenario).map_err(setup)?;
@@ -243,7 +244,9 @@ fn run(args: &Args) -> Result<(), MasterError> {
         args.out.target
     );
     let mut judge = Judge::new(0.0);
-    let mut warner = Warner::default();
+    // One for refused input, one for a failing source, one for failing sends.
+    let (mut warn_input, mut warn_source, mut warn_send) =
+        (Warner::default(), Warner::default(), Warner::default());
     let mut connects = 0u64;
     let mut lost = 0u64;
     let mut send_errors = 0u64;
@@ -276,7 +279,7 @@ fn run(args: &Args) -> Result<(), MasterError> {
                         heading_source = g.heading_source();
                         tracing::info!("gpsd: heading from {:?}", heading_source);
                     }
-                    r.map_err(|e| warner.refused(t, "gpsd line", &e))
+                    r.map_err(|e| warn_input.refused(t, "gpsd line refused", &e))
                         .ok()
                         .flatten()
                 }
@@ -291,17 +294,17 @@ fn run(args: &Args) -> Result<(), MasterError> {
                         g.disconnected();
                         tracing::warn!("gpsd: {why}; connecting again every {RECONNECT_PAUSE:?}");
                     } else {
-                        warner.refused(clock.now(), "gpsd connection", &why);
+                        warn_source.refused(clock.now(), "gpsd connection failed", &why);
                     }
                     None
                 }
                 (Input::Frame(f, t), Source::Can(n)) => n
                     .on_frame(&f, t)
-                    .map_err(|e| warner.refused(t, "NMEA 2000 frame", &e))
+                    .map_err(|e| warn_input.refused(t, "NMEA 2000 frame refused", &e))
                     .ok()
                     .flatten(),
                 (Input::CanError(why), _) => {
-                    warner.refused(clock.now(), "CAN", &why);
+                    warn_source.refused(clock.now(), "CAN receive", &why);
                     None
                 }
                 _ => None,
@@ -319,7 +322,7 @@ fn run(args: &Args) -> Result<(), MasterError> {
             let (lat, lon) = ltp.to_wgs84(r.x, r.y);
             match Fix::new(lat, lon, r.heading.to_degrees(), r.speed, now) {
                 Ok(f) => judge.on_event(FixEvent::Valid(f)),
-                Err(e) => warner.refused(now, "simulated pose", &e),
+                Err(e) => warn_input.refused(now, "simulated pose refused", &e),
             }
         }
         match judge.decide(now) {
@@ -335,10 +338,14 @@ fn run(args: &Args) -> Result<(), MasterError> {
                             tools::bench_send::send_datagram(&udp, args.out.target, d.as_bytes())
                         {
                             send_errors += 1;
-                            warner.refused(now, "UDP send", &e);
+                            warn_send.refused(now, "UDP send failed", &e);
                         }
                     }
-                    None => warner.refused(now, "M", &"does not format (sequence exhausted?)"),
+                    None => warn_send.refused(
+                        now,
+                        "M not sent",
+                        &"it does not format (sequence numbers exhausted?)",
+                    ),
                 }
             }
             Decision::Silent { why, stopped } => {
