@@ -327,6 +327,7 @@ fn run(args: &Args) -> Result<(), MasterError> {
         }
         match judge.decide(now) {
             Decision::Wait => {}
+            Decision::AlreadySent => tracing::debug!("slot: the newest fix already went out"),
             Decision::Broadcast { fix, resumed } => {
                 if resumed {
                     tracing::info!("M broadcast resumes: a fresh valid fix");
@@ -382,9 +383,10 @@ fn summary(
 ) {
     let j = judge.counters();
     eprintln!(
-        "master: pose {}; M sent {}, silent slots {}; stops: stale {}, no fix {}; resumes {}; fixes {}, no-fix reports {}, out of order {}; UDP send errors {}",
+        "master: pose {}; M sent {}, slots with the fix already sent {}, silent slots {}; stops: stale {}, no fix {}; resumes {}; fixes {}, no-fix reports {}, out of order {}; UDP send errors {}",
         describe(&args.pose, args.gnss_source),
         j.broadcasts,
+        j.already_sent,
         j.silent_slots,
         j.stops_stale,
         j.stops_no_fix,

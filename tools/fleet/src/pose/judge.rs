@@ -5,6 +5,11 @@
 //! first such slot is a stop (a warning and a counter), so that every slave times out into
 //! its safe state (the link timeout, docs/link.md) instead of following a frozen pose. The
 //! first slot with a fresh valid fix again is a resume.
+//!
+//! A fix is broadcast once: a slot whose newest fix already went out (a receiver slower than
+//! 2 Hz) sends nothing, since every slave refuses a stamp not newer than the last one it took
+//! (`gateway::control::master_predictor`, `OutOfOrderStatus`) and re-sending would only be
+//! counted there; it is neither a stop nor a silence.
 
 use super::{Fix, FixEvent, NoFixReason};
 
@@ -52,6 +57,8 @@ pub enum Decision {
         /// The broadcast resumes after a stop.
         resumed: bool,
     },
+    /// The newest fix is fresh but already went out at an earlier slot: nothing to send.
+    AlreadySent,
     /// A silent slot; `stopped` on the first one after broadcasting.
     Silent {
         /// Why.
@@ -74,6 +81,8 @@ pub struct JudgeCounters {
     pub broadcasts: u64,
     /// Slots silent.
     pub silent_slots: u64,
+    /// Slots whose fresh fix had already gone out.
+    pub already_sent: u64,
     /// Stops because the newest fix was too old.
     pub stops_stale: u64,
     /// Stops because the source said no fix.
@@ -86,6 +95,8 @@ pub struct JudgeCounters {
 #[derive(Debug, Clone)]
 pub struct Judge {
     newest: Option<FixEvent>,
+    /// Receipt time of the last fix broadcast.
+    last_sent_s: Option<f64>,
     next_slot_s: f64,
     broadcasting: bool,
     ever_broadcast: bool,
@@ -97,6 +108,7 @@ impl Judge {
     pub fn new(start_s: f64) -> Self {
         Self {
             newest: None,
+            last_sent_s: None,
             next_slot_s: start_s,
             broadcasting: false,
             ever_broadcast: false,
@@ -156,7 +168,12 @@ impl Judge {
             }
         };
         match verdict {
+            Ok(fix) if self.last_sent_s.is_some_and(|s| fix.received_s <= s) => {
+                self.counters.already_sent += 1;
+                Decision::AlreadySent
+            }
             Ok(fix) => {
+                self.last_sent_s = Some(fix.received_s);
                 self.counters.broadcasts += 1;
                 let resumed = !self.broadcasting && self.ever_broadcast;
                 if resumed {
@@ -207,7 +224,7 @@ mod tests {
     }
 
     #[test]
-    fn silent_until_the_first_fix_then_2_hz() {
+    fn silent_until_the_first_fix_then_on_the_2_hz_grid() {
         let mut j = Judge::new(0.0);
         assert_eq!(
             j.decide(0.0),
@@ -220,30 +237,38 @@ mod tests {
         let s = slots(&mut j, 0.01, 1.2);
         let times: Vec<f64> = s.iter().map(|(t, _)| *t).collect();
         assert_eq!(times, [0.5, 1.0]);
-        assert!(
-            s.iter()
-                .all(|(_, d)| matches!(d, Decision::Broadcast { resumed: false, .. }))
-        );
+        assert!(matches!(s[0].1, Decision::Broadcast { resumed: false, .. }));
+        assert_eq!(s[1].1, Decision::AlreadySent);
     }
 
     #[test]
-    fn a_fix_is_broadcast_up_to_1_s_after_its_receipt_and_never_after() {
+    fn a_fix_is_broadcast_once_and_the_broadcast_stops_when_it_is_over_1_s_old() {
         let mut j = Judge::new(0.0);
         j.on_event(fix(0.0));
-        // Slots 0, 0.5, 1.0 carry it (age 1.0 s exactly is still fresh); 1.5 stops.
+        // Slot 0 sends it; 0.5 and 1.0 (age 1.0 s exactly: still fresh) have nothing new;
+        // 1.5 stops.
         let s = slots(&mut j, 0.0, 2.0);
-        let kinds: Vec<(f64, bool)> = s
+        let kinds: Vec<(f64, &str)> = s
             .iter()
-            .map(|(t, d)| (*t, matches!(d, Decision::Broadcast { .. })))
+            .map(|(t, d)| {
+                let k = match d {
+                    Decision::Broadcast { .. } => "sent",
+                    Decision::AlreadySent => "already sent",
+                    Decision::Silent { stopped: true, .. } => "stop",
+                    Decision::Silent { .. } => "silent",
+                    Decision::Wait => "wait",
+                };
+                (*t, k)
+            })
             .collect();
         assert_eq!(
             kinds,
             [
-                (0.0, true),
-                (0.5, true),
-                (1.0, true),
-                (1.5, false),
-                (2.0, false)
+                (0.0, "sent"),
+                (0.5, "already sent"),
+                (1.0, "already sent"),
+                (1.5, "stop"),
+                (2.0, "silent")
             ]
         );
         assert!(matches!(
@@ -253,7 +278,6 @@ mod tests {
                 stopped: true
             }
         ));
-        assert!(matches!(s[4].1, Decision::Silent { stopped: false, .. }));
         // A fresh fix resumes.
         j.on_event(fix(2.2));
         assert!(matches!(
@@ -262,9 +286,42 @@ mod tests {
         ));
         let c = j.counters();
         assert_eq!(
-            (c.broadcasts, c.silent_slots, c.stops_stale, c.resumes),
-            (4, 2, 1, 1)
+            (
+                c.broadcasts,
+                c.already_sent,
+                c.silent_slots,
+                c.stops_stale,
+                c.resumes
+            ),
+            (2, 2, 2, 1, 1)
         );
+    }
+
+    #[test]
+    fn a_fix_1_s_old_goes_out_and_one_a_microsecond_older_does_not() {
+        for (slot, sent) in [(1.0, true), (1.0 + 1e-6, false)] {
+            let mut j = Judge::new(slot);
+            j.on_event(fix(0.0));
+            assert_eq!(
+                matches!(j.decide(slot), Decision::Broadcast { .. }),
+                sent,
+                "slot {slot}"
+            );
+        }
+    }
+
+    #[test]
+    fn every_new_fix_goes_out_at_the_next_slot() {
+        let mut j = Judge::new(0.0);
+        for k in 0..20 {
+            let t = f64::from(k) * 0.5;
+            j.on_event(fix(t - 0.2_f64.min(t)));
+            assert!(
+                matches!(j.decide(t), Decision::Broadcast { .. }),
+                "slot {t}"
+            );
+        }
+        assert_eq!(j.counters().broadcasts, 20);
     }
 
     #[test]
@@ -302,7 +359,7 @@ mod tests {
     }
 
     /// Whatever the reports and their times, nothing older than 1 s, nor anything after a
-    /// no-fix, is ever broadcast.
+    /// no-fix, is ever broadcast, and no fix twice.
     #[test]
     fn never_a_stale_fix_property() {
         use proptest::prelude::*;
@@ -311,6 +368,7 @@ mod tests {
             events.sort_by(|a, b| a.0.total_cmp(&b.0));
             let mut j = Judge::new(0.0);
             let mut i = 0;
+            let mut last_sent: Option<f64> = None;
             for k in 0..2100 {
                 let t = f64::from(k) / 100.0;
                 while i < events.len() && events[i].0 <= t {
@@ -323,6 +381,9 @@ mod tests {
                 if let Decision::Broadcast { fix, .. } = j.decide(t) {
                     prop_assert!(t - fix.received_s <= MAX_FIX_AGE_S);
                     prop_assert!(matches!(j.newest(), Some(FixEvent::Valid(_))));
+                    // Each fix once: stamps strictly increase, as the slaves require.
+                    prop_assert!(last_sent.is_none_or(|l| fix.received_s > l));
+                    last_sent = Some(fix.received_s);
                 }
             }
         });
