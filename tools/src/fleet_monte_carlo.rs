@@ -76,10 +76,53 @@ pub struct FleetMcRun {
     pub closest_pair: (String, String),
     /// Closer than [`CONTACT_M`].
     pub contact: bool,
-    /// Slaves that released on arrival within [`ARRIVED_WITHIN_M`] of their target.
+    /// Slaves that arrived: from the truth, within [`ARRIVED_WITHIN_M`] of their target to the end.
     pub arrived: usize,
     /// Slaves that engaged on their GOTO.
     pub engaged: usize,
+    /// Per slave, from the truth: (arrival after the command, s, NaN if not arrived; time
+    /// alone, s: straight distance / cruise speed; time standing, s: < 0.05 m/s between the
+    /// command and its arrival or the end).
+    pub slave_times: Vec<(f64, f64, f64)>,
+}
+
+/// A slave stands below this speed, m/s (its waiting time).
+pub const STANDING_MPS: f64 = 0.05;
+
+/// Per slave of `out`, from the plants' truth alone (issue 24 item 5): when it arrived (the
+/// first step from which it stays within [`ARRIVED_WITHIN_M`] of its target to the end), its
+/// time alone (straight distance / its cruise speed) and how long it stood.
+pub fn slave_times(sc: &FleetScenario, out: &FleetOutput) -> Vec<(f64, f64, f64)> {
+    sc.slaves
+        .iter()
+        .zip(&out.lanes)
+        .map(|(s, lane)| {
+            let Command::Goto { x, y, .. } = s.final_command() else {
+                return (f64::NAN, f64::NAN, f64::NAN);
+            };
+            let t0 = s.command_at_s.unwrap_or(sc.command_at_s);
+            let away =
+                |p: &plant_vcan::lockstep::TruthRow| distance((p.state.x, p.state.y), (x, y));
+            let arrived_at = lane
+                .plant
+                .iter()
+                .rev()
+                .take_while(|p| away(p) < ARRIVED_WITHIN_M)
+                .last()
+                .map(|p| p.t);
+            let cruise = s.cruise_mps.unwrap_or(sc.goto.cruise_mps);
+            let alone = distance((s.start.x, s.start.y), (x, y)) / cruise;
+            let until = arrived_at.unwrap_or(f64::INFINITY);
+            let dt = sc.dt_s;
+            let standing = lane
+                .plant
+                .iter()
+                .filter(|p| p.t >= t0 && p.t < until && p.state.speed_mps.abs() < STANDING_MPS)
+                .count() as f64
+                * dt;
+            (arrived_at.map_or(f64::NAN, |t| t - t0), alone, standing)
+        })
+        .collect()
 }
 
 /// A point (east, north), m.
@@ -246,7 +289,9 @@ pub fn run_one(seed: u64, duration_s: Option<f64>) -> Result<FleetMcRun, RunErro
     let out = run_fleet(&sc, &RunOptions::default())?;
     let (closest_m, closest_at_s, a, b) = min_pairwise(&out, 0.0)
         .ok_or_else(|| RunError::Setup(format!("seed {seed}: no samples")))?;
-    let (engaged, arrived) = arrivals(&sc, &out);
+    let (engaged, _) = arrivals(&sc, &out);
+    let slave_times = slave_times(&sc, &out);
+    let arrived = slave_times.iter().filter(|t| t.0.is_finite()).count();
     let master_mps = match sc.master.speed {
         SpeedSchedule::Constant { mps } => mps,
         SpeedSchedule::Sinusoid { max_mps, .. } => max_mps,
@@ -261,6 +306,7 @@ pub fn run_one(seed: u64, duration_s: Option<f64>) -> Result<FleetMcRun, RunErro
         contact: closest_m < CONTACT_M,
         arrived,
         engaged,
+        slave_times,
     })
 }
 
@@ -320,6 +366,20 @@ pub struct FleetMcSummary {
     pub closest5: Vec<(u64, f64, String)>,
     /// Seeds of the runs in which some slave did not arrive (at most 20).
     pub not_arrived_seeds: Vec<u64>,
+    /// Median over the arrived slaves of arrival time / time alone.
+    pub median_ratio: f64,
+    /// Time standing per slave (every slave), s: p50, p99, max.
+    pub standing_s: (f64, f64, f64),
+}
+
+/// The `q` quantile (nearest rank) of `v`, sorted in place; NaN when empty.
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+    v[i]
 }
 
 /// Summarise runs.
@@ -360,6 +420,27 @@ pub fn summarise(runs: &[FleetMcRun]) -> FleetMcSummary {
             .map(|r| r.seed)
             .take(20)
             .collect(),
+        median_ratio: quantile(
+            &mut runs
+                .iter()
+                .flat_map(|r| &r.slave_times)
+                .filter(|t| t.0.is_finite())
+                .map(|t| t.0 / t.1)
+                .collect::<Vec<_>>(),
+            0.5,
+        ),
+        standing_s: {
+            let mut w: Vec<f64> = runs
+                .iter()
+                .flat_map(|r| &r.slave_times)
+                .map(|t| t.2)
+                .collect();
+            (
+                quantile(&mut w, 0.5),
+                quantile(&mut w, 0.99),
+                quantile(&mut w, 1.0),
+            )
+        },
     }
 }
 
@@ -407,7 +488,7 @@ impl std::fmt::Display for FleetMcSummary {
             MASTER_AT_CENTRE_S.0,
             MASTER_AT_CENTRE_S.1
         )?;
-        let rows: [(&str, String); 9] = [
+        let rows: [(&str, String); 11] = [
             ("runs", self.runs.to_string()),
             (
                 "runs with 3 / 4 / 5 vehicles",
@@ -426,6 +507,17 @@ impl std::fmt::Display for FleetMcSummary {
                 format!("{} of {}", self.arrived, self.slaves),
             ),
             ("runs all arrived", self.all_arrived.to_string()),
+            (
+                "median arrival / time alone",
+                format!("{:.3}", self.median_ratio),
+            ),
+            (
+                "standing s p50 / p99 / max",
+                format!(
+                    "{:.1} / {:.1} / {:.1}",
+                    self.standing_s.0, self.standing_s.1, self.standing_s.2
+                ),
+            ),
             (
                 "min closest approach (m)",
                 format!("{:.3}", self.min_closest_m),

@@ -148,6 +148,44 @@ pub fn judge(own: &[Vector2<f64>], own_cruise_mps: f64, way: &[Vector2<f64>]) ->
     }
 }
 
+/// A head-on standoff (issue 24): a slave with the right of way stands in our corridor and we
+/// in its (`right_of_way` rules 3 and 4 stop both). After standing so for this long, s, the
+/// one without the right of way takes a path change.
+pub const STANDOFF_S: f64 = 5.0;
+
+/// Below this speed a slave counts as standing, m/s.
+pub const STANDING_MPS: f64 = 0.05;
+
+/// The path change of a standoff: a side step by this much, m, away from the side the other
+/// stands on (above the corridor's 4.5 m half width: its corridor is clear once we are
+/// there) ...
+pub const SIDE_STEP_M: f64 = 8.0;
+
+/// ... reached this far ahead, m (an S-curve the tractors' 4 m turning radius drives).
+pub const SIDE_STEP_AHEAD_M: f64 = 12.0;
+
+/// On the path change we still stop for the one we stood head-on with once its centre comes
+/// within this of ours ahead of us, m: the contact distance (4.1 m) plus 0.5 m.
+pub const SIDE_STEP_GUARD_M: f64 = 4.6;
+
+/// The intermediate pose of the path change (Fig. 12's intermediate pathway) of the slave at
+/// `pose` standing head-on with a vehicle at `other`: the side step away from the side
+/// `other` stands on (to the right when straight ahead), heading as `pose`. While on it, the
+/// slave does not stop for that vehicle while it still has the slave in its corridor (with
+/// the right of way, it stands for the slave: rule 3) unless it comes within
+/// [`SIDE_STEP_GUARD_M`] ahead; the side step takes the slave out of its corridor.
+#[must_use]
+pub fn side_step(pose: &crate::control::Pose, other: Vector2<f64>) -> crate::control::Pose {
+    let side = if pose.right().dot(&(other - pose.position())) > 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
+    let p =
+        pose.position() + pose.right() * (side * SIDE_STEP_M) + pose.forward() * SIDE_STEP_AHEAD_M;
+    crate::control::Pose::new(p.x, p.y, pose.heading)
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)] // tests may unwrap (CONVENTIONS.md)
 mod tests {
@@ -212,6 +250,24 @@ mod tests {
         assert_eq!(judge(&[], 1.0, &way), Yield::InZone);
         let nan = vec![Vector2::new(f64::NAN, 0.0)];
         assert_eq!(judge(&own, 1.0, &nan), Yield::InZone);
+    }
+
+    #[test]
+    fn the_side_step_is_to_the_right_and_ahead() {
+        // Heading north, the other straight ahead: right (east).
+        let at = crate::control::Pose::new(1.0, 2.0, 0.0);
+        let s = side_step(&at, Vector2::new(1.0, 14.0));
+        assert!((s.x - 9.0).abs() < 1e-12 && (s.y - 14.0).abs() < 1e-12 && s.heading == 0.0);
+        // The other a little to our right: left (west), away from it.
+        let s = side_step(&at, Vector2::new(2.0, 14.0));
+        assert!((s.x + 7.0).abs() < 1e-12 && (s.y - 14.0).abs() < 1e-12);
+        // Heading east, the other ahead a little to the left (north): right is south.
+        let east = crate::control::Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        let s = side_step(&east, Vector2::new(12.0, 1.0));
+        assert!(
+            (s.x - 12.0).abs() < 1e-9 && (s.y + 8.0).abs() < 1e-9,
+            "{s:?}"
+        );
     }
 
     #[test]

@@ -442,6 +442,36 @@ mod tests {
         best.map_or((0, s_lo), |(_, i, s)| (i, s))
     }
 
+    /// Issue 24: points along the path by arc length, and the way ahead from the cursor.
+    #[test]
+    fn points_by_arc_length_and_the_way_ahead() {
+        let mut path =
+            SplinePath::new(Pose::new(0.0, 0.0, 0.0), Pose::new(0.0, 50.0, 0.0)).unwrap();
+        // A straight path north: the point at s is (0, s), clamped to the ends.
+        for (s, y) in [
+            (0.0, 0.0),
+            (12.3, 12.3),
+            (50.0, 50.0),
+            (80.0, 50.0),
+            (-5.0, 0.0),
+        ] {
+            let p = path.point_at(s);
+            assert!(p.x.abs() < 1e-9 && (p.y - y).abs() < 1e-6, "{s}: {p:?}");
+        }
+        assert_eq!(path.point_at(f64::NAN), path.point_at(0.0));
+        for k in 1..=10 {
+            path.project(0.2, 2.0 * f64::from(k)).unwrap();
+        }
+        let mut way = Vec::new();
+        path.ahead_into(8.0, 5, &mut way);
+        let ys: Vec<f64> = way.iter().map(|p| (p.y * 1e6).round() / 1e6).collect();
+        assert_eq!(
+            ys,
+            [20.0, 28.0, 36.0, 44.0, 50.0],
+            "from the cursor, held at the end"
+        );
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(400))]
         /// Skipping segments that cannot hold the closest point changes nothing: the same arc

@@ -4,7 +4,9 @@
 use super::{ControlTrace, Slave};
 use crate::config::FollowLaw;
 use crate::control::avoidance::slow_down_speed;
-use crate::control::intent::{self, OWN_HORIZON_M, OWN_STEP_M, Yield};
+use crate::control::intent::{
+    self, OWN_HORIZON_M, OWN_STEP_M, SIDE_STEP_GUARD_M, STANDING_MPS, STANDOFF_S, Yield, side_step,
+};
 use crate::control::point_follower::target_point;
 use crate::control::right_of_way::{CLEARING_CORRIDOR_LENGTH_M, Corridor, Priority};
 use crate::control::{
@@ -168,7 +170,7 @@ impl Slave {
                 // two ways (control::intent): no threat where they do not meet or we go
                 // first, a stop short of the zone where they meet; standing in its way
                 // already, the rules before intent.
-                let avoid = &g.config().avoidance;
+                let yield_gain = g.config().avoidance.yield_gain_per_s;
                 let cruise = g.config().cruise_speed_mps;
                 let path = g.path();
                 let own_points = (OWN_HORIZON_M / OWN_STEP_M) as usize + 1;
@@ -177,6 +179,65 @@ impl Slave {
                     *first = pose.position();
                 }
                 let mut intent_cap: Option<f64> = None;
+                // A head-on standoff with a slave with the right of way (issue 24): after
+                // STANDOFF_S standing so, we take the path change (control::intent::side_step),
+                // and on it we do not stop for one that still has us in its corridor (it
+                // stands for us, rule 3).
+                let mutual = |v: &Vehicle| {
+                    v.priority == Priority::Theirs
+                        && !v.stale
+                        && corridor.ahead(&pose, &v.estimate.pose).is_some()
+                        && corridor.ahead(&v.estimate.pose, &pose).is_some()
+                };
+                let standoff = self
+                    .vehicles
+                    .iter()
+                    .skip(masters)
+                    .find(|v| mutual(v))
+                    .map(|v| v.estimate.pose.position());
+                match (standoff, speed.abs() < STANDING_MPS) {
+                    (Some(other), true) => {
+                        let since = *self.standoff_since.get_or_insert(t);
+                        if t - since >= STANDOFF_S && self.detour_final.is_none() {
+                            let target = g.path().target();
+                            let step = side_step(&pose, other);
+                            if let Ok(d) = GotoController::to_target(pose, step, *g.config()) {
+                                **g = d;
+                                self.detour_final = Some(target);
+                                self.standoff_since = None;
+                            }
+                        }
+                    }
+                    (Some(_), false) => {}
+                    (None, _) => self.standoff_since = None,
+                }
+                if self.detour_final.is_some() {
+                    let mut k = 0;
+                    self.vehicles.retain(|v| {
+                        k += 1;
+                        let rel = v.estimate.pose.position() - pose.position();
+                        let guard =
+                            rel.norm() < SIDE_STEP_GUARD_M && pose.forward().dot(&rel) > 0.0;
+                        k <= masters || !mutual(v) || guard
+                    });
+                }
+                // Rule 4, extended (issue 24): standing in the corridor of a slave with the
+                // right of way we clear it, and no third slave holds us there: every slave is
+                // an obstacle for our corridor only (as on the master's line, rule 6). Before,
+                // a slave that blocked slave1 waited for slave2, which held for slave1, for
+                // good (fleet Monte Carlo seed 16).
+                let blocking = self.vehicles.iter().skip(masters).any(|v| {
+                    v.priority == Priority::Theirs
+                        && !v.stale
+                        && corridor.ahead(&v.estimate.pose, &pose).is_some()
+                });
+                if blocking {
+                    for v in self.vehicles.iter_mut().skip(masters) {
+                        if v.priority == Priority::Theirs {
+                            v.priority = Priority::Ours;
+                        }
+                    }
+                }
                 // Clearing the master's line we hold for no slave (rule 6 first: the master
                 // never avoids); the rules before intent apply.
                 let judged = if clearing { 0 } else { self.vehicles.len() };
@@ -189,7 +250,7 @@ impl Slave {
                         Yield::Hold { stop_in_m } => {
                             v.priority = Priority::Ours;
                             // 0 one test step short of the zone: we stop outside it.
-                            let cap = avoid.yield_gain_per_s * (stop_in_m - OWN_STEP_M).max(0.0);
+                            let cap = yield_gain * (stop_in_m - OWN_STEP_M).max(0.0);
                             intent_cap = Some(intent_cap.map_or(cap, |c: f64| c.min(cap)));
                         }
                         Yield::InZone => {}
@@ -218,7 +279,14 @@ impl Slave {
                     Err(e) => return ModeOutcome::Fault(e),
                 };
                 if out.done {
-                    return ModeOutcome::Arrived;
+                    // The end of a path change: on to the GOTO target.
+                    let Some(target) = self.detour_final.take() else {
+                        return ModeOutcome::Arrived;
+                    };
+                    match GotoController::to_target(pose, target, *g.config()) {
+                        Ok(resumed) => **g = resumed,
+                        Err(e) => return ModeOutcome::Fault(e),
+                    }
                 }
                 (
                     out.steer_rad,

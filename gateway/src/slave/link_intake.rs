@@ -308,6 +308,8 @@ impl Slave {
                         Ok(g) => {
                             if self.engage(t) {
                                 self.mode = Mode::Goto(Box::new(g));
+                                self.standoff_since = None;
+                                self.detour_final = None;
                             }
                         }
                         Err(e) => self.rate_limited_warn(

@@ -111,6 +111,10 @@ pub struct Slave {
     vehicles: Vec<crate::control::Vehicle>,
     /// Our own path ahead this period (issue 24, reused).
     own_way: Vec<nalgebra::Vector2<f64>>,
+    /// Since when we stand head-on with a slave with the right of way (issue 24).
+    standoff_since: Option<f64>,
+    /// On a path change around such a standoff: the GOTO target to resume afterwards.
+    detour_final: Option<crate::control::Pose>,
     mode: Mode,
     verifier: Verifier,
     signer: ReplySigner,
@@ -215,6 +219,8 @@ impl Slave {
             next_state_broadcast: 0.0,
             vehicles: Vec::new(),
             own_way: Vec::new(),
+            standoff_since: None,
+            detour_final: None,
             mode: Mode::Idle,
             verifier,
             signer: signer.map_or(ReplySigner::Plain, ReplySigner::Signed),

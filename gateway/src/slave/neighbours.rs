@@ -319,6 +319,42 @@ mod tests {
         assert_eq!(n.slaves().len(), 2);
     }
 
+    /// Issue 24: the way a slave told is kept as points east / north of its stated position,
+    /// and tested from where it is predicted to be now; a state without one drops it.
+    #[test]
+    fn the_way_ahead_is_kept_in_local_coordinates() {
+        let mut n = Neighbours::new(MasterPredictorConfig::default()).unwrap();
+        let a = NodeId::new("slave2").unwrap();
+        let way = WayAhead([[8.0, 0.0], [16.0, 0.0], [24.0, 1.0], [32.0, 2.0]]);
+        n.on_slave_state(
+            a,
+            state(1.0, 10.0, 20.0),
+            VehicleMode::Goto,
+            GateWord::Engaged,
+            Some(way),
+            1.0,
+        )
+        .unwrap();
+        let s = &n.slaves()[0];
+        let w = s.way(Vector2::new(11.0, 20.0)).unwrap();
+        assert_eq!(w[0], Vector2::new(11.0, 20.0));
+        assert_eq!(w[1], Vector2::new(18.0, 20.0));
+        assert_eq!(w[4], Vector2::new(42.0, 22.0));
+        let mut v = Vec::new();
+        n.vehicles_into(NodeId::new("slave1").unwrap(), 1.2, 0.0, 1.5, 1.5, &mut v);
+        assert!(v[0].way.is_some());
+        n.on_slave_state(
+            a,
+            state(1.5, 10.0, 20.5),
+            VehicleMode::Goto,
+            GateWord::Engaged,
+            None,
+            1.5,
+        )
+        .unwrap();
+        assert!(n.slaves()[0].way(Vector2::new(0.0, 0.0)).is_none());
+    }
+
     #[test]
     fn the_master_is_an_obstacle_too() {
         let mut n = Neighbours::new(MasterPredictorConfig::default()).unwrap();

@@ -75,7 +75,8 @@ struct Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Monte Carlo: exit non-zero if any run touches the master, or fails to engage, pass the
-    /// crossing or reach its target.
+    /// crossing or reach its target (the fleet's: any two vehicles touch, or a slave does not
+    /// arrive).
     #[arg(long)]
     assert_no_contact: bool,
     /// Monte Carlo: exit non-zero if any run disengages by a read-back check (transmit
@@ -305,6 +306,14 @@ fn fleet_monte_carlo(args: &Args) -> Result<(), String> {
         return Err(format!(
             "{} of {} runs with a contact",
             summary.contacts, summary.runs
+        ));
+    }
+    // Issue 24: a slave that does not arrive fails the assertion too.
+    if args.assert_no_contact && summary.arrived < summary.slaves {
+        return Err(format!(
+            "{} of {} slaves did not arrive within the run",
+            summary.slaves - summary.arrived,
+            summary.slaves
         ));
     }
     Ok(())
