@@ -53,6 +53,28 @@ pub const WAY_LEN: usize = crate::link::WAY_AHEAD_POINTS + 1;
 /// Another slave's way: its predicted position, then its way ahead, local (east, north), m.
 pub type Way = [Vector2<f64>; WAY_LEN];
 
+/// At or above this Eq. 4 risk of the master at us, the rules before intent apply (the
+/// master's line rules first): 0.1 is ~21 m beside the master or ~43 m ahead of it.
+pub const NEAR_MASTER_RISK: f64 = 0.1;
+
+/// Our way comes within this of the master's line, m (its 6 m clearance plus 2 m): the rules
+/// before intent apply while the master is yet to pass there.
+pub const MASTER_LINE_MARGIN_M: f64 = 8.0;
+
+/// Whether any point of `own` (our way ahead) lies within [`MASTER_LINE_MARGIN_M`] of the
+/// line of the master at `master` (its heading, both ways) at a point the master has not
+/// passed by that margin. Intent let a slave into the master's band ahead of a slave that
+/// then stopped short of the line in its way, holding it there (fleet Monte Carlo seed 1568,
+/// 2.05 m); near the master's line a slave keeps yielding by Eq. 26 as before.
+#[must_use]
+pub fn crosses_master_line(own: &[Vector2<f64>], master: &crate::control::Pose) -> bool {
+    own.iter().any(|p| {
+        let rel = p - master.position();
+        master.right().dot(&rel).abs() < MASTER_LINE_MARGIN_M
+            && master.forward().dot(&rel) > -MASTER_LINE_MARGIN_M
+    })
+}
+
 /// How far ahead we look along our own path, m.
 pub const OWN_HORIZON_M: f64 = 40.0;
 
@@ -165,8 +187,10 @@ pub const SIDE_STEP_M: f64 = 8.0;
 pub const SIDE_STEP_AHEAD_M: f64 = 12.0;
 
 /// On the path change we still stop for the one we stood head-on with once its centre comes
-/// within this of ours ahead of us, m: the contact distance (4.1 m) plus 0.5 m.
-pub const SIDE_STEP_GUARD_M: f64 = 4.6;
+/// within this of ours ahead of us, m: the contact distance (4.1 m) plus a stop from 1 m/s
+/// and the prediction's error over the 0.5 s state period (fleet Monte Carlo seed 168
+/// stopped 4.08 m off with 4.6 m).
+pub const SIDE_STEP_GUARD_M: f64 = 6.0;
 
 /// The intermediate pose of the path change (Fig. 12's intermediate pathway) of the slave at
 /// `pose` standing head-on with a vehicle at `other`: the side step away from the side
@@ -268,6 +292,20 @@ mod tests {
             (s.x - 12.0).abs() < 1e-9 && (s.y + 8.0).abs() < 1e-9,
             "{s:?}"
         );
+    }
+
+    #[test]
+    fn a_way_across_the_masters_line_ahead_of_it_is_near_the_master() {
+        // The master at the origin heading east: its line is y = 0.
+        let m = crate::control::Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        let across = line((20.0, -30.0), (0.0, 1.0), 41, 1.0);
+        assert!(crosses_master_line(&across, &m));
+        // Ending 8.5 m short of the line: not near.
+        let short = line((20.0, -48.5), (0.0, 1.0), 41, 1.0);
+        assert!(!crosses_master_line(&short, &m));
+        // Crossing 10 m behind the master (it has passed there): not near.
+        let behind = line((-10.0, -30.0), (0.0, 1.0), 41, 1.0);
+        assert!(!crosses_master_line(&behind, &m));
     }
 
     #[test]

@@ -179,13 +179,15 @@ impl Slave {
                     *first = pose.position();
                 }
                 let mut intent_cap: Option<f64> = None;
-                // A head-on standoff with a slave with the right of way (issue 24): after
+                // A head-on standoff with a slave with the right of way, both standing
+                // (issue 24): after
                 // STANDOFF_S standing so, we take the path change (control::intent::side_step),
                 // and on it we do not stop for one that still has us in its corridor (it
                 // stands for us, rule 3).
                 let mutual = |v: &Vehicle| {
                     v.priority == Priority::Theirs
                         && !v.stale
+                        && v.estimate.speed.abs() < STANDING_MPS
                         && corridor.ahead(&pose, &v.estimate.pose).is_some()
                         && corridor.ahead(&v.estimate.pose, &pose).is_some()
                 };
@@ -238,9 +240,28 @@ impl Slave {
                         }
                     }
                 }
-                // Clearing the master's line we hold for no slave (rule 6 first: the master
-                // never avoids); the rules before intent apply.
-                let judged = if clearing { 0 } else { self.vehicles.len() };
+                // Near the master the rules before intent apply (rules 1 and 6 first: the
+                // master never avoids): clearing its line, asked by its line to stop short, or
+                // within its Eq. 4 risk of NEAR_MASTER_RISK. Intent let a slave into the
+                // master's band ahead of a slave that then stopped short of the line in its
+                // way, holding it there (fleet Monte Carlo seed 1568, 2.19 m).
+                let own_way = &self.own_way;
+                let near_master = right_of_way.is_some_and(|m| {
+                    intent::crosses_master_line(own_way, &m.pose)
+                        || g.master_line(&pose, speed, &m) != MasterLine::Free
+                        || crate::control::risk_index::risk_index(
+                            &risk_params,
+                            &m.pose,
+                            pose.x,
+                            pose.y,
+                        )
+                        .map_or(true, |r| r >= intent::NEAR_MASTER_RISK)
+                });
+                let judged = if clearing || near_master {
+                    0
+                } else {
+                    self.vehicles.len()
+                };
                 for v in self.vehicles.iter_mut().skip(masters).take(judged) {
                     let (Priority::Theirs, false, Some(way)) = (v.priority, v.stale, v.way) else {
                         continue;
