@@ -15,6 +15,11 @@ const CONTACT_M: f64 = 4.1;
 /// Arrived: within this of the target at the end, m.
 const ARRIVED_WITHIN_M: f64 = 1.0;
 const CRUISE_MPS: f64 = 1.0;
+/// A slave holding for another waits 1 m short of where its way comes within 6 m of the
+/// other's (`control::intent::CONFLICT_CLEARANCE_M`): on crossings the two pass at least that
+/// far apart (6.89 m measured on the cycle of four; 5.39 m when the hold is taken out and the
+/// corridors alone keep them apart, so this bound shows the hold).
+const HOLD_CLEARANCE_M: f64 = 6.0;
 
 /// A slave from `from` to `to`, heading along the line.
 fn slave(id: &str, from: (f64, f64), to: (f64, f64)) -> FleetSlave {
@@ -95,8 +100,9 @@ fn closest(out: &FleetOutput) -> (f64, f64, String) {
     best
 }
 
-/// Run `sc`; assert no contact and every slave arrived; print each slave's time.
-fn every_slave_arrives_without_contact(sc: &FleetScenario) {
+/// Run `sc`; assert no two vehicles within `min_m` (at least the contact distance) and every
+/// slave arrived; print each slave's time.
+fn every_slave_arrives_without_contact(sc: &FleetScenario, min_m: f64) {
     let out = run_fleet(sc, &RunOptions::default()).unwrap();
     if std::env::var_os("FLEET_DEBUG").is_some() {
         dump(&out);
@@ -137,8 +143,8 @@ fn every_slave_arrives_without_contact(sc: &FleetScenario) {
         }
     }
     assert!(
-        d >= CONTACT_M,
-        "{}: {pair} at {d:.2} m at {t:.1} s",
+        d >= min_m.max(CONTACT_M),
+        "{}: {pair} at {d:.2} m at {t:.1} s (bound {min_m} m)",
         sc.name
     );
     assert!(late.is_empty(), "{}: not arrived: {late:?}", sc.name);
@@ -148,14 +154,17 @@ fn every_slave_arrives_without_contact(sc: &FleetScenario) {
 fn two_slaves_head_on_on_one_line() {
     // Each drives to the other's start: they meet head-on half way; the one without the
     // right of way (slave2) takes the side step (control::intent::side_step).
-    every_slave_arrives_without_contact(&fleet(
-        "head-on",
-        vec![
-            slave("slave1", (-30.0, 0.0), (30.0, 0.0)),
-            slave("slave2", (30.0, 0.0), (-30.0, 0.0)),
-        ],
-        200.0,
-    ));
+    every_slave_arrives_without_contact(
+        &fleet(
+            "head-on",
+            vec![
+                slave("slave1", (-30.0, 0.0), (30.0, 0.0)),
+                slave("slave2", (30.0, 0.0), (-30.0, 0.0)),
+            ],
+            200.0,
+        ),
+        CONTACT_M,
+    );
 }
 
 #[test]
@@ -163,16 +172,19 @@ fn four_slaves_on_a_cycle_of_crossings_timed_to_meet_at_once() {
     // Four lines round a 20 m square, each slave crossing the next one's line: slave1 east
     // along y = -10, slave2 north along x = 10, slave3 west along y = 10, slave4 south along
     // x = -10; by symmetry each reaches each crossing as the other does.
-    every_slave_arrives_without_contact(&fleet(
-        "cycle-of-four",
-        vec![
-            slave("slave1", (-40.0, -10.0), (40.0, -10.0)),
-            slave("slave2", (10.0, -40.0), (10.0, 40.0)),
-            slave("slave3", (40.0, 10.0), (-40.0, 10.0)),
-            slave("slave4", (-10.0, 40.0), (-10.0, -40.0)),
-        ],
-        300.0,
-    ));
+    every_slave_arrives_without_contact(
+        &fleet(
+            "cycle-of-four",
+            vec![
+                slave("slave1", (-40.0, -10.0), (40.0, -10.0)),
+                slave("slave2", (10.0, -40.0), (10.0, 40.0)),
+                slave("slave3", (40.0, 10.0), (-40.0, 10.0)),
+                slave("slave4", (-10.0, 40.0), (-10.0, -40.0)),
+            ],
+            300.0,
+        ),
+        HOLD_CLEARANCE_M,
+    );
 }
 
 /// Not yet passing (issue 24 stays open): the seven without the right of way hold on a ring
@@ -196,7 +208,7 @@ fn eight_slaves_through_one_crossing() {
             )
         })
         .collect();
-    every_slave_arrives_without_contact(&fleet("eight-through-one", slaves, 400.0));
+    every_slave_arrives_without_contact(&fleet("eight-through-one", slaves, 400.0), CONTACT_M);
 }
 
 /// Debug: `FLEET_DEBUG=1` prints the truth every 2 s.

@@ -136,9 +136,12 @@ fn fleet_monte_carlo_seeds_that_touched_the_master_keep_clear_of_it() {
     // held-out seeds 1001-2000) with all that: released once the master had passed the
     // crossing, though on that shallow crossing it was not yet abeam of the slave; 2808 and
     // 2531 (of seeds 2001-3000) with that too: held in the band by a slave coming the other
-    // way 10 m ahead, inside the 12 m corridor (now 7 m while clearing).
+    // way 10 m ahead, inside the 12 m corridor (now 7 m while clearing). Issue 24: 1568 with
+    // yield by intent near the master's line (2.05 m: the rules before intent apply near it
+    // now) and 168 with a side step guarded at 4.6 m (4.08 m: 6 m now).
     for seed in [
-        250, 957, 807, 952, 727, 970, 46, 80, 89, 252, 318, 517, 682, 677, 1628, 2808, 2531,
+        250, 957, 807, 952, 727, 970, 46, 80, 89, 252, 318, 517, 682, 677, 1628, 2808, 2531, 1568,
+        168,
     ] {
         let r = run_one(seed, None).unwrap();
         println!(
