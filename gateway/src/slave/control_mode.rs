@@ -180,10 +180,10 @@ impl Slave {
                 }
                 let mut intent_cap: Option<f64> = None;
                 // A head-on standoff with a slave with the right of way, both standing
-                // (issue 24): after
-                // STANDOFF_S standing so, we take the path change (control::intent::side_step),
-                // and on it we do not stop for one that still has us in its corridor (it
-                // stands for us, rule 3).
+                // (issue 24): after STANDOFF_S so, we take the path change
+                // (control::intent::side_step), and on it we do not stop for one that still
+                // stands with us in its corridor (it stands for us, rule 3) unless it is
+                // within SIDE_STEP_GUARD_M ahead.
                 let mutual = |v: &Vehicle| {
                     v.priority == Priority::Theirs
                         && !v.stale
@@ -244,7 +244,7 @@ impl Slave {
                 // master never avoids): clearing its line, asked by its line to stop short, or
                 // within its Eq. 4 risk of NEAR_MASTER_RISK. Intent let a slave into the
                 // master's band ahead of a slave that then stopped short of the line in its
-                // way, holding it there (fleet Monte Carlo seed 1568, 2.19 m).
+                // way, holding it there (fleet Monte Carlo seed 1568, 2.05 m).
                 let own_way = &self.own_way;
                 let near_master = right_of_way.is_some_and(|m| {
                     intent::crosses_master_line(own_way, &m.pose)
