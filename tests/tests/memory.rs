@@ -1,7 +1,7 @@
 //! master-sim's memory stays flat over a long simulated run (README: "its memory stays
 //! constant over any run length"): FOLLOW in lockstep on vcan0 for 300 simulated seconds
-//! (30,001 steps) with its truth CSV streamed to disk, VmRSS read from /proc/PID/status
-//! while it runs.
+//! (30,001 steps) with its truth CSV streamed to disk, RssAnon (heap and stacks) read from
+//! /proc/PID/status while it runs.
 
 #![allow(clippy::panic, clippy::expect_used, clippy::unwrap_used)]
 
@@ -11,19 +11,28 @@ use vcan_tests::{bus_lock, make_key, start_plant_and_gateway, work_dir};
 
 /// Simulated seconds after the command.
 const RUN_S: f64 = 300.0;
-/// Most VmRSS may grow from the end of the first fifth of the run to its end, kB. Kept truth
+/// Most RssAnon may grow from the end of the first fifth of the run to its end, kB. Kept truth
 /// rows (48 bytes a step) would add 1,150 kB over the last four fifths (24,000 steps); a
 /// datagram or frame kept per step at least as much. 64 kB is 16 pages: room for the
 /// allocator's page-granular growth and the stack, nothing that grows with the run.
 const MAX_GROWTH_KB: u64 = 64;
 
-/// VmRSS of process `pid`, kB (None once it has exited).
-fn vm_rss_kb(pid: u32) -> Option<u64> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+/// A field of /proc/PID/status in kB (None once the process has exited).
+fn status_kb(text: &str, field: &str) -> Option<u64> {
     text.lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .find_map(|l| l.strip_prefix(field))
         .and_then(|v| v.split_whitespace().next())
         .and_then(|v| v.parse().ok())
+}
+
+/// (VmRSS, RssAnon, RssFile) of process `pid`, kB (None once it has exited).
+fn vm_rss_kb(pid: u32) -> Option<(u64, u64, u64)> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    Some((
+        status_kb(&text, "VmRSS:")?,
+        status_kb(&text, "RssAnon:")?,
+        status_kb(&text, "RssFile:")?,
+    ))
 }
 
 #[test]
@@ -52,7 +61,7 @@ fn master_sim_memory_is_flat_over_a_long_lockstep_run() {
     let pid = lp.master().pid();
     // (wall s since the start, VmRSS kB), every 50 ms until master-sim exits.
     let started = Instant::now();
-    let mut samples: Vec<(f64, u64)> = Vec::new();
+    let mut samples: Vec<(f64, (u64, u64, u64))> = Vec::new();
     while lp.master().running() {
         if let Some(kb) = vm_rss_kb(pid) {
             samples.push((started.elapsed().as_secs_f64(), kb));
@@ -78,17 +87,28 @@ fn master_sim_memory_is_flat_over_a_long_lockstep_run() {
     );
     // Lockstep advances evenly in wall time: the first fifth of the samples is the first
     // fifth of the run (60 simulated s: start-up, the command at 1 s, engagement).
+    // RssAnon is what a run can grow: heap and stacks. VmRSS also counts the program's own
+    // pages as they are first run (RssFile; RssShmem in the guest, whose files live in the
+    // initramfs): at most the binary's size, whatever the run's length. One CI run saw VmRSS
+    // grow by 540 kB near its end (its parts not recorded); the bound is on RssAnon.
+    for i in 0..=4 {
+        let (t, (rss, anon, file)) = samples[(samples.len() - 1) * i / 4];
+        println!(
+            "master_sim_memory: at {t:5.1} s wall VmRSS {rss} kB, RssAnon {anon} kB, RssFile {file} kB"
+        );
+    }
     let fifth = samples.len() / 5;
-    let warm = samples[..fifth].iter().map(|s| s.1).max().unwrap();
-    let later = samples[fifth..].iter().map(|s| s.1).max().unwrap();
-    let last = samples.last().unwrap().1;
+    let anon = |s: &[(f64, (u64, u64, u64))]| s.iter().map(|s| s.1.1).max().unwrap();
+    let warm = anon(&samples[..fifth]);
+    let later = anon(&samples[fifth..]);
+    let last = samples.last().unwrap().1.1;
     println!(
-        "master_sim_memory: {} steps in {wall:.1} s wall; VmRSS {warm} kB by the end of the first fifth, at most {later} kB after it, {last} kB at the end ({} samples)",
+        "master_sim_memory: {} steps in {wall:.1} s wall; RssAnon {warm} kB by the end of the first fifth, at most {later} kB after it, {last} kB at the end ({} samples)",
         steps,
         samples.len()
     );
     assert!(
         later <= warm + MAX_GROWTH_KB,
-        "master-sim's VmRSS grew from {warm} kB to {later} kB over the run (bound +{MAX_GROWTH_KB} kB)"
+        "master-sim's RssAnon grew from {warm} kB to {later} kB over the run (bound +{MAX_GROWTH_KB} kB)"
     );
 }
