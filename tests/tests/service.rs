@@ -418,7 +418,10 @@ fn realtime_follow_under_a_cpu_hog_with_priority_keeps_its_rates() {
             .rsplit_once(" t=")
             .and_then(|(_, t)| t.trim().parse::<f64>().ok())
             .unwrap_or_else(|| panic!("no t= in the disengagement line {l:?}"));
-        if t < w0 || t >= w1 {
+        // From the engagement on, not only from the window's start: a verdict in the first
+        // second (the hog starting) explains the release frames that follow it in the window
+        // (seen on a loaded host: EEC1 stale 63 ms, 1887 releases "unexplained").
+        if t < engaged_at || t >= w1 {
             continue;
         }
         let cause = stalls.overlapping(t - STALE_LOOKBACK_S, t);
