@@ -213,19 +213,31 @@ fn read_back_echo_latency_realtime() {
         "the stall probe needs SCHED_FIFO to tell the guest's stalls from the gateway's lateness: {}",
         stalls.scheduling
     );
-    let longest_ms = stalls
-        .overlapping(t0, t1)
+    // A guest CPU stall of length L can delay at most the echoes written from 2 control
+    // periods before it to its end: rate x (L + 2 P) of them. While all the stalls together
+    // can reach fewer than 1 % of the echoes, they cannot move the p99: the bound is two control
+    // periods alone; otherwise the longest stall is added (a loaded host).
+    let in_run = stalls.overlapping(t0, t1);
+    let longest_ms = in_run
         .iter()
         .map(|s| s.length_s() * 1e3)
         .fold(0.0, f64::max);
-    let bound_ms = 2.0 * CONTROL_PERIOD_S * 1e3 + longest_ms;
+    // Echoes come while FOLLOW runs (run_s), not over the whole start-up to exit.
+    let rate = n as f64 / run_s;
+    let reach: f64 = in_run
+        .iter()
+        .map(|s| rate * (s.length_s() + 2.0 * CONTROL_PERIOD_S))
+        .sum();
+    let stalls_reach_p99 = reach >= 0.01 * n as f64;
+    let bound_ms = 2.0 * CONTROL_PERIOD_S * 1e3 + if stalls_reach_p99 { longest_ms } else { 0.0 };
     println!(
-        "read_back_echo_latency: write-to-echo p99 {p99_ms:.3} ms, bound {bound_ms:.2} ms (two control periods{})",
-        if longest_ms > 0.0 {
+        "read_back_echo_latency: write-to-echo p99 {p99_ms:.3} ms, bound {bound_ms:.2} ms (two control periods{}); {} guest CPU stalls could delay at most {reach:.0} of {n} echoes",
+        if stalls_reach_p99 {
             format!(" + the longest guest CPU stall, {longest_ms:.2} ms")
         } else {
             String::new()
-        }
+        },
+        in_run.len()
     );
     assert!(
         p99_ms <= bound_ms,
