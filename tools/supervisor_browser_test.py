@@ -12,7 +12,11 @@ scenario against them. Then drives the page and checks:
 4. a wrong token is refused at login;
 5. with the token, STOP ALL puts every gateway in the safe state within 1 s of the click:
    each gateway's own log line `disengaged: stop command` carries its clock `t`, compared
-   with the click's time; and the page shows every STOP as confirmed (signed SS).
+   with the click's time; and the page shows every STOP as confirmed (signed SS);
+6. the audit trail (`--audit`, SQLite): the STOP ALL action by the token's identity, one
+   confirmed outcome per slave naming the action, one release per slave with its reason; the
+   page's history lists them; the refused (no token) STOPs are not in it; and after the
+   supervisor is stopped, `supervisor --audit FILE --export csv` writes the same rows in order.
 
 WebDriver is spoken directly (JSON over HTTP, the W3C protocol), so the test needs nothing
 but python3 and the two Debian packages. Exit status 0 only when every check passed.
@@ -186,6 +190,8 @@ def main():
     procs = []
     fails = []
     wd = None
+    audit_ids = None
+    audit_db = None
 
     def spawn(name, argv):
         log = open(os.path.join(work, f"{name}.log"), "w")
@@ -206,10 +212,12 @@ def main():
         with open(token_file, "w") as f:
             f.write(token + "\n")
         os.chmod(token_file, 0o600)
+        audit_db = os.path.join(work, "audit.db")
         http_port, zport = free_port(), free_port()
         zep = f"tcp/127.0.0.1:{zport}"
         spawn("supervisor", [f"{a.bin}/supervisor", "--http", f"127.0.0.1:{http_port}",
                              "--token-file", token_file, "--key", key, "--bind", "127.0.0.1:0",
+                             "--audit", audit_db,
                              "--zenoh-listen", zep, "--zenoh-no-multicast"])
         base = f"http://127.0.0.1:{http_port}"
         wait_for("the supervisor's page", lambda: http("GET", f"{base}/api/fleet")[0] == 200, 60)
@@ -359,6 +367,38 @@ def main():
         if a.screenshot:
             wd.screenshot(a.screenshot.replace(".png", "-stopped.png"))
 
+        # 6. The audit trail: the action, an outcome and a release per slave, in the page too.
+        slaves = sorted(k for k, v in wd.js(markers_js).items() if v["role"] == "slave")
+        def trail_complete():
+            st, rows = http("GET", f"{base}/api/audit")
+            if st != 200:
+                return None
+            rel = [r for r in rows if r["kind"] == "release"]
+            return rows if len(rel) >= n else None
+        rows = wait_for("the releases in the audit trail", trail_complete, 10)
+        actions = [r for r in rows if r["kind"] == "action"]
+        check(len(actions) == 1 and actions[0]["what"] == "STOP ALL" and actions[0]["vehicle"] == "all"
+              and actions[0]["who"].startswith("token:") and token not in actions[0]["who"],
+              f"audit: one STOP ALL action by the token's identity (the refused ones are not actions): {actions}")
+        outs = [r for r in rows if r["kind"] == "outcome"]
+        check(sorted(r["vehicle"] for r in outs) == slaves
+              and all(r["ref_id"] == actions[0]["id"] and r["outcome"].startswith("confirmed in") for r in outs),
+              f"audit: a confirmed outcome per slave, naming the action: {outs}")
+        rels = [r for r in rows if r["kind"] == "release"]
+        check(sorted(r["vehicle"] for r in rels) == slaves and all("stop command" in r["outcome"] for r in rels),
+              f"audit: a release per slave with its reason: {rels}")
+        ids = [r["id"] for r in rows]
+        audit_ids = ids
+        check(ids == sorted(ids) and actions[0]["id"] < min(r["id"] for r in outs),
+              f"audit: rows in the order written, the action before its outcomes: {ids}")
+        shown = wait_for("the page's history", lambda: (lambda h: h if h and h.get("kept") and len(h["rows"]) >= len(rows) else None)(
+            wd.js("return window.view.history")), 10)
+        check([r["id"] for r in shown["rows"]][:len(rows)] == ids, "page: the history lists every row in order")
+        wd.js(f"document.getElementById('history-vehicle').value = '{slaves[0]}'; refreshHistory();")
+        one = wait_for("the history filtered", lambda: (lambda h: h if h and h["rows"] and all(
+            r["vehicle"] in (slaves[0], "all") for r in h["rows"]) else None)(wd.js("return window.view.history")), 10)
+        check(len(one["rows"]) == 3, f"page: {slaves[0]}'s history: the action, its outcome, its release: {len(one['rows'])} rows")
+
         # Stale after 1 s: stop one master-sim's publishing by killing it.
         name, p = next((nm, pp) for nm, pp in procs if nm == "master1")
         p.send_signal(signal.SIGTERM)
@@ -378,6 +418,15 @@ def main():
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
+        # The trail outlives the supervisor: exported after it stopped, the same rows in order.
+        if audit_ids:
+            ex = subprocess.run([f"{a.bin}/supervisor", "--audit", audit_db, "--export", "csv"],
+                                capture_output=True, text=True, timeout=30)
+            lines = ex.stdout.splitlines()
+            got = [int(l.split(",", 1)[0]) for l in lines[1:]]
+            check(ex.returncode == 0 and lines[:1] == ["id,t_unix,kind,who,what,vehicle,outcome,ref_id"]
+                  and got[:len(audit_ids)] == audit_ids and got == sorted(got),
+                  f"--export csv after the supervisor stopped: {len(got)} rows, the {len(audit_ids)} seen first, in order ({ex.stderr.strip()})")
         if fails or a.keep:
             print(f"logs in {work}")
             for name, _ in procs:

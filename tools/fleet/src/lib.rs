@@ -10,6 +10,7 @@
 //!
 //! Package `tools` holds the scenario runner and has no zenoh, axum or tokio (issue #26).
 
+pub mod audit;
 pub mod master_link;
 pub mod pose;
 pub mod supervisor;

@@ -56,6 +56,16 @@ impl Token {
         diff == 0
     }
 
+    /// Who holds this token, for the audit trail: `token:` and the first 8 hex digits of its
+    /// SHA-256 (names the token without revealing it).
+    #[must_use]
+    pub fn identity(&self) -> String {
+        use sha2::Digest;
+        let d = sha2::Sha256::digest(self.0.as_bytes());
+        let hex: String = d.iter().take(4).map(|b| format!("{b:02x}")).collect();
+        format!("token:{hex}")
+    }
+
     /// Check an `Authorization: Bearer <token>` header value.
     pub fn matches_bearer(&self, header: Option<&str>) -> bool {
         header
@@ -176,6 +186,18 @@ impl FleetView {
 mod tests {
     use super::*;
     use gateway::telemetry::{Gate, Role, TELEMETRY_VERSION, TelemetryCounters};
+
+    #[test]
+    fn a_token_s_identity_names_it_without_revealing_it() {
+        let a = Token::from_file_contents("abcdefghijklmnopqrstuvwxyz")
+            .unwrap_or_else(|e| panic!("{e}"));
+        let b = Token::from_file_contents("abcdefghijklmnopqrstuvwxyZ")
+            .unwrap_or_else(|e| panic!("{e}"));
+        // SHA-256("abcdefghijklmnopqrstuvwxyz") = 71c480df…
+        assert_eq!(a.identity(), "token:71c480df");
+        assert_ne!(a.identity(), b.identity());
+        assert!(!a.identity().contains("abcdef"));
+    }
 
     fn state(fleet: &str, vehicle: &str) -> VehicleState {
         VehicleState {

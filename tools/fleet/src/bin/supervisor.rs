@@ -8,15 +8,22 @@
 //! it is repeated every 200 ms until the vehicle's signed SS comes back, for at most 1 s, and
 //! the page says which vehicles confirmed and which did not. Stopping needs the login token
 //! read from `--token-file` at start; without it the page can only watch.
+//!
+//! `--audit FILE` keeps the audit trail in SQLite (`fleet::audit`): every STOP from the page
+//! (who, what, which vehicles) is committed before it is sent, each vehicle's outcome after,
+//! and every release a vehicle reports with its reason; the page shows it (`/api/audit`) and
+//! `supervisor --audit FILE --export csv` writes it out.
 
 use axum::Json;
 use axum::Router;
+use axum::extract::Query;
 use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use clap::Parser;
+use fleet::audit::{AuditStore, Entry, Kind};
 use fleet::supervisor::{FleetView, Token, parse_key};
 use gateway::io::telemetry_zenoh::ZenohOptions;
 use gateway::link::{Key, LinkMessage, Signer, Verifier};
@@ -49,11 +56,18 @@ struct Args {
     http: SocketAddr,
     /// File holding the login token the page must present to stop anything (one line,
     /// >= 16 printable characters; e.g. `head -c 24 /dev/urandom | base64 > token`).
-    #[arg(long, value_name = "FILE")]
-    token_file: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "export")]
+    token_file: Option<PathBuf>,
     /// The link key file (the gateways'); STOPs are signed with it.
+    #[arg(long, value_name = "FILE", required_unless_present = "export")]
+    key: Option<PathBuf>,
+    /// Keep the audit trail (operator actions, their outcomes, every vehicle's releases) in
+    /// this SQLite file (created if missing; WAL, each row synced before the action goes out).
     #[arg(long, value_name = "FILE")]
-    key: PathBuf,
+    audit: Option<PathBuf>,
+    /// Write the --audit trail to standard output in this format and exit.
+    #[arg(long, value_enum, requires = "audit")]
+    export: Option<ExportFormat>,
     /// Sender id of the STOPs: one of the gateways' `[link] supervisor_ids`.
     #[arg(long, default_value = "supervisor1")]
     sender_id: String,
@@ -67,6 +81,13 @@ struct Args {
     allow_insecure_key_permissions: bool,
     #[arg(long, default_value = "info", help = dbc::log_filter::LOG_HELP)]
     log: String,
+}
+
+/// Formats of `--export`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum ExportFormat {
+    /// RFC 4180 CSV with a header line.
+    Csv,
 }
 
 fn unix_now() -> f64 {
@@ -107,6 +128,28 @@ struct Shared {
     confirmations: Confirmations,
     received: AtomicU64,
     unauthorised: AtomicU64,
+    /// The audit trail (`--audit`), and who the token's holder is in it.
+    audit: Option<Mutex<AuditStore>>,
+    identity: String,
+    audit_failures: AtomicU64,
+}
+
+impl Shared {
+    /// Write a row to the audit trail (when kept); its id. A failure is logged and counted:
+    /// a STOP still goes out (safety first), and the page is told the row is missing.
+    fn audit(&self, e: &Entry<'_>) -> Result<Option<i64>, String> {
+        let Some(a) = &self.audit else {
+            return Ok(None);
+        };
+        match lock(a).append(e) {
+            Ok(id) => Ok(Some(id)),
+            Err(err) => {
+                let n = self.audit_failures.fetch_add(1, Ordering::Relaxed) + 1;
+                tracing::error!(failures = n, "{err}");
+                Err(err.to_string())
+            }
+        }
+    }
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -128,20 +171,49 @@ fn main() -> ExitCode {
     }
 }
 
+fn export(path: &std::path::Path, format: ExportFormat) -> Result<(), String> {
+    // Export reads an existing trail; it never creates one (AuditStore::open judges the rest).
+    std::fs::metadata(path).map_err(|e| format!("audit database {}: {e}", path.display()))?;
+    let store = AuditStore::open(path).map_err(|e| e.to_string())?;
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let n = match format {
+        ExportFormat::Csv => store.export_csv(&mut out).map_err(|e| e.to_string())?,
+    };
+    std::io::Write::flush(&mut out).map_err(|e| e.to_string())?;
+    eprintln!("supervisor: exported {n} rows of {}", path.display());
+    Ok(())
+}
+
 fn run(args: &Args) -> Result<(), String> {
-    let key = Key::load_with(&args.key, args.allow_insecure_key_permissions)
-        .map_err(|e| e.to_string())?;
+    if let (Some(f), Some(p)) = (args.export, &args.audit) {
+        return export(p, f);
+    }
+    let (Some(key_path), Some(token_path)) = (&args.key, &args.token_file) else {
+        return Err("--key and --token-file are needed (unless --export)".into());
+    };
+    let key =
+        Key::load_with(key_path, args.allow_insecure_key_permissions).map_err(|e| e.to_string())?;
     // A regular file of at most 1 MiB first (dbc::side_file), then its mode, then its text.
-    let token_file = dbc::side_file::open(&args.token_file, dbc::side_file::FileKind::Token)
+    let token_file = dbc::side_file::open(token_path, dbc::side_file::FileKind::Token)
         .map_err(|e| e.to_string())?;
     if let Some(w) = token_mode_warning(token_file.metadata()) {
         if !args.allow_insecure_key_permissions {
-            return Err(format!("token file {}: {w}", args.token_file.display()));
+            return Err(format!("token file {}: {w}", token_path.display()));
         }
-        tracing::warn!("token file {}: {w}", args.token_file.display());
+        tracing::warn!("token file {}: {w}", token_path.display());
     }
     let token_text = token_file.read_to_string().map_err(|e| e.to_string())?;
     let token = Token::from_file_contents(&token_text).map_err(|e| e.to_string())?;
+    let audit = match &args.audit {
+        Some(p) => {
+            let store = AuditStore::open(p).map_err(|e| e.to_string())?;
+            let rows = store.len().map_err(|e| e.to_string())?;
+            tracing::info!("audit trail {}: {rows} rows so far", p.display());
+            Some(Mutex::new(store))
+        }
+        None => None,
+    };
+    let identity = token.identity();
     let signer = Signer::new(&args.sender_id, key.clone(), gateway::link::first_seq_now())
         .map_err(|e| e.to_string())?;
     let session = gateway::io::telemetry_zenoh::open_session(&ZenohOptions {
@@ -167,6 +239,9 @@ fn run(args: &Args) -> Result<(), String> {
         confirmations: Arc::clone(&confirmations),
         received: AtomicU64::new(0),
         unauthorised: AtomicU64::new(0),
+        audit,
+        identity,
+        audit_failures: AtomicU64::new(0),
     });
     // SS replies: verified with the link key; only a vehicle's own id counts for it.
     let reply_verifier = Arc::new(Mutex::new(Verifier::new(key)));
@@ -217,6 +292,7 @@ fn run(args: &Args) -> Result<(), String> {
         .route("/api/fleet", get(fleet_snapshot))
         .route("/api/login", post(login))
         .route("/api/stop", post(stop))
+        .route("/api/audit", get(audit_history))
         .with_state(Arc::clone(&shared));
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -240,6 +316,7 @@ fn run(args: &Args) -> Result<(), String> {
         samples = shared.received.load(Ordering::Relaxed),
         rejected = lock(&shared.fleet).rejected,
         unauthorised = shared.unauthorised.load(Ordering::Relaxed),
+        audit_failures = shared.audit_failures.load(Ordering::Relaxed),
         "supervisor stopped"
     );
     Ok(())
@@ -268,8 +345,26 @@ fn on_sample(shared: &Shared, key: &str, bytes: &[u8]) {
     let ev = match topic.topic.as_str() {
         "state" => match telemetry::decode::<VehicleState>(bytes) {
             Ok(s) => {
-                if !lock(&shared.fleet).on_state(&topic, s.clone(), rx) {
-                    return;
+                let vkey = format!("{}/{}", topic.fleet, topic.vehicle);
+                let was_engaged = {
+                    let mut f = lock(&shared.fleet);
+                    let before = f.vehicles().get(&vkey).map(|h| h.state.gate);
+                    if !f.on_state(&topic, s.clone(), rx) {
+                        return;
+                    }
+                    before == Some(telemetry::Gate::Engaged)
+                };
+                if was_engaged && s.gate == telemetry::Gate::Disengaged {
+                    let reason = s.disengage_reason.as_deref().unwrap_or("no reason given");
+                    let _ = shared.audit(&Entry {
+                        t_unix: rx,
+                        kind: Kind::Release,
+                        who: &vkey,
+                        what: "release",
+                        vehicle: &vkey,
+                        outcome: reason,
+                        ref_id: None,
+                    });
                 }
                 PageEvent::State {
                     key: format!("{}/{}", topic.fleet, topic.vehicle),
@@ -400,6 +495,37 @@ struct StopOutcome {
     error: Option<String>,
 }
 
+/// The reply to a STOP: each vehicle's outcome, and whether the audit trail missed it.
+#[derive(Debug, Serialize)]
+struct StopReply {
+    outcomes: Vec<StopOutcome>,
+    audit: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+struct AuditQuery {
+    /// Only the rows about this vehicle (`fleet/vehicle`).
+    vehicle: Option<String>,
+    /// The newest this many rows (default 200, at most `fleet::audit::MAX_HISTORY_ROWS`).
+    limit: Option<usize>,
+}
+
+/// The audit trail's newest rows, in the order written (`--audit`; 404 without it).
+async fn audit_history(State(shared): State<Arc<Shared>>, Query(q): Query<AuditQuery>) -> Response {
+    let Some(a) = &shared.audit else {
+        return (
+            StatusCode::NOT_FOUND,
+            "no audit trail: the supervisor runs without --audit",
+        )
+            .into_response();
+    };
+    let rows = lock(a).history(q.vehicle.as_deref(), q.limit.unwrap_or(200));
+    match rows {
+        Ok(r) => Json(r).into_response(),
+        Err(e) => (StatusCode::INTERNAL_SERVER_ERROR, e.to_string()).into_response(),
+    }
+}
+
 /// A vehicle to stop: its key, its link id, where its link is.
 type StopTarget = (String, String, Result<LinkTarget, String>);
 
@@ -443,15 +569,66 @@ async fn stop(
             })
             .collect()
     };
+    let what = if req.target == "all" {
+        "STOP ALL"
+    } else {
+        "STOP"
+    };
     if targets.is_empty() {
+        let _ = shared.audit(&Entry {
+            t_unix: unix_now(),
+            kind: Kind::Action,
+            who: &shared.identity,
+            what,
+            vehicle: &req.target,
+            outcome: "refused: no such vehicle",
+            ref_id: None,
+        });
         return (StatusCode::NOT_FOUND, "no such vehicle").into_response();
     }
     tracing::warn!(target = %req.target, vehicles = targets.len(), "STOP requested from the page");
+    // Committed before anything is sent; a failed write is said, and the STOP still goes out.
+    let sent = format!("sent to {} vehicle(s)", targets.len());
+    let action = shared.audit(&Entry {
+        t_unix: unix_now(),
+        kind: Kind::Action,
+        who: &shared.identity,
+        what,
+        vehicle: &req.target,
+        outcome: &sent,
+        ref_id: None,
+    });
     let sh = Arc::clone(&shared);
     let outcome = tokio::task::spawn_blocking(move || send_stops(&sh, &targets)).await;
     match outcome {
         Ok(o) => {
+            let action_id = action.as_ref().ok().copied().flatten();
             for r in &o {
+                let outcome = if r.confirmed {
+                    format!(
+                        "confirmed in {:.1} ms ({} sends)",
+                        r.latency_ms.unwrap_or(f64::NAN),
+                        r.sends
+                    )
+                } else {
+                    format!(
+                        "NOT confirmed within 1 s ({} sends){}",
+                        r.sends,
+                        r.error
+                            .as_ref()
+                            .map(|e| format!(": {e}"))
+                            .unwrap_or_default()
+                    )
+                };
+                let _ = shared.audit(&Entry {
+                    t_unix: unix_now(),
+                    kind: Kind::Outcome,
+                    who: &shared.identity,
+                    what,
+                    vehicle: &r.key,
+                    outcome: &outcome,
+                    ref_id: action_id,
+                });
                 if r.confirmed {
                     tracing::info!(
                         vehicle = %r.key,
@@ -462,7 +639,11 @@ async fn stop(
                     tracing::error!(vehicle = %r.key, error = ?r.error, "STOP NOT confirmed within 1 s");
                 }
             }
-            Json(o).into_response()
+            Json(StopReply {
+                outcomes: o,
+                audit: action.err().map(|e| format!("NOT in the audit trail: {e}")),
+            })
+            .into_response()
         }
         Err(e) => (StatusCode::INTERNAL_SERVER_ERROR, e.to_string()).into_response(),
     }
