@@ -300,6 +300,9 @@ impl Slave {
                     y,
                     heading: crate::control::wrap_angle(heading_deg.to_radians()),
                 };
+                // The status says what the slave does: SG once GOTO runs, SS when it did not
+                // engage (the master sends the command again).
+                let mut running = false;
                 if let Some(start) = self.pose() {
                     let mut gcfg = self.cfg.goto;
                     gcfg.max_steer_rad =
@@ -310,6 +313,7 @@ impl Slave {
                                 self.mode = Mode::Goto(Box::new(g));
                                 self.standoff_since = None;
                                 self.detour_final = None;
+                                running = true;
                             }
                         }
                         Err(e) => self.rate_limited_warn(
@@ -325,6 +329,9 @@ impl Slave {
                         "GOTO refused: no GNSS pose",
                     );
                 }
+                if !running {
+                    return Some(LinkMessage::StopStatus { t: tm });
+                }
                 let (lat, lon, h) = self.situation();
                 Some(LinkMessage::GotoStatus {
                     t: tm,
@@ -338,6 +345,7 @@ impl Slave {
                 distance_m,
                 offset_angle_deg,
             } => {
+                let mut running = false;
                 match self.follow_controller() {
                     Ok(c) => {
                         if self.engage(t) {
@@ -346,6 +354,7 @@ impl Slave {
                                 d_m: distance_m,
                                 gamma_rad: offset_angle_deg.to_radians(),
                             };
+                            running = true;
                         }
                     }
                     Err(e) => self.rate_limited_warn(
@@ -353,6 +362,9 @@ impl Slave {
                         LogKind::CommandRefused,
                         &format!("FOLLOW refused: {e}"),
                     ),
+                }
+                if !running {
+                    return Some(LinkMessage::StopStatus { t: tm });
                 }
                 Some(LinkMessage::FollowStatus {
                     t: tm,

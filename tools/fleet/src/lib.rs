@@ -13,4 +13,5 @@
 pub mod audit;
 pub mod master_link;
 pub mod pose;
+pub mod roster;
 pub mod supervisor;

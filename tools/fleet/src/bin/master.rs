@@ -16,7 +16,9 @@ use fleet::pose::judge::{Decision, Judge};
 use fleet::pose::n2k::N2kPose;
 use fleet::pose::spec::PoseSpec;
 use fleet::pose::{Fix, FixEvent};
+use fleet::roster::{Roster, RosterEvent, parse_command};
 use gateway::config::GatewayConfig;
+use gateway::link::{LinkMessage, NodeId, Verifier};
 use std::io::{Read, Write};
 use std::net::{TcpStream, ToSocketAddrs, UdpSocket};
 use std::path::PathBuf;
@@ -64,6 +66,16 @@ struct Args {
     /// Stop after this many seconds (default: run until SIGINT / SIGTERM / SIGHUP).
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
+    /// A slave of the fleet's roster (its link id, the gateway's `link.slave_id`); repeat for
+    /// each. Only these slaves' signed statuses are taken.
+    #[arg(long = "slave", value_name = "ID")]
+    slaves: Vec<String>,
+    /// A Table 1 command for a roster slave: `SLAVE:follow:D:GAMMA` (m, deg),
+    /// `SLAVE:goto:LAT:LON:HEADING` (deg) or `SLAVE:stop`; sent addressed to it, re-sent every
+    /// 0.5 s until its status (SG / SF / SS) comes back, reported when not within 2 s, and sent
+    /// again when it answers SS to a command in force. Repeat for each slave.
+    #[arg(long = "command", value_name = "SPEC")]
+    commands: Vec<String>,
     #[arg(long, default_value = "info", help = dbc::log_filter::LOG_HELP)]
     log: String,
 }
@@ -188,7 +200,21 @@ fn run(args: &Args) -> Result<(), MasterError> {
     if let Some(d) = args.duration {
         gateway::config::within("--duration", d, 0.0, 1e7).map_err(setup)?;
     }
-    let (mut link, _key) = args.out.open(gateway::link::first_seq_now).map_err(setup)?;
+    let (mut link, key) = args.out.open(gateway::link::first_seq_now).map_err(setup)?;
+    let slaves = args
+        .slaves
+        .iter()
+        .map(|s| NodeId::new(s).map_err(|e| MasterError::Setup(format!("--slave {s:?}: {e}"))))
+        .collect::<Result<Vec<_>, _>>()?;
+    let orders = args
+        .commands
+        .iter()
+        .map(|c| parse_command(c))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(setup)?;
+    let mut roster = Roster::new(&slaves, &orders).map_err(setup)?;
+    // The slaves' statuses: signed with the link key (plain with --insecure).
+    let mut replies = key.map(Verifier::new);
     let udp = UdpSocket::bind(args.out.bind).map_err(MasterError::Udp)?;
     // A broadcast target (the field's WLAN) needs SO_BROADCAST; harmless otherwise.
     let _ = udp.set_broadcast(true);
@@ -251,6 +277,13 @@ fn run(args: &Args) -> Result<(), MasterError> {
     let mut lost = 0u64;
     let mut send_errors = 0u64;
     let mut heading_source = None;
+    let mut outbox: Vec<(NodeId, LinkMessage)> = Vec::new();
+    let mut events: Vec<RosterEvent> = Vec::new();
+    let mut reply_buf = [0u8; 512];
+    let mut refused_replies = 0u64;
+    if !slaves.is_empty() {
+        udp.set_nonblocking(true).map_err(MasterError::Udp)?;
+    }
     loop {
         let now = clock.now();
         if stop.load(Ordering::Relaxed) || args.duration.is_some_and(|d| now >= d) {
@@ -359,9 +392,85 @@ fn run(args: &Args) -> Result<(), MasterError> {
                 }
             }
         }
+        if !slaves.is_empty() {
+            // Statuses back from the slaves (bounded: what one pass finds waiting).
+            for _ in 0..64 {
+                let Ok((n, _)) = udp.recv_from(&mut reply_buf) else {
+                    break;
+                };
+                let bytes = reply_buf.get(..n).unwrap_or(&[]);
+                let got = match &mut replies {
+                    Some(v) => v.verify(bytes).ok().map(|ok| (ok.sender, ok.message)),
+                    None => None,
+                };
+                match got {
+                    Some((from, msg)) if roster.has(&from) => {
+                        events.extend(roster.on_status(&from, &msg, now));
+                    }
+                    _ => {
+                        refused_replies += 1;
+                        warn_input.refused(
+                            now,
+                            "status refused",
+                            &"not authentic, or not from a roster slave",
+                        );
+                    }
+                }
+            }
+            // A slave engages FOLLOW or GOTO only with a fresh master state: the commands go
+            // out once an M has (after it, in the same pass, on the same socket).
+            outbox.clear();
+            if judge.counters().broadcasts > 0 {
+                roster.due(now, clock.unix(now), &mut outbox, &mut events);
+            }
+            for (to, m) in &outbox {
+                match link.encode_to(Some(*to), m) {
+                    Some(d) => {
+                        if let Err(e) =
+                            tools::bench_send::send_datagram(&udp, args.out.target, d.as_bytes())
+                        {
+                            send_errors += 1;
+                            warn_send.refused(now, "UDP send failed", &e);
+                        }
+                    }
+                    None => warn_send.refused(now, "command not sent", &"it does not format"),
+                }
+            }
+            for e in events.drain(..) {
+                match e {
+                    RosterEvent::Acknowledged {
+                        slave,
+                        command,
+                        latency_s,
+                        sends,
+                    } => tracing::info!(
+                        "{slave}: {command} acknowledged by its status after {:.3} s ({sends} sends)",
+                        latency_s
+                    ),
+                    RosterEvent::NotAcknowledged {
+                        slave,
+                        command,
+                        sends,
+                    } => tracing::warn!(
+                        "{slave}: {command} NOT acknowledged within 2 s ({sends} sends); still sending it every 0.5 s"
+                    ),
+                    RosterEvent::Reissued { slave, command } => tracing::warn!(
+                        "{slave}: answered SS to its {command} in force (it stopped on its own): sending it again"
+                    ),
+                }
+            }
+        }
     }
     stop.store(true, Ordering::Relaxed);
     summary(args, &judge, &source, connects, lost, send_errors);
+    if !slaves.is_empty() {
+        eprintln!(
+            "master: roster: {}; statuses refused {refused_replies}, unmatched {}, commands re-issued {}",
+            roster.summary().join("; "),
+            roster.unmatched,
+            roster.reissued
+        );
+    }
     Ok(())
 }
 
