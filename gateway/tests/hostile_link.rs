@@ -295,3 +295,52 @@ fn binary_insecure_mode_warns() {
     assert_eq!(code, Some(0), "{err}");
     assert!(err.contains("UNAUTHENTICATED"), "{err}");
 }
+
+/// A CF or CG that does not engage is answered SS ("I stand"), so that the master sends it
+/// again; the same command once the gateway can engage is answered SF / SG (docs/link.md).
+#[test]
+fn a_command_that_does_not_engage_is_answered_ss_and_its_resend_engages() {
+    let mut rig = Rig::new(RigOptions::default());
+    let mut master_side = Verifier::new(test_key());
+    let cf = |t| LinkMessage::FollowCommand {
+        t,
+        distance_m: 2.0,
+        offset_angle_deg: 45.0,
+    };
+    let (lat, lon) = rig.slave.plane().to_wgs84(0.0, 30.0);
+    let cg = |t| LinkMessage::GotoCommand {
+        t,
+        lat_deg: lat,
+        lon_deg: lon,
+        heading_deg: 0.0,
+    };
+    // At 0.05 s the J1939 address claim does not stand yet: nothing engages.
+    rig.run_until(0.05);
+    for m in [cf(0.05), cg(0.05)] {
+        let r = rig.command(m).unwrap();
+        let v = master_side.verify(r.as_bytes()).unwrap();
+        assert_eq!(v.message, LinkMessage::StopStatus { t: 0.05 }, "{m:?}");
+        assert_eq!(rig.slave.mode().name(), "idle");
+        assert!(!rig.slave.gate().is_engaged());
+    }
+    rig.run_until(1.0);
+    let r = rig.command(cf(1.0)).unwrap();
+    let v = master_side.verify(r.as_bytes()).unwrap();
+    assert_eq!(
+        v.message,
+        LinkMessage::FollowStatus {
+            t: 1.0,
+            distance_m: 2.0,
+            offset_angle_deg: 45.0
+        }
+    );
+    assert_eq!(rig.slave.mode().name(), "follow");
+    let r = rig.command(cg(1.0)).unwrap();
+    let v = master_side.verify(r.as_bytes()).unwrap();
+    assert!(
+        matches!(v.message, LinkMessage::GotoStatus { .. }),
+        "{:?}",
+        v.message
+    );
+    assert_eq!(rig.slave.mode().name(), "goto");
+}
