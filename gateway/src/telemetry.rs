@@ -267,7 +267,7 @@ mod tests {
             speed_mps: Some(1.5),
             mode: "follow".into(),
             gate: Gate::Disengaged,
-            disengage_reason: Some("stop command (CS) from the master".into()),
+            disengage_reason: Some("stop command (CS) from a master or supervisor id".into()),
             link_age_s: Some(0.2),
             stale_feedback: vec!["ETC2".into()],
             risk: Some(0.01),

@@ -93,7 +93,7 @@ pub enum Reason {
 impl fmt::Display for Reason {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Reason::StopCommand => write!(f, "stop command (CS) from the master"),
+            Reason::StopCommand => write!(f, "stop command (CS) from a master or supervisor id"),
             Reason::Arrived => write!(f, "GOTO target reached"),
             Reason::MasterTimeout { age_s } => write!(f, "master status {age_s:.2} s old"),
             Reason::FeedbackStale {
