@@ -66,7 +66,8 @@ fn a_follow_from_the_roster_engages_a_real_gateway_and_is_acknowledged_by_its_sf
     let port = free_udp_port();
     let gw = Command::new(&gw_bin)
         .args(["--key", s(&key), "--config", s(&cfg)])
-        .args(["--listen", &format!("127.0.0.1:{port}"), "--duration", "10"])
+        // Master from 0.5 s to 3.5 s; its last M times out 1.5 s later: released by 5 s.
+        .args(["--listen", &format!("127.0.0.1:{port}"), "--duration", "6.5"])
         .env_remove("RUST_LOG")
         .stdin(Stdio::null())
         .stdout(Stdio::null())
@@ -93,7 +94,7 @@ fn a_follow_from_the_roster_engages_a_real_gateway_and_is_acknowledged_by_its_sf
             "--command",
             "slave1:follow:2:45",
             "--duration",
-            "5",
+            "3",
         ],
     );
     let gw_out = gw.wait_with_output().unwrap();
