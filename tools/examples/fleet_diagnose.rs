@@ -55,6 +55,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .collect();
         let arrived: Vec<bool> = times.iter().map(|t| t.0.is_finite()).collect();
         let mut last_cause = vec!["none"; n];
+        // Per slave: standing s by cause.
+        let mut own_s = vec![std::collections::BTreeMap::<&str, f64>::new(); n];
         for k in 0..steps {
             for i in 0..n {
                 let p = &out.lanes[i].plant[k];
@@ -102,6 +104,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                 };
                 *cause_s.entry((cause, arrived[i])).or_default() += sc.dt_s;
+                *own_s[i].entry(cause).or_default() += sc.dt_s;
                 last_cause[i] = cause;
             }
         }
@@ -130,11 +133,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     format!("stuck:{}", last_cause[i])
                 }
             };
+            let by: Vec<String> = own_s[i]
+                .iter()
+                .map(|(c, s)| format!("{c} {s:.0}"))
+                .collect();
             println!(
-                "seed {seed} slave{} n={n} {class} left {left:.1} m (alone {:.0} s at {cruise:.2} m/s) stood {:.1} s, last moved {:.1} s",
+                "seed {seed} slave{} n={n} {class} left {left:.1} m (alone {:.0} s at {cruise:.2} m/s) stood {:.1} s ({}), last moved {:.1} s",
                 i + 1,
                 times[i].1,
                 times[i].2,
+                by.join(", "),
                 l[last_move[i]].t
             );
             end.entry(class)

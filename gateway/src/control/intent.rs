@@ -210,6 +210,85 @@ pub fn side_step(pose: &crate::control::Pose, other: Vector2<f64>) -> crate::con
     crate::control::Pose::new(p.x, p.y, pose.heading)
 }
 
+/// The path change of a deadlock: the side step ([`SIDE_STEP_M`] aside, [`SIDE_STEP_AHEAD_M`]
+/// ahead) to the side whose way — to the step point, then as far on — keeps farther from
+/// every vehicle at `around` (their positions); to the right when both keep as far. A
+/// cycle of waits stands round one spot, so the side away from one of them may lead into
+/// another (fleet Monte Carlo seed 17: 4.6 m short of slave2, for good).
+#[must_use]
+pub fn clear_side_step(
+    pose: &crate::control::Pose,
+    around: &[Vector2<f64>],
+) -> crate::control::Pose {
+    let at = pose.position();
+    let clearance = |side: f64| {
+        let p = at + pose.right() * (side * SIDE_STEP_M) + pose.forward() * SIDE_STEP_AHEAD_M;
+        let on = p + pose.forward() * SIDE_STEP_AHEAD_M;
+        let c = around
+            .iter()
+            .map(|q| to_segment(*q, at, p).0.min(to_segment(*q, p, on).0))
+            .fold(f64::INFINITY, f64::min);
+        (c, p)
+    };
+    let (right, left) = (clearance(1.0), clearance(-1.0));
+    let p = if left.0 > right.0 { left.1 } else { right.1 };
+    crate::control::Pose::new(p.x, p.y, pose.heading)
+}
+
+/// A deadlock (issue 24): standing slaves, each waiting for the next, round to us. We look
+/// for one among at most this many standing slaves with the right of way over us.
+pub const DEADLOCK_MAX: usize = 16;
+
+/// ... within this of us, m.
+pub const DEADLOCK_RANGE_M: f64 = 30.0;
+
+/// A hold by intent counts as waiting when it stops us within this, m (its speed cap is
+/// under 0.25 /s x 1 m).
+pub const DEADLOCK_HOLD_M: f64 = 2.0;
+
+/// The deadlock detector (issue 24): `others` are standing slaves with the right of way over
+/// us (their poses from the state broadcasts), each with whether we wait for it (it stands
+/// in our corridor, or we hold by intent for its way). One of them waits for another, or
+/// for us, when that one stands in its `corridor` (rule 3 stops it; the rules before intent
+/// stop it too). If a chain of such waits leads from one we wait for back to us, we are the
+/// lowest in the order on a cycle: nobody on it will move first. Returns the index of the
+/// one we wait for on that cycle. Only the first [`DEADLOCK_MAX`] of `others` count.
+#[must_use]
+pub fn deadlock(
+    me: &crate::control::Pose,
+    others: &[(crate::control::Pose, bool)],
+    corridor: &crate::control::right_of_way::Corridor,
+) -> Option<usize> {
+    let others = others
+        .get(..others.len().min(DEADLOCK_MAX))
+        .unwrap_or(others);
+    // `leads`: the set (bits) of the others from which a chain of waits reaches us.
+    let mut leads: u32 = 0;
+    for (i, (p, _)) in others.iter().enumerate() {
+        if corridor.ahead(p, me).is_some() {
+            leads |= 1 << i;
+        }
+    }
+    loop {
+        let before = leads;
+        for (i, (p, _)) in others.iter().enumerate() {
+            let waits_on_lead = others.iter().enumerate().any(|(j, (q, _))| {
+                j != i && leads & (1 << j) != 0 && corridor.ahead(p, q).is_some()
+            });
+            if waits_on_lead {
+                leads |= 1 << i;
+            }
+        }
+        if leads == before {
+            break;
+        }
+    }
+    others
+        .iter()
+        .enumerate()
+        .position(|(i, (_, we_wait))| *we_wait && leads & (1 << i) != 0)
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)] // tests may unwrap (CONVENTIONS.md)
 mod tests {
@@ -316,5 +395,73 @@ mod tests {
             Yield::Hold { stop_in_m } if (stop_in_m - 15.0).abs() <= 1.0
         ));
         assert_eq!(judge(&own, 1.0, &[Vector2::new(10.0, 20.0)]), Yield::Free);
+    }
+
+    #[test]
+    fn a_cycle_of_standing_slaves_back_to_us_is_a_deadlock() {
+        use crate::control::Pose;
+        use crate::control::right_of_way::Corridor;
+        let c = Corridor::default();
+        let deg = |d: f64| d.to_radians();
+        // Fleet Monte Carlo seed 17 at the end: slave3 (us) has slave1 in its corridor,
+        // slave1 has slave2 in its, slave2 has us in its.
+        let me = Pose::new(1.8, 6.5, deg(-127.0));
+        let s1 = Pose::new(-7.9, -0.4, deg(160.0));
+        let s2 = Pose::new(-3.7, -3.5, deg(22.0));
+        assert!(c.ahead(&me, &s1).is_some() && c.ahead(&s1, &s2).is_some());
+        assert!(c.ahead(&s2, &me).is_some());
+        assert_eq!(deadlock(&me, &[(s2, false), (s1, true)], &c), Some(1));
+        // We wait for no one: no deadlock of ours.
+        assert_eq!(deadlock(&me, &[(s2, false), (s1, false)], &c), None);
+        // The chain does not come back to us (slave2 faces away): none.
+        let s2_away = Pose::new(-3.7, -3.5, deg(-158.0));
+        assert_eq!(deadlock(&me, &[(s2_away, false), (s1, true)], &c), None);
+        // Head-on: a cycle of two.
+        let ahead = Pose::new(
+            1.8 + 8.0 * deg(-127.0).sin(),
+            6.5 + 8.0 * deg(-127.0).cos(),
+            deg(53.0),
+        );
+        assert_eq!(deadlock(&me, &[(ahead, true)], &c), Some(0));
+        assert_eq!(deadlock(&me, &[], &c), None);
+    }
+
+    #[test]
+    fn the_deadlock_detector_looks_at_the_first_sixteen_only() {
+        use crate::control::Pose;
+        use crate::control::right_of_way::Corridor;
+        let c = Corridor::default();
+        let me = Pose::new(0.0, 0.0, 0.0);
+        // Head-on 8 m ahead; sixteen others far off, in no one's corridor.
+        let head_on = (Pose::new(0.0, 8.0, std::f64::consts::PI), true);
+        let far: Vec<(Pose, bool)> = (0..16)
+            .map(|k| (Pose::new(100.0 + 20.0 * f64::from(k), 0.0, 0.0), false))
+            .collect();
+        let mut first = vec![head_on];
+        first.extend_from_slice(&far);
+        assert_eq!(deadlock(&me, &first, &c), Some(0));
+        let mut last = far.clone();
+        last.push(head_on);
+        assert_eq!(deadlock(&me, &last, &c), None);
+    }
+
+    #[test]
+    fn the_deadlocks_side_step_keeps_clear_of_the_others() {
+        use crate::control::Pose;
+        // Heading north: nobody around, to the right.
+        let at = Pose::new(0.0, 0.0, 0.0);
+        let s = clear_side_step(&at, &[]);
+        assert!((s.x - 8.0).abs() < 1e-12 && (s.y - 12.0).abs() < 1e-12 && s.heading == 0.0);
+        // One ahead a little to the left, one 6 m to the right, 10 m ahead: the right step
+        // passes 2 m from that one, the left 7 m from the first: left.
+        let s = clear_side_step(&at, &[Vector2::new(-1.0, 12.0), Vector2::new(6.0, 10.0)]);
+        assert!((s.x + 8.0).abs() < 1e-12, "{s:?}");
+        // Seed 17 at 88 s: slave3 at (1.8, 6.5) heading -127 deg, slave1 at (-7.9, -0.4)
+        // just right of ahead, slave2 at (-3.7, -3.5) left: the step goes right, away from
+        // slave2 (the way away from slave1 alone led 4.6 m short of slave2).
+        let me = Pose::new(1.8, 6.5, (-127.0f64).to_radians());
+        let s = clear_side_step(&me, &[Vector2::new(-7.9, -0.4), Vector2::new(-3.7, -3.5)]);
+        let rel = s.position() - me.position();
+        assert!(me.right().dot(&rel) > 0.0, "{s:?}");
     }
 }

@@ -179,6 +179,23 @@ impl Slave {
                     *first = pose.position();
                 }
                 let mut intent_cap: Option<f64> = None;
+                // Near the master the rules before intent apply (rules 1 and 6 first: the
+                // master never avoids): clearing its line, asked by its line to stop short, or
+                // within its Eq. 4 risk of NEAR_MASTER_RISK. Intent let a slave into the
+                // master's band ahead of a slave that then stopped short of the line in its
+                // way, holding it there (fleet Monte Carlo seed 1568, 2.05 m).
+                let own_way = &self.own_way;
+                let near_master = right_of_way.is_some_and(|m| {
+                    intent::crosses_master_line(own_way, &m.pose)
+                        || g.master_line(&pose, speed, &m) != MasterLine::Free
+                        || crate::control::risk_index::risk_index(
+                            &risk_params,
+                            &m.pose,
+                            pose.x,
+                            pose.y,
+                        )
+                        .map_or(true, |r| r >= intent::NEAR_MASTER_RISK)
+                });
                 // A head-on standoff with a slave with the right of way, both standing
                 // (issue 24): after STANDOFF_S so, we take the path change
                 // (control::intent::side_step), and on it we do not stop for one that still
@@ -213,14 +230,79 @@ impl Slave {
                     (Some(_), false) => {}
                     (None, _) => self.standoff_since = None,
                 }
+                // A deadlock (issue 24), from the states: we stand, and a cycle of standing
+                // slaves with the right of way over us, each waiting for the next, comes back
+                // to us (control::intent::deadlock). We, the lowest in the order on it, take
+                // the path change (Fig. 12's intermediate pathway) after STANDOFF_S, away from
+                // the nearest in our corridor (else the one we wait for); on it we do not
+                // stop for standing slaves with the right of way unless within
+                // SIDE_STEP_GUARD_M ahead. Not near the master (rules 1 and 6 first).
+                self.cycle_buf.clear();
+                let may_resolve = (standoff.is_none() || self.detour_final.is_some())
+                    && !clearing
+                    && !near_master
+                    && speed.abs() < STANDING_MPS;
+                if may_resolve {
+                    for v in self.vehicles.iter().skip(masters) {
+                        let p = v.estimate.pose;
+                        if v.priority != Priority::Theirs
+                            || v.stale
+                            || v.estimate.speed.abs() >= STANDING_MPS
+                            || (p.position() - pose.position()).norm() > intent::DEADLOCK_RANGE_M
+                        {
+                            continue;
+                        }
+                        let held =
+                            v.way
+                                .is_some_and(|w| match intent::judge(&self.own_way, cruise, &w) {
+                                    Yield::Hold { stop_in_m } => {
+                                        stop_in_m <= intent::DEADLOCK_HOLD_M
+                                    }
+                                    Yield::InZone => true,
+                                    Yield::Free | Yield::GoFirst => false,
+                                });
+                        self.cycle_buf
+                            .push((p, held || corridor.ahead(&pose, &p).is_some()));
+                    }
+                }
+                match intent::deadlock(&pose, &self.cycle_buf, &corridor) {
+                    Some(_) => {
+                        let since = *self.cycle_since.get_or_insert(t);
+                        if t - since >= STANDOFF_S {
+                            let target = self.detour_final.unwrap_or_else(|| g.path().target());
+                            self.cycle_around.clear();
+                            self.cycle_around.extend(
+                                self.vehicles.iter().skip(masters).filter_map(|v| {
+                                    let p = v.estimate.pose.position();
+                                    let near =
+                                        (p - pose.position()).norm() <= intent::DEADLOCK_RANGE_M;
+                                    (!v.stale && near).then_some(p)
+                                }),
+                            );
+                            let step = intent::clear_side_step(&pose, &self.cycle_around);
+                            if let Ok(d) = GotoController::to_target(pose, step, *g.config()) {
+                                **g = d;
+                                self.detour_final = Some(target);
+                                self.cycle_detour = true;
+                                self.cycle_since = None;
+                            }
+                        }
+                    }
+                    None => self.cycle_since = None,
+                }
                 if self.detour_final.is_some() {
+                    let cycle_detour = self.cycle_detour;
                     let mut k = 0;
                     self.vehicles.retain(|v| {
                         k += 1;
                         let rel = v.estimate.pose.position() - pose.position();
                         let guard =
                             rel.norm() < SIDE_STEP_GUARD_M && pose.forward().dot(&rel) > 0.0;
-                        k <= masters || !mutual(v) || guard
+                        let standing_theirs = cycle_detour
+                            && v.priority == Priority::Theirs
+                            && !v.stale
+                            && v.estimate.speed.abs() < STANDING_MPS;
+                        k <= masters || !(mutual(v) || standing_theirs) || guard
                     });
                 }
                 // Rule 4, extended (issue 24): standing in the corridor of a slave with the
@@ -240,23 +322,6 @@ impl Slave {
                         }
                     }
                 }
-                // Near the master the rules before intent apply (rules 1 and 6 first: the
-                // master never avoids): clearing its line, asked by its line to stop short, or
-                // within its Eq. 4 risk of NEAR_MASTER_RISK. Intent let a slave into the
-                // master's band ahead of a slave that then stopped short of the line in its
-                // way, holding it there (fleet Monte Carlo seed 1568, 2.05 m).
-                let own_way = &self.own_way;
-                let near_master = right_of_way.is_some_and(|m| {
-                    intent::crosses_master_line(own_way, &m.pose)
-                        || g.master_line(&pose, speed, &m) != MasterLine::Free
-                        || crate::control::risk_index::risk_index(
-                            &risk_params,
-                            &m.pose,
-                            pose.x,
-                            pose.y,
-                        )
-                        .map_or(true, |r| r >= intent::NEAR_MASTER_RISK)
-                });
                 let judged = if clearing || near_master {
                     0
                 } else {
@@ -301,6 +366,7 @@ impl Slave {
                 };
                 if out.done {
                     // The end of a path change: on to the GOTO target.
+                    self.cycle_detour = false;
                     let Some(target) = self.detour_final.take() else {
                         return ModeOutcome::Arrived;
                     };

@@ -310,6 +310,8 @@ impl Slave {
                                 self.mode = Mode::Goto(Box::new(g));
                                 self.standoff_since = None;
                                 self.detour_final = None;
+                                self.cycle_since = None;
+                                self.cycle_detour = false;
                             }
                         }
                         Err(e) => self.rate_limited_warn(

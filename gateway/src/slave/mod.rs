@@ -115,6 +115,15 @@ pub struct Slave {
     standoff_since: Option<f64>,
     /// On a path change around such a standoff: the GOTO target to resume afterwards.
     detour_final: Option<crate::control::Pose>,
+    /// Since when we stand, the lowest in the order, on a cycle of waiting slaves (issue 24).
+    cycle_since: Option<f64>,
+    /// The path change is a deadlock's (`control::intent::deadlock`).
+    cycle_detour: bool,
+    /// The standing slaves with the right of way over us this period, and whether we wait
+    /// for each (reused: no allocation per period).
+    cycle_buf: Vec<(crate::control::Pose, bool)>,
+    /// Where the other slaves stand, for the deadlock's side step (reused).
+    cycle_around: Vec<nalgebra::Vector2<f64>>,
     mode: Mode,
     verifier: Verifier,
     signer: ReplySigner,
@@ -221,6 +230,10 @@ impl Slave {
             own_way: Vec::new(),
             standoff_since: None,
             detour_final: None,
+            cycle_since: None,
+            cycle_detour: false,
+            cycle_buf: Vec::new(),
+            cycle_around: Vec::new(),
             mode: Mode::Idle,
             verifier,
             signer: signer.map_or(ReplySigner::Plain, ReplySigner::Signed),
