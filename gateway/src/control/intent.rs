@@ -75,6 +75,25 @@ pub fn crosses_master_line(own: &[Vector2<f64>], master: &crate::control::Pose) 
     })
 }
 
+/// Beyond this from the master, m (the paper's sigma_x = 10 m plus 2 m), a fleet slave
+/// whose way keeps clear of the master's line does not slow for it by Eq. 26 (issue 24).
+pub const MASTER_FREE_M: f64 = 12.0;
+
+/// Whether the master at `master` asks nothing of our way `own` (from our position,
+/// `own[0]`) by Eq. 26: we are more than [`MASTER_FREE_M`] from it and no point of our way
+/// comes within [`MASTER_LINE_MARGIN_M`] of its line where it has yet to pass
+/// ([`crosses_master_line`]). Eq. 26 held slaves driving 9 m beside the master's line for
+/// 95 s while it passed (fleet Monte Carlo seed 35); the master never avoids, so wherever our
+/// ways come near, the rules before intent apply. Empty or non-finite input: `false`.
+#[must_use]
+pub fn clear_of_master(own: &[Vector2<f64>], master: &crate::control::Pose) -> bool {
+    let Some(at) = own.first() else {
+        return false;
+    };
+    let d = (at - master.position()).norm();
+    d.is_finite() && d > MASTER_FREE_M && !crosses_master_line(own, master)
+}
+
 /// How far ahead we look along our own path, m.
 pub const OWN_HORIZON_M: f64 = 40.0;
 
@@ -463,5 +482,24 @@ mod tests {
         let s = clear_side_step(&me, &[Vector2::new(-7.9, -0.4), Vector2::new(-3.7, -3.5)]);
         let rel = s.position() - me.position();
         assert!(me.right().dot(&rel) > 0.0, "{s:?}");
+    }
+
+    #[test]
+    fn a_way_beside_the_masters_line_is_clear_of_it_beyond_twelve_metres() {
+        // The master at the origin heading east; our way west along y = -9, 30 m ahead of it.
+        let m = crate::control::Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        let beside = line((30.0, -9.0), (-1.0, 0.0), 41, 1.0);
+        assert!(clear_of_master(&beside, &m));
+        // 7 m beside its line: within its 8 m margin, Eq. 26 as before.
+        let near = line((30.0, -7.0), (-1.0, 0.0), 41, 1.0);
+        assert!(!clear_of_master(&near, &m));
+        // 9 m beside but abeam of it (within 12 m): Eq. 26 as before.
+        let abeam = line((3.0, -9.0), (-1.0, 0.0), 41, 1.0);
+        assert!(!clear_of_master(&abeam, &m));
+        // Across its line ahead of it: not clear.
+        let across = line((20.0, -30.0), (0.0, 1.0), 41, 1.0);
+        assert!(!clear_of_master(&across, &m));
+        assert!(!clear_of_master(&[], &m));
+        assert!(!clear_of_master(&[Vector2::new(f64::NAN, 0.0)], &m));
     }
 }

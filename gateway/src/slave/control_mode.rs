@@ -342,6 +342,21 @@ impl Slave {
                         Yield::InZone => {}
                     }
                 }
+                // The master by its line (issue 24): a fleet slave clear of it (more than
+                // MASTER_FREE_M away, its way clear of the master's line ahead of it, and that
+                // line asking nothing) does not slow for it by Eq. 26; the master still stops
+                // us standing in our corridor (rule 3). The pair keeps Eq. 26.
+                let fleet = !self.fleet_peers.is_empty();
+                if fleet && !clearing {
+                    for v in self.vehicles.iter_mut().take(masters) {
+                        if !v.stale
+                            && intent::clear_of_master(&self.own_way, &v.estimate.pose)
+                            && g.master_line(&pose, speed, &v.estimate) == MasterLine::Free
+                        {
+                            v.priority = Priority::Ours;
+                        }
+                    }
+                }
                 let (chosen, hold) = match threat(&self.vehicles, clearing) {
                     Ok(Threat::Clear) => (None, false),
                     Ok(Threat::Vehicle { index, .. }) => {
