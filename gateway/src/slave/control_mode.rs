@@ -233,8 +233,8 @@ impl Slave {
                 // A deadlock (issue 24), from the states: we stand, and a cycle of standing
                 // slaves with the right of way over us, each waiting for the next, comes back
                 // to us (control::intent::deadlock). We, the lowest in the order on it, take
-                // the path change (Fig. 12's intermediate pathway) after STANDOFF_S, away from
-                // the nearest in our corridor (else the one we wait for); on it we do not
+                // the path change (Fig. 12's intermediate pathway) after STANDOFF_S, to the
+                // side clearer of the slaves around (intent::clear_side_step); on it we do not
                 // stop for standing slaves with the right of way unless within
                 // SIDE_STEP_GUARD_M ahead. Not near the master (rules 1 and 6 first).
                 self.cycle_buf.clear();
