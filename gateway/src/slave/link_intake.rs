@@ -313,6 +313,8 @@ impl Slave {
                                 self.mode = Mode::Goto(Box::new(g));
                                 self.standoff_since = None;
                                 self.detour_final = None;
+                                self.cycle_since = None;
+                                self.cycle_detour = false;
                                 running = true;
                             }
                         }
