@@ -67,7 +67,12 @@ fn a_follow_from_the_roster_engages_a_real_gateway_and_is_acknowledged_by_its_sf
     let gw = Command::new(&gw_bin)
         .args(["--key", s(&key), "--config", s(&cfg)])
         // Master from 0.5 s to 3.5 s; its last M times out 1.5 s later: released by 5 s.
-        .args(["--listen", &format!("127.0.0.1:{port}"), "--duration", "6.5"])
+        .args([
+            "--listen",
+            &format!("127.0.0.1:{port}"),
+            "--duration",
+            "6.5",
+        ])
         .env_remove("RUST_LOG")
         .stdin(Stdio::null())
         .stdout(Stdio::null())

@@ -60,7 +60,8 @@ struct Args {
     /// --pose sim: the scenario whose master path is driven (name or TOML file).
     #[arg(long, default_value = "follow")]
     scenario: String,
-    /// --pose sim: gateway configuration file (only its field origin is used).
+    /// Gateway configuration file: only its field origin is used (--pose sim's path, and the
+    /// plane of the published pose; without it, the first fix is the plane's origin).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Stop after this many seconds (default: run until SIGINT / SIGTERM / SIGHUP).
@@ -76,6 +77,16 @@ struct Args {
     /// again when it answers SS to a command in force. Repeat for each slave.
     #[arg(long = "command", value_name = "SPEC")]
     commands: Vec<String>,
+    /// Publish the master's own state on zenoh (`tractor/<fleet>/<sender-id>/state`, 10 Hz):
+    /// its newest fix, broadcasting or silent and why (the supervisor's page and audit trail
+    /// show it; a silent master is drawn released, with the reason), and its roster's commands.
+    #[arg(long)]
+    telemetry: bool,
+    /// Fleet name in the key expressions.
+    #[arg(long, default_value = "fleet1")]
+    fleet: String,
+    #[command(flatten)]
+    zenoh: gateway::io::telemetry_zenoh::ZenohOptions,
     #[arg(long, default_value = "info", help = dbc::log_filter::LOG_HELP)]
     log: String,
 }
@@ -213,6 +224,31 @@ fn run(args: &Args) -> Result<(), MasterError> {
         .collect::<Result<Vec<_>, _>>()
         .map_err(setup)?;
     let mut roster = Roster::new(&slaves, &orders).map_err(setup)?;
+    let mut telemetry = if args.telemetry {
+        let session = gateway::io::telemetry_zenoh::open_session(&args.zenoh).map_err(setup)?;
+        Some(
+            gateway::io::telemetry_zenoh::spawn_publisher(
+                session,
+                &args.fleet,
+                &args.out.sender_id,
+            )
+            .map_err(setup)?,
+        )
+    } else {
+        None
+    };
+    // The field plane of the published pose: the configuration's origin, else the first fix.
+    let mut plane = match &args.config {
+        Some(p) => {
+            let cfg = GatewayConfig::load(p).map_err(setup)?;
+            Some(
+                LocalTangentPlane::new(cfg.origin.lat_deg, cfg.origin.lon_deg, 0.0)
+                    .map_err(setup)?,
+            )
+        }
+        None => None,
+    };
+    let mut state = OwnState::default();
     // The slaves' statuses: signed with the link key (plain with --insecure).
     let mut replies = key.map(Verifier::new);
     let udp = UdpSocket::bind(args.out.bind).map_err(MasterError::Udp)?;
@@ -365,6 +401,8 @@ fn run(args: &Args) -> Result<(), MasterError> {
                 if resumed {
                     tracing::info!("M broadcast resumes: a fresh valid fix");
                 }
+                state.fix = Some(fix);
+                state.silent = None;
                 let m = master_state(&fix, clock.unix(fix.received_s));
                 match link.encode(&m) {
                     Some(d) => {
@@ -383,6 +421,7 @@ fn run(args: &Args) -> Result<(), MasterError> {
                 }
             }
             Decision::Silent { why, stopped } => {
+                state.silent = Some(why.to_string());
                 if stopped {
                     tracing::warn!(
                         "M broadcast stopped: {why}; the slaves will time out into their safe state"
@@ -391,6 +430,20 @@ fn run(args: &Args) -> Result<(), MasterError> {
                     tracing::debug!("silent slot: {why}");
                 }
             }
+        }
+        if let Some(tx) = telemetry.as_mut()
+            && clock.unix(now) >= state.next_publish
+        {
+            state.next_publish = clock.unix(now) + 0.1;
+            if plane.is_none()
+                && let Some(f) = state.fix
+            {
+                plane = LocalTangentPlane::new(f.lat_deg, f.lon_deg, 0.0).ok();
+            }
+            let s =
+                state.vehicle_state(args, plane.as_ref(), &roster, clock.unix(now), tx.dropped());
+            state.seq += 1;
+            tx.offer(gateway::io::telemetry_zenoh::Outgoing::State(Box::new(s)));
         }
         if !slaves.is_empty() {
             // Statuses back from the slaves (bounded: what one pass finds waiting).
@@ -472,6 +525,84 @@ fn run(args: &Args) -> Result<(), MasterError> {
         );
     }
     Ok(())
+}
+
+/// What the master publishes about itself (`--telemetry`).
+#[derive(Debug, Default)]
+struct OwnState {
+    /// The newest fix broadcast.
+    fix: Option<Fix>,
+    /// Why the broadcast is silent now (None: broadcasting).
+    silent: Option<String>,
+    seq: u64,
+    next_publish: f64,
+}
+
+impl OwnState {
+    fn vehicle_state(
+        &self,
+        args: &Args,
+        plane: Option<&LocalTangentPlane>,
+        roster: &Roster,
+        now_unix: f64,
+        dropped: u64,
+    ) -> gateway::telemetry::VehicleState {
+        use gateway::telemetry::*;
+        let risk = gateway::control::risk_index::RiskParams::default();
+        let pose = self.fix.zip(plane).map(|(f, p)| {
+            let (x, y) = p.from_wgs84(f.lat_deg, f.lon_deg);
+            PlanePose {
+                x_m: x,
+                y_m: y,
+                heading_deg: f.heading_deg,
+            }
+        });
+        let commands = roster.summary();
+        let mode = match (&self.silent, commands.is_empty()) {
+            (Some(_), _) => "silent".to_owned(),
+            (None, true) => "broadcasting M".to_owned(),
+            (None, false) => format!("broadcasting M; {}", commands.join("; ")),
+        };
+        VehicleState {
+            v: TELEMETRY_VERSION,
+            fleet: args.fleet.clone(),
+            vehicle: args.out.sender_id.clone(),
+            role: Role::Master,
+            seq: self.seq,
+            t_unix: now_unix,
+            pose,
+            lat_deg: self.fix.map(|f| f.lat_deg),
+            lon_deg: self.fix.map(|f| f.lon_deg),
+            speed_mps: self.fix.map(|f| f.speed_mps),
+            mode,
+            // Broadcasting is the master's engaged state; silent, its slaves time out.
+            gate: if self.silent.is_some() {
+                Gate::Disengaged
+            } else if self.fix.is_some() {
+                Gate::Engaged
+            } else {
+                Gate::Silent
+            },
+            disengage_reason: self.silent.clone(),
+            link_age_s: None,
+            stale_feedback: Vec::new(),
+            risk: None,
+            risk_ellipse: Some(RiskEllipse {
+                sigma_x_m: risk.sigma_x_m,
+                sigma_y_m: risk.sigma_y_m,
+            }),
+            target: None,
+            path: Vec::new(),
+            lateral_error_m: None,
+            spacing_error_m: None,
+            link: None,
+            counters: TelemetryCounters {
+                telemetry_dropped: dropped,
+                ..TelemetryCounters::default()
+            },
+            transitions: Vec::new(),
+        }
+    }
 }
 
 fn describe(p: &PoseSpec, gnss: u8) -> String {
