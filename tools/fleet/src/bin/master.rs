@@ -576,12 +576,11 @@ impl OwnState {
             speed_mps: self.fix.map(|f| f.speed_mps),
             mode,
             // Broadcasting is the master's engaged state; silent, its slaves time out.
-            gate: if self.silent.is_some() {
-                Gate::Disengaged
-            } else if self.fix.is_some() {
-                Gate::Engaged
-            } else {
-                Gate::Silent
+            // Before its first fix it has released nothing: silent, not disengaged.
+            gate: match (self.fix.is_some(), self.silent.is_some()) {
+                (false, _) => Gate::Silent,
+                (true, true) => Gate::Disengaged,
+                (true, false) => Gate::Engaged,
             },
             disengage_reason: self.silent.clone(),
             link_age_s: None,
