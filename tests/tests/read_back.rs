@@ -243,4 +243,20 @@ fn read_back_echo_latency_realtime() {
         p99_ms <= bound_ms,
         "write-to-echo p99 {p99_ms} ms above {bound_ms:.2} ms: {line}"
     );
+    // The median: stalls that cannot reach half the echoes cannot move it, so it is held to one
+    // control period (measured 1.2-1.3 ms; a guest stalled half the time is not a test).
+    let p50_ms: f64 = line
+        .split("p50 ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no p50 in {line:?}"));
+    assert!(
+        reach < 0.5 * n as f64,
+        "the guest's stalls could reach {reach:.0} of {n} echoes: no median to judge"
+    );
+    assert!(
+        p50_ms <= CONTROL_PERIOD_S * 1e3,
+        "write-to-echo p50 {p50_ms} ms above one control period: {line}"
+    );
 }
