@@ -61,6 +61,9 @@ fn supervisor_judges_every_key_case() {
                 s(&token),
                 "--http",
                 "127.0.0.1:0",
+                "--bind",
+                "127.0.0.1:0",
+                "--zenoh-no-multicast",
             ])
             .env_remove("RUST_LOG")
             .stdin(Stdio::null())
