@@ -64,23 +64,35 @@ fn a_follow_from_the_roster_engages_a_real_gateway_and_is_acknowledged_by_its_sf
     let (key, _) = key_file(&d);
     let cfg = gateway_config(&d);
     let port = free_udp_port();
-    let gw = Command::new(&gw_bin)
+    let mut gw = Command::new(&gw_bin)
         .args(["--key", s(&key), "--config", s(&cfg)])
-        // Master from 0.5 s to 3.5 s; its last M times out 1.5 s later: released by 5 s.
-        .args([
-            "--listen",
-            &format!("127.0.0.1:{port}"),
-            "--duration",
-            "6.5",
-        ])
+        // The master runs 3 s once the socket is bound; its last M times out 1.5 s later.
+        .args(["--listen", &format!("127.0.0.1:{port}"), "--duration", "8"])
         .env_remove("RUST_LOG")
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // The gateway's socket first: a datagram before it is bound would be lost.
-    std::thread::sleep(Duration::from_millis(500));
+    // The gateway's socket first (a datagram before it is bound would be lost): its log says
+    // when; its stderr is kept for the checks below.
+    let (bound_tx, bound_rx) = std::sync::mpsc::channel();
+    let err = gw.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        let mut all = String::new();
+        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            if line.contains("master link UDP receive buffer") {
+                let _ = bound_tx.send(());
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        all
+    });
+    bound_rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the gateway never bound its master-link socket");
     let m = run(
         MASTER,
         &[
@@ -102,8 +114,8 @@ fn a_follow_from_the_roster_engages_a_real_gateway_and_is_acknowledged_by_its_sf
             "3",
         ],
     );
-    let gw_out = gw.wait_with_output().unwrap();
-    let gw_err = String::from_utf8_lossy(&gw_out.stderr);
+    gw.wait().unwrap();
+    let gw_err = reader.join().unwrap();
     assert_eq!(m.code, Some(0), "{}", m.stderr);
     assert!(
         m.stderr
