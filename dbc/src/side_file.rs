@@ -32,6 +32,8 @@ pub enum FileKind {
     Key,
     /// A supervisor's operator token file.
     Token,
+    /// A field map: the boundary and no-go zones (GeoJSON).
+    FieldMap,
     /// A candump log (data, streamed line by line: no size limit, a regular file only).
     Log,
 }
@@ -57,6 +59,7 @@ impl fmt::Display for FileKind {
             Self::Dbc => "DBC",
             Self::Key => "key",
             Self::Token => "token",
+            Self::FieldMap => "field map",
             Self::Log => "candump log",
         })
     }

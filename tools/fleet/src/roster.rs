@@ -17,8 +17,11 @@ pub const ACK_DEADLINE_S: f64 = 2.0;
 /// Most slaves in a roster.
 pub const MAX_SLAVES: usize = 64;
 
-/// A Table 1 command for one slave, as given on the command line.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A Table 1 command for one slave, as given on the command line or by the operator
+/// (JSON: `{"kind":"follow","distance_m":5,"angle_deg":90}`, `{"kind":"goto",...}`,
+/// `{"kind":"stop"}`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum CommandSpec {
     /// FOLLOW at distance d, m, and angle γ, deg (Eq. 5).
     Follow {
@@ -93,7 +96,9 @@ impl CommandSpec {
         }
     }
 
-    fn name(&self) -> &'static str {
+    /// FOLLOW, GOTO or STOP.
+    #[must_use]
+    pub fn name(&self) -> &'static str {
         match self {
             Self::Follow { .. } => "FOLLOW",
             Self::Goto { .. } => "GOTO",
@@ -223,6 +228,12 @@ pub enum Life {
         /// Datagrams sent.
         sends: u32,
     },
+    /// It answered SS to its command in force and, the roster holding after a stop
+    /// ([`Roster::hold_after_stop`]), waits for the operator to command it again.
+    Stopped {
+        /// When the SS came, s.
+        at_t: f64,
+    },
 }
 
 /// Something worth saying about a command.
@@ -255,6 +266,13 @@ pub enum RosterEvent {
         /// FOLLOW, GOTO.
         command: &'static str,
     },
+    /// It answered SS to a command in force; the roster holds it stopped until commanded again.
+    Stopped {
+        /// The slave.
+        slave: NodeId,
+        /// FOLLOW, GOTO.
+        command: &'static str,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -272,6 +290,8 @@ pub struct Roster {
     pub unmatched: u64,
     /// Commands sent again after an unrequested SS.
     pub reissued: u64,
+    /// An unrequested SS holds the slave stopped instead of re-sending its command.
+    hold_after_stop: bool,
 }
 
 impl Roster {
@@ -305,7 +325,34 @@ impl Roster {
             slots,
             unmatched: 0,
             reissued: 0,
+            hold_after_stop: false,
         })
+    }
+
+    /// From now on, a slave that answers SS to its command in force (a STOP from the
+    /// supervisor, a link timeout, its own safety gate) stays stopped until the operator
+    /// commands it again ([`Roster::command`]): with a human at the page, nothing re-engages a
+    /// stopped tractor but that human.
+    pub fn hold_after_stop(&mut self) {
+        self.hold_after_stop = true;
+    }
+
+    /// Give `slave` a new command (the operator's): it is sent at the next [`Roster::due`], and
+    /// its life starts again.
+    pub fn command(&mut self, slave: &NodeId, spec: CommandSpec) -> Result<(), RosterError> {
+        let slot = self
+            .slots
+            .iter_mut()
+            .find(|x| x.slave == *slave)
+            .ok_or_else(|| RosterError::UnknownSlave(slave.to_string()))?;
+        slot.spec = Some(spec);
+        slot.life = Life::Idle;
+        Ok(())
+    }
+
+    /// Each slave with its command and where it stands, in roster order.
+    pub fn entries(&self) -> impl Iterator<Item = (NodeId, Option<CommandSpec>, Life)> + '_ {
+        self.slots.iter().map(|s| (s.slave, s.spec, s.life))
     }
 
     /// Whether `id` is one of ours.
@@ -362,7 +409,7 @@ impl Roster {
                         out.push((s.slave, spec.message(stamp)));
                     }
                 }
-                Life::Acknowledged { .. } => {}
+                Life::Acknowledged { .. } | Life::Stopped { .. } => {}
             }
         }
     }
@@ -391,7 +438,18 @@ impl Roster {
                     sends,
                 })
             }
-            // It stopped on its own while its command was in force: send it again.
+            // It stopped while its command was in force: hold it, or send the command again.
+            Life::Acknowledged { .. }
+                if matches!(msg, LinkMessage::StopStatus { .. })
+                    && spec != CommandSpec::Stop
+                    && self.hold_after_stop =>
+            {
+                s.life = Life::Stopped { at_t: t };
+                Some(RosterEvent::Stopped {
+                    slave: s.slave,
+                    command: spec.name(),
+                })
+            }
             Life::Acknowledged { .. }
                 if matches!(msg, LinkMessage::StopStatus { .. }) && spec != CommandSpec::Stop =>
             {
@@ -420,6 +478,12 @@ impl Roster {
                     Life::Idle => format!("{}: {what}", s.slave),
                     Life::Sent { sends, .. } => {
                         format!("{}: {what} NOT acknowledged ({sends} sends)", s.slave)
+                    }
+                    Life::Stopped { .. } => {
+                        format!(
+                            "{}: {what} stopped (SS), held until commanded again",
+                            s.slave
+                        )
                     }
                     Life::Acknowledged {
                         first_t,
@@ -629,5 +693,58 @@ mod tests {
         ));
         assert_eq!(s.on_status(&id("a"), &ss, 0.6), None);
         assert_eq!(s.reissued, 0);
+    }
+
+    #[test]
+    fn held_after_a_stop_a_slave_waits_for_the_operator() {
+        let f = CommandSpec::Follow {
+            distance_m: 5.0,
+            angle_deg: 90.0,
+        };
+        let mut r = Roster::new(&[id("a"), id("b")], &[]).unwrap();
+        r.hold_after_stop();
+        let (mut out, mut ev) = (Vec::new(), Vec::new());
+        r.due(0.0, 0.0, &mut out, &mut ev);
+        assert!(out.is_empty(), "no command yet");
+        assert_eq!(
+            r.command(&id("zz"), f),
+            Err(RosterError::UnknownSlave("zz".into()))
+        );
+        r.command(&id("a"), f).unwrap();
+        r.due(1.0, 0.0, &mut out, &mut ev);
+        assert_eq!(out.len(), 1);
+        let sf = LinkMessage::FollowStatus {
+            t: 0.0,
+            distance_m: 5.0,
+            offset_angle_deg: 90.0,
+        };
+        assert!(matches!(
+            r.on_status(&id("a"), &sf, 1.1),
+            Some(RosterEvent::Acknowledged { .. })
+        ));
+        let ss = LinkMessage::StopStatus { t: 0.0 };
+        assert_eq!(
+            r.on_status(&id("a"), &ss, 4.0),
+            Some(RosterEvent::Stopped {
+                slave: id("a"),
+                command: "FOLLOW"
+            })
+        );
+        assert_eq!(r.life(&id("a")), Some(Life::Stopped { at_t: 4.0 }));
+        out.clear();
+        for k in 0..100 {
+            r.due(4.0 + f64::from(k) * 0.1, 0.0, &mut out, &mut ev);
+        }
+        assert!(out.is_empty(), "held: nothing re-sent: {out:?}");
+        assert_eq!(r.reissued, 0);
+        // RE-ENGAGE: the same command again.
+        r.command(&id("a"), f).unwrap();
+        r.due(20.0, 0.0, &mut out, &mut ev);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].1.header(), "CF");
+        let entries: Vec<_> = r.entries().collect();
+        assert_eq!(entries.len(), 2);
+        assert!(matches!(entries[0].2, Life::Sent { sends: 1, .. }));
+        assert_eq!(entries[1].1, None);
     }
 }
