@@ -18,7 +18,7 @@ pub const MAX_VERTICES: usize = 2000;
 
 /// One polygon of the map: its name and its vertices (WGS 84, deg), the ring open (the last
 /// vertex is not the first repeated).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Polygon {
     /// The name the page and the refusals show.
     pub name: String,
@@ -58,7 +58,7 @@ impl Polygon {
 }
 
 /// The field map.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FieldMap {
     /// The field's boundary; `None`: targets within [`UNBOUNDED_RADIUS_M`] of the master.
     pub boundary: Option<Polygon>,

@@ -49,6 +49,12 @@ pub fn board_key(fleet: &str, master: &str) -> String {
     gateway::telemetry::key_expr(fleet, master, "commands")
 }
 
+/// The zenoh key of the master's field map (published every second).
+#[must_use]
+pub fn field_key(fleet: &str, master: &str) -> String {
+    gateway::telemetry::key_expr(fleet, master, "field")
+}
+
 /// An accepted request: `slave` is to run `spec`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Request {
@@ -188,16 +194,29 @@ impl OperatorIntake {
         roster: &Roster,
         master: Option<(f64, f64)>,
     ) -> Result<Request, Refusal> {
+        self.judged(datagram, now_unix, roster, master)
+            .map_err(|(why, _)| why)
+    }
+
+    /// [`OperatorIntake::judge`], with the authentic sender, sequence number and slave of a
+    /// request refused after the link took it.
+    fn judged(
+        &mut self,
+        datagram: &[u8],
+        now_unix: f64,
+        roster: &Roster,
+        master: Option<(f64, f64)>,
+    ) -> Result<Request, (Refusal, Option<Authentic>)> {
         let r = self.check(datagram, now_unix, roster, master);
         let c = &mut self.counts;
         match &r {
             Ok(_) => c.accepted += 1,
-            Err(Refusal::Link(_)) => c.link += 1,
-            Err(Refusal::NotACommand { .. }) => c.not_a_command += 1,
-            Err(Refusal::NotAddressed) => c.not_addressed += 1,
-            Err(Refusal::UnknownSlave(_)) => c.unknown_slave += 1,
-            Err(Refusal::StampAhead { .. } | Refusal::StampStale { .. }) => c.stamp += 1,
-            Err(Refusal::Target(_)) => c.target += 1,
+            Err((Refusal::Link(_), _)) => c.link += 1,
+            Err((Refusal::NotACommand { .. }, _)) => c.not_a_command += 1,
+            Err((Refusal::NotAddressed, _)) => c.not_addressed += 1,
+            Err((Refusal::UnknownSlave(_), _)) => c.unknown_slave += 1,
+            Err((Refusal::StampAhead { .. } | Refusal::StampStale { .. }, _)) => c.stamp += 1,
+            Err((Refusal::Target(_), _)) => c.target += 1,
         }
         r
     }
@@ -208,8 +227,27 @@ impl OperatorIntake {
         now_unix: f64,
         roster: &Roster,
         master: Option<(f64, f64)>,
+    ) -> Result<Request, (Refusal, Option<Authentic>)> {
+        let v = self
+            .verifier
+            .verify(datagram)
+            .map_err(|e| (Refusal::Link(e), None))?;
+        let from = Authentic {
+            operator: v.sender,
+            seq: v.seq,
+            slave: v.to,
+        };
+        self.check_request(&v, now_unix, roster, master)
+            .map_err(|e| (e, Some(from)))
+    }
+
+    fn check_request(
+        &self,
+        v: &gateway::link::Verified,
+        now_unix: f64,
+        roster: &Roster,
+        master: Option<(f64, f64)>,
     ) -> Result<Request, Refusal> {
-        let v = self.verifier.verify(datagram)?;
         let spec = match v.message {
             LinkMessage::GotoCommand {
                 lat_deg,
@@ -265,6 +303,67 @@ impl OperatorIntake {
             slave,
             spec,
         })
+    }
+}
+
+/// Who sent a request the link took.
+#[derive(Debug, Clone, Copy)]
+struct Authentic {
+    operator: NodeId,
+    seq: u64,
+    slave: Option<NodeId>,
+}
+
+/// Judge one request and apply it to `roster` when accepted: the request or the refusal, and
+/// the answer to send (none for a datagram the link refused: its sender and sequence number
+/// cannot be trusted, and an answer would only help a forger).
+pub fn apply(
+    intake: &mut OperatorIntake,
+    roster: &mut Roster,
+    datagram: &[u8],
+    now_unix: f64,
+    master: Option<(f64, f64)>,
+) -> (Option<OperatorReply>, Result<Request, Refusal>) {
+    match intake.judged(datagram, now_unix, roster, master) {
+        Ok(req) => match roster.command(&req.slave, req.spec) {
+            Ok(()) => (
+                Some(OperatorReply {
+                    v: OPERATOR_JSON_VERSION,
+                    operator: req.operator.to_string(),
+                    seq: req.seq,
+                    slave: Some(req.slave.to_string()),
+                    accepted: true,
+                    reason: None,
+                }),
+                Ok(req),
+            ),
+            // judged() found it in the roster: not reached, but never a silent success.
+            Err(e) => {
+                let why = Refusal::UnknownSlave(e.to_string());
+                (
+                    Some(OperatorReply {
+                        v: OPERATOR_JSON_VERSION,
+                        operator: req.operator.to_string(),
+                        seq: req.seq,
+                        slave: Some(req.slave.to_string()),
+                        accepted: false,
+                        reason: Some(why.to_string()),
+                    }),
+                    Err(why),
+                )
+            }
+        },
+        Err((why, from)) => (
+            from.map(|a| OperatorReply {
+                v: OPERATOR_JSON_VERSION,
+                operator: a.operator.to_string(),
+                seq: a.seq,
+                slave: a.slave.map(|s| s.to_string()),
+                accepted: false,
+                reason: Some(why.to_string()),
+            }),
+            Err(why),
+        ),
     }
 }
 

@@ -10,7 +10,9 @@
 use clap::Parser;
 use crossbeam_channel::{RecvTimeoutError, Sender, bounded};
 use dbc::geo::LocalTangentPlane;
+use fleet::field_map::FieldMap;
 use fleet::master_link::{LinkOptions, master_state};
+use fleet::operator::{CommandBoard, OPERATOR_JSON_VERSION, OperatorIntake, OperatorReply};
 use fleet::pose::gpsd::{GpsdError, GpsdPose, LineSplitter, WATCH_REQUEST};
 use fleet::pose::judge::{Decision, Judge};
 use fleet::pose::n2k::N2kPose;
@@ -27,6 +29,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tools::master::MasterSim;
+use zenoh::Wait;
 
 /// Longest wait of the main loop between two looks at the stop flag and the clock.
 const LOOP_WAIT: Duration = Duration::from_millis(20);
@@ -82,6 +85,18 @@ struct Args {
     /// show it; a silent master is drawn released, with the reason), and its roster's commands.
     #[arg(long)]
     telemetry: bool,
+    /// An operator id (a supervisor's `--operator-id`): its signed requests on zenoh
+    /// (`tractor/<fleet>/<sender-id>/operator`) command the roster's slaves, each answered on
+    /// `.../operator-reply`; the roster's commands and their life go out on `.../commands`. With
+    /// an operator, a slave that stops stays stopped until commanded again. Repeat for each
+    /// (at most 8); needs --key and --slave.
+    #[arg(long = "operator", value_name = "ID")]
+    operators: Vec<String>,
+    /// The field map (GeoJSON: the boundary and the no-go zones, docs/master.md): an operator's
+    /// GOTO target must lie inside the boundary and outside every zone. Without it, within
+    /// 2 km of the master.
+    #[arg(long, value_name = "FILE")]
+    field: Option<PathBuf>,
     /// Fleet name in the key expressions.
     #[arg(long, default_value = "fleet1")]
     fleet: String,
@@ -156,6 +171,8 @@ enum Input {
     Frame(dbc::Frame, f64),
     /// The CAN socket failed.
     CanError(String),
+    /// An operator request (zenoh), received at `t`.
+    Operator(Vec<u8>, f64),
 }
 
 /// Warns about refused inputs and failures at most every [`WARN_EVERY_S`] with the count since.
@@ -224,18 +241,58 @@ fn run(args: &Args) -> Result<(), MasterError> {
         .collect::<Result<Vec<_>, _>>()
         .map_err(setup)?;
     let mut roster = Roster::new(&slaves, &orders).map_err(setup)?;
-    let mut telemetry = if args.telemetry {
-        let session = gateway::io::telemetry_zenoh::open_session(&args.zenoh).map_err(setup)?;
-        Some(
+    let mut intake = match (&args.operators[..], &key) {
+        ([], _) => None,
+        (_, None) => {
+            return Err(MasterError::Setup(
+                "--operator needs --key: an unauthenticated master takes no requests".into(),
+            ));
+        }
+        (_, Some(_)) if slaves.is_empty() => {
+            return Err(MasterError::Setup(
+                "--operator needs the roster: give --slave ID for each slave".into(),
+            ));
+        }
+        (ops, Some(k)) => {
+            let field = match &args.field {
+                Some(p) => {
+                    let text =
+                        dbc::side_file::read_to_string(p, dbc::side_file::FileKind::FieldMap)
+                            .map_err(setup)?;
+                    FieldMap::from_geojson(&text)
+                        .map_err(|e| MasterError::Setup(format!("--field {}: {e}", p.display())))?
+                }
+                None => FieldMap::default(),
+            };
+            let mut reflected = vec![args.out.sender_id.clone()];
+            reflected.extend(args.slaves.iter().cloned());
+            roster.hold_after_stop();
+            Some(
+                OperatorIntake::new(k.clone(), ops, &reflected, field)
+                    .map_err(|e| MasterError::Setup(format!("--operator: {e}")))?,
+            )
+        }
+    };
+    if args.field.is_some() && intake.is_none() {
+        return Err(MasterError::Setup(
+            "--field is the operators' field map: it needs --operator".into(),
+        ));
+    }
+    let session = if args.telemetry || intake.is_some() {
+        Some(gateway::io::telemetry_zenoh::open_session(&args.zenoh).map_err(setup)?)
+    } else {
+        None
+    };
+    let mut telemetry = match (&session, args.telemetry) {
+        (Some(s), true) => Some(
             gateway::io::telemetry_zenoh::spawn_publisher(
-                session,
+                s.clone(),
                 &args.fleet,
                 &args.out.sender_id,
             )
             .map_err(setup)?,
-        )
-    } else {
-        None
+        ),
+        _ => None,
     };
     // The field plane of the published pose: the configuration's origin, else the first fix.
     let mut plane = match &args.config {
@@ -265,6 +322,28 @@ fn run(args: &Args) -> Result<(), MasterError> {
     let clock = Clock::new();
     // At most 256 lines of at most 16 KiB in flight: memory stays bounded whatever gpsd sends.
     let (tx, rx) = bounded::<Input>(256);
+    // Operator requests: at most what the queue holds; the rest are dropped and counted.
+    let requests_dropped = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let _requests = match (&session, &intake) {
+        (Some(s), Some(_)) => {
+            let tx = tx.clone();
+            let dropped = Arc::clone(&requests_dropped);
+            let key = fleet::operator::request_key(&args.fleet, &args.out.sender_id);
+            tracing::info!("operator requests from {:?} on {key}", args.operators);
+            Some(
+                s.declare_subscriber(key)
+                    .callback(move |sample| {
+                        let bytes = sample.payload().to_bytes().to_vec();
+                        if tx.try_send(Input::Operator(bytes, clock.now())).is_err() {
+                            dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                    })
+                    .wait()
+                    .map_err(setup)?,
+            )
+        }
+        _ => None,
+    };
     let mut source = match &args.pose {
         PoseSpec::Sim => {
             let sc = tools::scenario::Scenario::load(&args.scenario).map_err(setup)?;
@@ -376,6 +455,24 @@ fn run(args: &Args) -> Result<(), MasterError> {
                     warn_source.refused(clock.now(), "CAN receive", &why);
                     None
                 }
+                (Input::Operator(bytes, t), _) => {
+                    if let (Some(i), Some(s)) = (intake.as_mut(), &session) {
+                        let master = state.fix.map(|f| (f.lat_deg, f.lon_deg));
+                        let reply = on_request(i, &mut roster, &bytes, clock.unix(t), master);
+                        if let Some(r) = reply {
+                            let key = fleet::operator::reply_key(&args.fleet, &args.out.sender_id);
+                            match serde_json::to_vec(&r) {
+                                Ok(json) => {
+                                    if let Err(e) = s.put(key, json).wait() {
+                                        warn_send.refused(t, "operator reply not sent", &e);
+                                    }
+                                }
+                                Err(e) => warn_send.refused(t, "operator reply", &e),
+                            }
+                        }
+                    }
+                    None
+                }
                 _ => None,
             };
             if let Some(e) = event {
@@ -445,6 +542,37 @@ fn run(args: &Args) -> Result<(), MasterError> {
             state.seq += 1;
             tx.offer(gateway::io::telemetry_zenoh::Outgoing::State(Box::new(s)));
         }
+        // The command board, at the telemetry's rate: every slave's command and its life.
+        if let (Some(s), Some(i)) = (&session, &intake)
+            && clock.unix(now) >= state.next_board
+        {
+            state.next_board = clock.unix(now) + 0.1;
+            let board = CommandBoard {
+                v: OPERATOR_JSON_VERSION,
+                master: args.out.sender_id.clone(),
+                t_unix: clock.unix(now),
+                commands: fleet::operator::board_entries(&roster, |t| clock.unix(t)),
+                intake: i.counts(),
+            };
+            let key = fleet::operator::board_key(&args.fleet, &args.out.sender_id);
+            if let Ok(json) = serde_json::to_vec(&board)
+                && let Err(e) = s.put(key, json).wait()
+            {
+                warn_send.refused(now, "command board not published", &e);
+            }
+        }
+        // The field map, every second (the page draws it; a page opened later gets it too).
+        if let (Some(s), Some(i)) = (&session, &intake)
+            && clock.unix(now) >= state.next_field
+        {
+            state.next_field = clock.unix(now) + 1.0;
+            let key = fleet::operator::field_key(&args.fleet, &args.out.sender_id);
+            if let Ok(json) = serde_json::to_vec(i.field())
+                && let Err(e) = s.put(key, json).wait()
+            {
+                warn_send.refused(now, "field map not published", &e);
+            }
+        }
         if !slaves.is_empty() {
             // Statuses back from the slaves (bounded: what one pass finds waiting).
             for _ in 0..64 {
@@ -510,6 +638,9 @@ fn run(args: &Args) -> Result<(), MasterError> {
                     RosterEvent::Reissued { slave, command } => tracing::warn!(
                         "{slave}: answered SS to its {command} in force (it stopped on its own): sending it again"
                     ),
+                    RosterEvent::Stopped { slave, command } => tracing::warn!(
+                        "{slave}: answered SS to its {command} in force: held stopped until the operator commands it again"
+                    ),
                 }
             }
         }
@@ -524,7 +655,51 @@ fn run(args: &Args) -> Result<(), MasterError> {
             roster.reissued
         );
     }
+    if let Some(i) = &intake {
+        let c = i.counts();
+        let l = i.link_counts();
+        eprintln!(
+            "master: operator requests: accepted {}, refused {} (link {}: bad tag {}, replayed {}, unknown sender {}, reflected {}, malformed {}; not a command {}, not addressed {}, unknown slave {}, stamp {}, target outside the field {}), dropped (queue full) {}",
+            c.accepted,
+            c.refused(),
+            c.link,
+            l.bad_tag,
+            l.replayed,
+            l.unknown_sender,
+            l.reflected,
+            l.malformed + l.bad_envelope,
+            c.not_a_command,
+            c.not_addressed,
+            c.unknown_slave,
+            c.stamp,
+            c.target,
+            requests_dropped.load(Ordering::Relaxed)
+        );
+    }
     Ok(())
+}
+
+/// Judge one operator request and apply it when accepted; the answer to send (none for a
+/// datagram the link refused: its sender cannot be trusted).
+fn on_request(
+    intake: &mut OperatorIntake,
+    roster: &mut Roster,
+    bytes: &[u8],
+    now_unix: f64,
+    master: Option<(f64, f64)>,
+) -> Option<OperatorReply> {
+    let (reply, outcome) = fleet::operator::apply(intake, roster, bytes, now_unix, master);
+    match &outcome {
+        Ok(req) => tracing::info!(
+            "operator {} (seq {}): {} for {}",
+            req.operator,
+            req.seq,
+            req.spec.name(),
+            req.slave
+        ),
+        Err(e) => tracing::warn!("operator request refused: {e}"),
+    }
+    reply
 }
 
 /// What the master publishes about itself (`--telemetry`).
@@ -536,6 +711,8 @@ struct OwnState {
     silent: Option<String>,
     seq: u64,
     next_publish: f64,
+    next_board: f64,
+    next_field: f64,
 }
 
 impl OwnState {

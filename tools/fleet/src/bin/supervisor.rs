@@ -24,6 +24,8 @@ use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use clap::Parser;
 use fleet::audit::{AuditStore, Entry, Kind};
+use fleet::operator::{CommandBoard, OperatorReply};
+use fleet::roster::CommandSpec;
 use fleet::supervisor::{FleetView, Token, parse_key};
 use gateway::io::telemetry_zenoh::ZenohOptions;
 use gateway::link::{Key, LinkMessage, Signer, Verifier};
@@ -71,6 +73,11 @@ struct Args {
     /// Sender id of the STOPs: one of the gateways' `[link] supervisor_ids`.
     #[arg(long, default_value = "supervisor1")]
     sender_id: String,
+    /// Sender id of the operator's requests to the master (GOTO, FOLLOW, STOP, RE-ENGAGE from
+    /// the page): one of the master's `--operator` ids. It must not be a master, slave or
+    /// supervisor id.
+    #[arg(long, default_value = "operator1")]
+    operator_id: String,
     /// UDP address STOPs are sent from (the vehicles' SS replies come back here).
     #[arg(long, default_value = "0.0.0.0:0")]
     bind: SocketAddr,
@@ -109,7 +116,22 @@ enum PageEvent {
         key: String,
         sample: Box<SignalSample>,
     },
+    /// A master's command board (`fleet/master`).
+    Commands {
+        key: String,
+        board: Box<CommandBoard>,
+    },
+    /// A master's field map.
+    Field {
+        key: String,
+        field: Box<fleet::field_map::FieldMap>,
+    },
 }
+
+/// How long a request waits for the master's answer.
+const REQUEST_DEADLINE: Duration = Duration::from_secs(1);
+/// Answers kept for the requests in flight (older ones are dropped).
+const MAX_REPLIES: usize = 256;
 
 /// Signed SS replies seen, by vehicle id: our clock when the latest arrived.
 type Confirmations = Arc<Mutex<HashMap<String, Instant>>>;
@@ -122,6 +144,11 @@ struct Stopper {
 
 struct Shared {
     fleet: Mutex<FleetView>,
+    /// The masters' command boards, by `fleet/master`.
+    boards: Mutex<HashMap<String, CommandBoard>>,
+    /// The masters' answers to our requests: (operator id, seq) → answer.
+    replies: Mutex<HashMap<(String, u64), OperatorReply>>,
+    operator: Mutex<Signer>,
     events: broadcast::Sender<String>,
     token: Token,
     stopper: Mutex<Stopper>,
@@ -216,6 +243,18 @@ fn run(args: &Args) -> Result<(), String> {
     let identity = token.identity();
     let signer = Signer::new(&args.sender_id, key.clone(), gateway::link::first_seq_now())
         .map_err(|e| e.to_string())?;
+    if args.operator_id == args.sender_id {
+        return Err(format!(
+            "--operator-id {:?} is also the STOP sender id: give each role its own id",
+            args.operator_id
+        ));
+    }
+    let operator = Signer::new(
+        &args.operator_id,
+        key.clone(),
+        gateway::link::first_seq_now(),
+    )
+    .map_err(|e| format!("--operator-id: {e}"))?;
     let session = gateway::io::telemetry_zenoh::open_session(&ZenohOptions {
         mode: args.zenoh.mode.clone(),
         connect: args.zenoh.connect.clone(),
@@ -229,6 +268,9 @@ fn run(args: &Args) -> Result<(), String> {
     let confirmations: Confirmations = Arc::default();
     let shared = Arc::new(Shared {
         fleet: Mutex::new(FleetView::default()),
+        boards: Mutex::new(HashMap::new()),
+        replies: Mutex::new(HashMap::new()),
+        operator: Mutex::new(operator),
         events,
         token,
         stopper: Mutex::new(Stopper {
@@ -278,6 +320,14 @@ fn run(args: &Args) -> Result<(), String> {
             .wait()
             .map_err(|e| format!("zenoh: {e}"))?
     };
+    let _operator_replies = {
+        let shared = Arc::clone(&shared);
+        session
+            .declare_subscriber("tractor/*/*/operator-reply")
+            .callback(move |s| on_operator_reply(&shared, &s.payload().to_bytes()))
+            .wait()
+            .map_err(|e| format!("zenoh: {e}"))?
+    };
     let _telemetry = {
         let shared = Arc::clone(&shared);
         session
@@ -292,6 +342,8 @@ fn run(args: &Args) -> Result<(), String> {
         .route("/api/fleet", get(fleet_snapshot))
         .route("/api/login", post(login))
         .route("/api/stop", post(stop))
+        .route("/api/command", post(command))
+        .route("/api/commands", get(command_boards))
         .route("/api/audit", get(audit_history))
         .with_state(Arc::clone(&shared));
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -378,6 +430,30 @@ fn on_sample(shared: &Shared, key: &str, bytes: &[u8]) {
                 if f.rejected.is_power_of_two() {
                     tracing::warn!(rejected = f.rejected, "{key}: {e}");
                 }
+                return;
+            }
+        },
+        "commands" => match serde_json::from_slice::<CommandBoard>(bytes) {
+            Ok(b) if b.v == fleet::operator::OPERATOR_JSON_VERSION && b.master == topic.vehicle => {
+                let key = format!("{}/{}", topic.fleet, topic.vehicle);
+                lock(&shared.boards).insert(key.clone(), b.clone());
+                PageEvent::Commands {
+                    key,
+                    board: Box::new(b),
+                }
+            }
+            _ => {
+                lock(&shared.fleet).rejected += 1;
+                return;
+            }
+        },
+        "field" => match serde_json::from_slice::<fleet::field_map::FieldMap>(bytes) {
+            Ok(f) => PageEvent::Field {
+                key: format!("{}/{}", topic.fleet, topic.vehicle),
+                field: Box::new(f),
+            },
+            Err(_) => {
+                lock(&shared.fleet).rejected += 1;
                 return;
             }
         },
@@ -647,6 +723,291 @@ async fn stop(
         }
         Err(e) => (StatusCode::INTERNAL_SERVER_ERROR, e.to_string()).into_response(),
     }
+}
+
+/// The masters' command boards as last heard (every roster slave's command and its life).
+async fn command_boards(State(shared): State<Arc<Shared>>) -> Json<Vec<CommandBoard>> {
+    let mut b: Vec<CommandBoard> = lock(&shared.boards).values().cloned().collect();
+    b.sort_by(|x, y| x.master.cmp(&y.master));
+    Json(b)
+}
+
+/// A master's answer to one of our requests (`operator-reply`).
+fn on_operator_reply(shared: &Shared, bytes: &[u8]) {
+    let Ok(r) = serde_json::from_slice::<OperatorReply>(bytes) else {
+        lock(&shared.fleet).rejected += 1;
+        return;
+    };
+    let mut m = lock(&shared.replies);
+    if m.len() >= MAX_REPLIES {
+        m.clear();
+    }
+    m.insert((r.operator.clone(), r.seq), r);
+}
+
+/// An operator command from the page: `{"target":"fleet1/slave1","command":{"kind":"goto",
+/// "lat_deg":..,"lon_deg":..,"heading_deg":..}}`, `{"kind":"follow","distance_m":5,
+/// "angle_deg":90}`, `{"kind":"stop"}`, or `{"kind":"reengage"}` (the slave's last command
+/// on its master's board, again).
+#[derive(Debug, Deserialize)]
+struct CommandRequest {
+    target: String,
+    command: PageCommand,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(untagged)]
+enum PageCommand {
+    Spec(CommandSpec),
+    Reengage(Reengage),
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+enum Reengage {
+    Reengage,
+}
+
+/// The answer to a command: the master's verdict, or why it never got one.
+#[derive(Debug, Serialize)]
+struct CommandReply {
+    accepted: bool,
+    /// The master that was asked, and the request's sequence number.
+    master: Option<String>,
+    seq: Option<u64>,
+    /// What was sent (for RE-ENGAGE: the command sent again).
+    command: Option<CommandSpec>,
+    reason: Option<String>,
+    /// From the request to the master's answer, ms.
+    latency_ms: Option<f64>,
+    audit: Option<String>,
+}
+
+fn describe_spec(c: &CommandSpec) -> String {
+    match *c {
+        CommandSpec::Goto {
+            lat_deg,
+            lon_deg,
+            heading_deg,
+        } => format!("GOTO {lat_deg:.7}, {lon_deg:.7}, heading {heading_deg:.1}°"),
+        CommandSpec::Follow {
+            distance_m,
+            angle_deg,
+        } => format!("FOLLOW d = {distance_m:.2} m, γ = {angle_deg:.1}°"),
+        CommandSpec::Stop => "STOP (via the master)".into(),
+    }
+}
+
+fn refused(status: StatusCode, reason: String, command: Option<CommandSpec>) -> Response {
+    (
+        status,
+        Json(CommandReply {
+            accepted: false,
+            master: None,
+            seq: None,
+            command,
+            reason: Some(reason),
+            latency_ms: None,
+            audit: None,
+        }),
+    )
+        .into_response()
+}
+
+async fn command(
+    State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
+    body: axum::body::Bytes,
+) -> Response {
+    if !authorised(&shared, &headers) {
+        return (StatusCode::UNAUTHORIZED, "login token required").into_response();
+    }
+    let req: CommandRequest = match serde_json::from_slice(&body) {
+        Ok(r) => r,
+        Err(e) => {
+            return refused(
+                StatusCode::BAD_REQUEST,
+                format!("not a command request: {e}"),
+                None,
+            );
+        }
+    };
+    let Some((fleet_name, slave)) = req.target.split_once('/') else {
+        return refused(
+            StatusCode::BAD_REQUEST,
+            format!("target {:?}: expected FLEET/SLAVE", req.target),
+            None,
+        );
+    };
+    // The master whose roster holds the slave.
+    let found = lock(&shared.boards)
+        .iter()
+        .filter(|(k, _)| k.split_once('/').is_some_and(|(f, _)| f == fleet_name))
+        .find_map(|(k, b)| {
+            b.commands
+                .iter()
+                .find(|e| e.slave == slave)
+                .map(|e| (k.clone(), b.master.clone(), e.command))
+        });
+    let what_kind = match req.command {
+        PageCommand::Spec(c) => describe_spec(&c),
+        PageCommand::Reengage(_) => "RE-ENGAGE".into(),
+    };
+    let audit_refusal = |reason: &str| {
+        let _ = shared.audit(&Entry {
+            t_unix: unix_now(),
+            kind: Kind::Action,
+            who: &shared.identity,
+            what: &what_kind,
+            vehicle: &req.target,
+            outcome: &format!("refused: {reason}"),
+            ref_id: None,
+        });
+    };
+    let Some((master_key, master_id, last)) = found else {
+        let why = format!(
+            "no master lists {} in its roster (is `master --operator {}` running with --slave {slave}?)",
+            req.target,
+            lock(&shared.operator).sender()
+        );
+        audit_refusal(&why);
+        return refused(StatusCode::NOT_FOUND, why, None);
+    };
+    let spec = match req.command {
+        PageCommand::Spec(c) => c,
+        PageCommand::Reengage(_) => match last {
+            Some(c @ (CommandSpec::Goto { .. } | CommandSpec::Follow { .. })) => c,
+            _ => {
+                let why = "nothing to re-engage: the slave's last command is none or STOP; give GOTO or FOLLOW".to_string();
+                audit_refusal(&why);
+                return refused(StatusCode::CONFLICT, why, None);
+            }
+        },
+    };
+    let slave_id = match gateway::link::NodeId::new(slave) {
+        Ok(id) => id,
+        Err(e) => {
+            let why = format!("slave {slave:?}: {e}");
+            audit_refusal(&why);
+            return refused(StatusCode::BAD_REQUEST, why, Some(spec));
+        }
+    };
+    // Sign first: a field outside the link grammar's range is refused here, before any row
+    // says it was sent.
+    let datagram = {
+        let msg = spec.message(unix_now());
+        lock(&shared.operator).sign_to(Some(slave_id), &msg)
+    };
+    let datagram = match datagram {
+        Ok(d) => d,
+        Err(e) => {
+            let why = e.to_string();
+            audit_refusal(&why);
+            return refused(StatusCode::UNPROCESSABLE_ENTITY, why, Some(spec));
+        }
+    };
+    let seq = datagram
+        .as_str()
+        .split(' ')
+        .nth(2)
+        .and_then(|t| t.parse::<u64>().ok());
+    let what = describe_spec(&spec);
+    let what = if matches!(req.command, PageCommand::Reengage(_)) {
+        format!("RE-ENGAGE: {what}")
+    } else {
+        what
+    };
+    let action = shared.audit(&Entry {
+        t_unix: unix_now(),
+        kind: Kind::Action,
+        who: &shared.identity,
+        what: &what,
+        vehicle: &req.target,
+        outcome: &format!("sent to {master_key}"),
+        ref_id: None,
+    });
+    let key = fleet::operator::request_key(fleet_name, &master_id);
+    let t0 = Instant::now();
+    let put = lock(&shared.stopper)
+        .session
+        .put(key.as_str(), datagram.as_bytes().to_vec())
+        .wait();
+    let operator = lock(&shared.operator).sender().to_owned();
+    let answer = match (put, seq) {
+        (Err(e), _) => Err(format!("zenoh: {e}")),
+        (Ok(()), None) => Err("the request has no sequence number".into()),
+        (Ok(()), Some(seq)) => {
+            let sh = Arc::clone(&shared);
+            let op = operator.clone();
+            tokio::task::spawn_blocking(move || {
+                while t0.elapsed() < REQUEST_DEADLINE {
+                    if let Some(r) = lock(&sh.replies).remove(&(op.clone(), seq)) {
+                        return Ok(r);
+                    }
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+                Err(format!(
+                    "no answer from {master_key} within 1 s (is it running with --operator {op} and the same key?)"
+                ))
+            })
+            .await
+            .unwrap_or_else(|e| Err(e.to_string()))
+        }
+    };
+    let latency_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let (status, reply) = match answer {
+        Ok(r) => (
+            if r.accepted {
+                StatusCode::OK
+            } else {
+                StatusCode::UNPROCESSABLE_ENTITY
+            },
+            CommandReply {
+                accepted: r.accepted,
+                master: Some(master_id.clone()),
+                seq,
+                command: Some(spec),
+                reason: r.reason,
+                latency_ms: Some(latency_ms),
+                audit: None,
+            },
+        ),
+        Err(why) => (
+            StatusCode::GATEWAY_TIMEOUT,
+            CommandReply {
+                accepted: false,
+                master: Some(master_id.clone()),
+                seq,
+                command: Some(spec),
+                reason: Some(why),
+                latency_ms: None,
+                audit: None,
+            },
+        ),
+    };
+    let outcome = if reply.accepted {
+        format!("accepted by {master_id} in {latency_ms:.1} ms")
+    } else {
+        format!(
+            "refused: {}",
+            reply.reason.as_deref().unwrap_or("no reason given")
+        )
+    };
+    let _ = shared.audit(&Entry {
+        t_unix: unix_now(),
+        kind: Kind::Outcome,
+        who: &shared.identity,
+        what: &what,
+        vehicle: &req.target,
+        outcome: &outcome,
+        ref_id: action.as_ref().ok().copied().flatten(),
+    });
+    tracing::info!(target = %req.target, "{what}: {outcome}");
+    let reply = CommandReply {
+        audit: action.err().map(|e| format!("NOT in the audit trail: {e}")),
+        ..reply
+    };
+    (status, Json(reply)).into_response()
 }
 
 /// Send CS to every target every [`STOP_RETRY`] until its SS is back or [`STOP_DEADLINE`].

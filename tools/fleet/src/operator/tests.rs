@@ -312,3 +312,47 @@ fn the_board_says_where_each_command_stands() {
     let back: BoardEntry = serde_json::from_str(&json).unwrap();
     assert_eq!(back, b[0]);
 }
+
+#[test]
+fn apply_commands_the_roster_and_answers_only_what_the_link_took() {
+    let mut i = intake();
+    let mut r = roster();
+    let (reply, got) = apply(
+        &mut i,
+        &mut r,
+        &sign("operator1", key(1), 10, Some("slave1"), &follow(NOW)),
+        NOW,
+        Some(MASTER),
+    );
+    assert!(got.is_ok());
+    let reply = reply.unwrap();
+    assert!(reply.accepted && reply.seq == 10 && reply.slave.as_deref() == Some("slave1"));
+    assert!(matches!(r.life(&id("slave1")), Some(Life::Idle)));
+    assert!(
+        r.entries().next().unwrap().1.is_some(),
+        "slave1 has its FOLLOW"
+    );
+    // Authentic but for a stranger: answered, refused, with its sequence number.
+    let (reply, got) = apply(
+        &mut i,
+        &mut r,
+        &sign("operator1", key(1), 11, Some("slave9"), &follow(NOW)),
+        NOW,
+        Some(MASTER),
+    );
+    assert!(matches!(got, Err(Refusal::UnknownSlave(_))));
+    let reply = reply.unwrap();
+    assert!(!reply.accepted && reply.seq == 11);
+    assert!(reply.reason.unwrap().contains("not in the master's roster"));
+    // Wrong key: not answered.
+    let (reply, got) = apply(
+        &mut i,
+        &mut r,
+        &sign("operator1", key(7), 12, Some("slave2"), &follow(NOW)),
+        NOW,
+        Some(MASTER),
+    );
+    assert!(matches!(got, Err(Refusal::Link(_))));
+    assert_eq!(reply, None);
+    assert!(r.entries().nth(1).unwrap().1.is_none(), "slave2 untouched");
+}
