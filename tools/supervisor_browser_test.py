@@ -18,6 +18,14 @@ scenario against them. Then drives the page and checks:
    page's history lists them; the refused (no token) STOPs are not in it; and after the
    supervisor is stopped, `supervisor --audit FILE --export csv` writes the same rows in order.
 
+With --operator it runs the manager's commands instead (issue #23 item 2): one `master
+--pose sim --operator operator1` with two roster slaves (slave1 30 m east of the master's start,
+slave2 5 m east, at its FOLLOW slot) and a field boundary; the page, logged out, is refused
+(401) and nothing moves; logged in, a GOTO picked on the map for slave1 is acknowledged
+within 2 s, engages, and arrives; FOLLOW d = 5 m, gamma = 90 deg for slave2 engages and
+holds its lateral error below 0.5 m within 60 s; a GOTO outside the boundary is refused with
+its reason; the history lists every action in order with its outcome.
+
 WebDriver is spoken directly (JSON over HTTP, the W3C protocol), so the test needs nothing
 but python3 and the two Debian packages. Exit status 0 only when every check passed.
 """
@@ -111,6 +119,18 @@ class WebDriver:
     def text(self, css):
         return self.cmd("GET", f"/element/{self.find(css)}/text")
 
+    def drag(self, css, dx, dy, ex, ey):
+        """Press at (dx, dy) from the element's centre, move to (ex, ey), release."""
+        el = {"element-6066-11e4-a52e-4f735466cecf": self.find(css)}
+        self.cmd("POST", "/actions", {"actions": [{
+            "type": "pointer", "id": "mouse", "parameters": {"pointerType": "mouse"},
+            "actions": [
+                {"type": "pointerMove", "duration": 0, "origin": el, "x": int(dx), "y": int(dy)},
+                {"type": "pointerDown", "button": 0},
+                {"type": "pointerMove", "duration": 150, "origin": el, "x": int(ex), "y": int(ey)},
+                {"type": "pointerUp", "button": 0}]}]})
+        self.cmd("DELETE", "/actions")
+
     def screenshot(self, path):
         import base64
         with open(path, "wb") as f:
@@ -175,12 +195,176 @@ def bench(wd, procs, seconds, n):
           f"RSS {proc_mem_kb(sup.pid, 'VmRSS') / 1024:.1f} MB (peak {proc_mem_kb(sup.pid, 'VmHWM') / 1024:.1f} MB)")
 
 
+class OperatorDone(Exception):
+    """The --operator checks ran (the pairs' checks are skipped)."""
+
+
+# The operated fleet's field: the master's origin, 1 m east / north in degrees there.
+ORIGIN = (43.0731, 141.3375)
+M_LAT = 1.0 / 111_132.0
+M_LON = 1.0 / (6_378_137.0 * math.cos(math.radians(ORIGIN[0])) * math.pi / 180.0)
+
+
+def operator_checks(a, work, spawn, check, key, token, base, zep):
+    """The manager's commands through the master; the WebDriver, for the caller to quit."""
+    lat0, lon0 = ORIGIN
+    # The field boundary: x in [-60, 120] m, y in [-60, 320] m about the master's start.
+    ring = [(-60, -60), (120, -60), (120, 320), (-60, 320), (-60, -60)]
+    field = {"type": "FeatureCollection", "features": [{
+        "type": "Feature", "properties": {"kind": "boundary", "name": "test field"},
+        "geometry": {"type": "Polygon", "coordinates": [[
+            [lon0 + x * M_LON, lat0 + y * M_LAT] for x, y in ring]]}}]}
+    field_file = os.path.join(work, "field.geojson")
+    with open(field_file, "w") as f:
+        json.dump(field, f)
+    master_cfg = os.path.join(work, "master.toml")
+    with open(master_cfg, "w") as f:
+        f.write(f"[origin]\nlat_deg = {lat0}\nlon_deg = {lon0}\n")
+    ports = []
+    for i, east_m in ((1, 30.0), (2, 5.0)):
+        cfg = os.path.join(work, f"gw{i}.toml")
+        with open(cfg, "w") as f:
+            f.write(f'[link]\nmaster_ids = ["master1"]\nslave_id = "slave{i}"\n'
+                    f'supervisor_ids = ["supervisor1"]\n\n[origin]\n'
+                    f'lat_deg = {lat0}\nlon_deg = {lon0 + east_m * M_LON:.9f}\n')
+        port = free_port()
+        ports.append(port)
+        spawn(f"gateway{i}", [f"{a.bin}/gateway", "--key", key, "--config", cfg,
+                              "--listen", f"127.0.0.1:{port}", "--telemetry",
+                              "--zenoh-connect", zep, "--zenoh-no-multicast"])
+    spawn("master1", [f"{a.bin}/master", "--pose", "sim", "--scenario", "follow",
+                      "--config", master_cfg, "--key", key,
+                      "--target", f"127.0.0.1:{ports[0]}", "--also-target", f"127.0.0.1:{ports[1]}",
+                      "--slave", "slave1", "--slave", "slave2", "--operator", "operator1",
+                      "--field", field_file, "--telemetry",
+                      "--zenoh-connect", zep, "--zenoh-no-multicast"])
+    ud = os.path.join(work, "chromium-profile")
+    os.mkdir(ud)
+    dport = free_port()
+    spawn("chromedriver", [shutil.which("chromedriver") or "/usr/bin/chromedriver", f"--port={dport}"])
+    wd = WebDriver(f"http://127.0.0.1:{dport}")
+    wait_for("chromedriver", lambda: http("GET", f"{wd.url}/status")[0] == 200, 30)
+    wd.start(ud)
+    wd.get(base + "/")
+    keys = {"fleet1/master1", "fleet1/slave1", "fleet1/slave2"}
+    markers_js = "return window.view ? window.view.markers : {}"
+    wait_for("3 markers", lambda: set(wd.js(markers_js)) == keys or None, 90)
+    wait_for("the master's command board", lambda: wd.js(
+        "return window.view.boards && Object.keys(window.view.boards).length > 0"), 30)
+    wait_for("the field map", lambda: wd.js(
+        "return window.view.fields && Object.keys(window.view.fields).length > 0"), 30)
+    life = lambda k: wd.js(f"return window.view.life['{k}'] || null")
+    gate = lambda k: wd.js(markers_js)[k]["gate"]
+    card = lambda k: f".card[data-key='{k}']"
+
+    # 1. Logged out: every command refused (401), nothing moves.
+    m0 = wd.js(markers_js)
+    wd.click(card("fleet1/slave2") + " button.follow")
+    wait_for("the refusal", lambda: (life("fleet1/slave2") or {}).get("phase") == "refused", 10)
+    st, _ = http("POST", f"{base}/api/command",
+                 {"target": "fleet1/slave1", "command": {"kind": "follow", "distance_m": 5, "angle_deg": 90}})
+    check(st == 401, f"POST /api/command without a token: {st}")
+    time.sleep(1.5)
+    m1 = wd.js(markers_js)
+    still = {k: round(math.hypot(m1[k]["x"] - m0[k]["x"], m1[k]["y"] - m0[k]["y"]), 3)
+             for k in ("fleet1/slave1", "fleet1/slave2")}
+    check(all(d < 0.05 for d in still.values()) and all(
+        m1[k]["gate"] != "engaged" for k in still),
+        f"logged out: refused on the page ({life('fleet1/slave2').get('reason')}), the slaves do not move: {still} m")
+
+    # 2. Log in; FOLLOW d = 5 m, gamma = 90 deg (abreast right) for slave2.
+    wd.type("#token", token)
+    wd.click("#login")
+    wait_for("login", lambda: "logged in" in wd.text("#auth-status"), 10)
+    wd.type(card("fleet1/slave2") + " .f-d", "5")
+    wd.type(card("fleet1/slave2") + " .f-g", "90")
+    t_follow = time.time()
+    wd.click(card("fleet1/slave2") + " button.follow")
+    l2 = wait_for("FOLLOW engaged", lambda: (lambda l: l if l and l.get("phase") in ("engaged", "refused", "failed", "disengaged") else None)(
+        life("fleet1/slave2")), 20)
+    check(l2.get("phase") == "engaged" and l2.get("ack_s", 99) <= 2.0,
+          f"FOLLOW slave2: {l2.get('phase')}, acknowledged +{l2.get('ack_s')} s, engaged +{l2.get('engaged_s')} s")
+
+    # 3. GOTO slave1 picked on the map: press 15 m north of it, drag north for the heading.
+    wd.click(card("fleet1/slave1") + " button.pick")
+    t = wd.js("return window.view.mapT")
+    s1 = wd.js(markers_js)["fleet1/slave1"]
+    want = (s1["x"], s1["y"] + 15.0)
+    dx, dy = (want[0] - t["cx"]) * t["scale"], -(want[1] - t["cy"]) * t["scale"]
+    wd.drag("#map", dx, dy, dx, dy - 40)
+    lat = float(wd.js(f"return document.querySelector(\"{card('fleet1/slave1')} .g-lat\").value") or "nan")
+    hdg = float(wd.js(f"return document.querySelector(\"{card('fleet1/slave1')} .g-hdg\").value") or "nan")
+    check(abs(hdg) < 5 or abs(hdg - 360) < 5, f"the map drag set the heading north: {hdg}°")
+    if a.screenshot:
+        wd.screenshot(a.screenshot)
+    wd.click(card("fleet1/slave1") + " button.goto")
+    l1 = wait_for("GOTO acknowledged", lambda: (lambda l: l if l and l.get("phase") not in ("sending", "sent") else None)(
+        life("fleet1/slave1")), 10)
+    check(l1.get("ack_s") is not None and l1["ack_s"] <= 2.0,
+          f"GOTO slave1 (lat {lat:.7f}): the page shows acknowledged +{l1.get('ack_s')} s (<= 2 s)")
+    l1 = wait_for("GOTO engaged", lambda: (lambda l: l if l and l.get("phase") in ("engaged", "arrived", "disengaged", "refused", "failed") else None)(
+        life("fleet1/slave1")), 10)
+    check(l1.get("engaged_s") is not None, f"GOTO slave1 engaged +{l1.get('engaged_s')} s")
+    if a.screenshot:
+        time.sleep(3)
+        wd.screenshot(a.screenshot.replace(".png", "-in-flight.png"))
+    l1 = wait_for("GOTO arrived", lambda: (lambda l: l if l and l.get("phase") in ("arrived", "disengaged", "failed") else None)(
+        life("fleet1/slave1")), 90)
+    s1b = wd.js(markers_js)["fleet1/slave1"]
+    moved = math.hypot(s1b["x"] - s1["x"], s1b["y"] - s1["y"])
+    check(l1.get("phase") == "arrived",
+          f"GOTO slave1: {l1.get('phase')} +{l1.get('end_s')} s ({l1.get('reason')}), {moved:.1f} m driven")
+
+    # 4. slave2's lateral error below 0.5 m within 60 s of its FOLLOW.
+    def lateral_ok():
+        e = wd.js("return window.view.vehicles['fleet1/slave2'].state.lateral_error_m")
+        return e if e is not None and abs(e) < 0.5 and gate("fleet1/slave2") == "engaged" else None
+    try:
+        e = wait_for("slave2's lateral error < 0.5 m", lateral_ok, max(1.0, 60 - (time.time() - t_follow)))
+        check(True, f"FOLLOW slave2: lateral error {e:.3f} m < 0.5 m, {time.time() - t_follow:.0f} s after the click")
+    except AssertionError as ex:
+        check(False, f"FOLLOW slave2: {ex}")
+
+    # 5. A GOTO outside the field boundary: refused with its reason, in the page.
+    wd.type(card("fleet1/slave1") + " .g-lat", f"{lat0 + 600 * M_LAT:.7f}")
+    wd.type(card("fleet1/slave1") + " .g-lon", f"{lon0 + 30 * M_LON:.7f}")
+    wd.click(card("fleet1/slave1") + " button.goto")
+    l1 = wait_for("the boundary refusal", lambda: (lambda l: l if l and l.get("phase") in ("refused", "failed") else None)(
+        life("fleet1/slave1")), 10)
+    shown = wd.text(card("fleet1/slave1") + " .life")
+    check(l1.get("phase") == "refused" and "outside the field boundary" in (l1.get("reason") or "")
+          and "outside the field boundary" in shown, f"GOTO outside the boundary refused: {shown!r}")
+
+    # 6. The history: every action in order with its outcome.
+    wd.js("refreshHistory();")
+    def trail():
+        st, rows = http("GET", f"{base}/api/audit")
+        acts = [r for r in rows if r["kind"] in ("action", "outcome")] if st == 200 else []
+        return acts if len(acts) >= 6 else None
+    acts = wait_for("the audit trail", trail, 10)
+    got = [(r["kind"], r["what"].split(" ")[0], r["vehicle"], r["outcome"].split(" ")[0]) for r in acts]
+    want_rows = [("action", "FOLLOW", "fleet1/slave2", "sent"), ("outcome", "FOLLOW", "fleet1/slave2", "accepted"),
+                 ("action", "GOTO", "fleet1/slave1", "sent"), ("outcome", "GOTO", "fleet1/slave1", "accepted"),
+                 ("action", "GOTO", "fleet1/slave1", "sent"), ("outcome", "GOTO", "fleet1/slave1", "refused:")]
+    check(got == want_rows, f"audit: every action in order with its outcome: {got}")
+    ids = [r["id"] for r in acts]
+    shown = wait_for("the page's history", lambda: (lambda h: h if h and h.get("kept") and len(h["rows"]) >= len(ids) else None)(
+        wd.js("return window.view.history")), 10)
+    check([r["id"] for r in shown["rows"] if r["kind"] != "release"] == ids, "page: the history lists every action in order")
+    rel = [r for r in shown["rows"] if r["kind"] == "release"]
+    check(any(r["vehicle"] == "fleet1/slave1" and r["outcome"] == "GOTO target reached" for r in rel),
+          f"audit: slave1's arrival is a release with its reason: {[(r['vehicle'], r['outcome']) for r in rel]}")
+    return wd
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="target/release")
     ap.add_argument("--vehicles", type=int, default=3)
     ap.add_argument("--screenshot", default=None, help="also save a screenshot of the page here")
     ap.add_argument("--keep", action="store_true", help="keep the work directory")
+    ap.add_argument("--operator", action="store_true",
+                    help="the manager's commands through one master (GOTO, FOLLOW, refusals)")
     ap.add_argument("--bench", type=float, default=0.0,
                     help="measure for this many seconds (rates, publish->page latency, the "
                          "supervisor's CPU and memory) instead of the STOP checks")
@@ -221,6 +405,9 @@ def main():
                              "--zenoh-listen", zep, "--zenoh-no-multicast"])
         base = f"http://127.0.0.1:{http_port}"
         wait_for("the supervisor's page", lambda: http("GET", f"{base}/api/fleet")[0] == 200, 60)
+        if a.operator:
+            wd = operator_checks(a, work, spawn, check, key, token, base, zep)
+            raise OperatorDone()
         for i in range(1, n + 1):
             cfg = os.path.join(work, f"gw{i}.toml")
             with open(cfg, "w") as f:
@@ -405,6 +592,8 @@ def main():
         st = wait_for("master1 drawn stale", lambda: wd.js(
             "return window.view.markers['fleet1/master1'].stale"), 10)
         check(bool(st), "a vehicle not heard from for 1 s is drawn stale")
+    except OperatorDone:
+        pass
     except Exception as e:  # noqa: BLE001 - any failure fails the test, with its reason
         check(False, f"{type(e).__name__}: {e}")
     finally:

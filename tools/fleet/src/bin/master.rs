@@ -60,6 +60,11 @@ struct Args {
     gnss_source: u8,
     #[command(flatten)]
     out: LinkOptions,
+    /// Another slave's master-link address, for a fleet without a broadcast address (each
+    /// slave's gateway listening on its own unicast address): every datagram goes to --target
+    /// and to each of these. Repeat for each.
+    #[arg(long = "also-target", value_name = "ADDR")]
+    also_target: Vec<std::net::SocketAddr>,
     /// --pose sim: the scenario whose master path is driven (name or TOML file).
     #[arg(long, default_value = "follow")]
     scenario: String,
@@ -503,9 +508,7 @@ fn run(args: &Args) -> Result<(), MasterError> {
                 let m = master_state(&fix, clock.unix(fix.received_s));
                 match link.encode(&m) {
                     Some(d) => {
-                        if let Err(e) =
-                            tools::bench_send::send_datagram(&udp, args.out.target, d.as_bytes())
-                        {
+                        if let Err(e) = send_all(&udp, args, d.as_bytes()) {
                             send_errors += 1;
                             warn_send.refused(now, "UDP send failed", &e);
                         }
@@ -607,9 +610,7 @@ fn run(args: &Args) -> Result<(), MasterError> {
             for (to, m) in &outbox {
                 match link.encode_to(Some(*to), m) {
                     Some(d) => {
-                        if let Err(e) =
-                            tools::bench_send::send_datagram(&udp, args.out.target, d.as_bytes())
-                        {
+                        if let Err(e) = send_all(&udp, args, d.as_bytes()) {
                             send_errors += 1;
                             warn_send.refused(now, "UDP send failed", &e);
                         }
@@ -677,6 +678,19 @@ fn run(args: &Args) -> Result<(), MasterError> {
         );
     }
     Ok(())
+}
+
+/// Send one datagram to --target and every --also-target; the first failure.
+fn send_all(udp: &UdpSocket, args: &Args, bytes: &[u8]) -> std::io::Result<()> {
+    let mut first = Ok(());
+    for a in std::iter::once(&args.out.target).chain(&args.also_target) {
+        if let Err(e) = tools::bench_send::send_datagram(udp, *a, bytes)
+            && first.is_ok()
+        {
+            first = Err(e);
+        }
+    }
+    first
 }
 
 /// Judge one operator request and apply it when accepted; the answer to send (none for a
