@@ -444,3 +444,85 @@ fn the_page_commands_a_real_slave_through_the_master_and_every_action_is_audited
     }
     assert!(err.is_empty() || !err.contains("panicked"), "{err}");
 }
+
+/// A master asked to take operator requests it could not judge refuses to start, by name.
+#[test]
+fn master_refuses_an_operator_setup_it_cannot_keep() {
+    let d = temp("setup");
+    let key = secret(
+        &d,
+        "link.key",
+        &format!("tractor-link-key-v1 {}\n", "3c".repeat(32)),
+    );
+    let field = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let not_json = field("not-json.geojson", "{ nope");
+    let open_ring = field(
+        "open.geojson",
+        r#"{"type":"Polygon","coordinates":[[[0,0],[1,0],[1,1],[0,1]]]}"#,
+    );
+    let k = s(&key);
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["--insecure", "--slave", "slave1", "--operator", "operator1"],
+            "--operator needs --key",
+        ),
+        (
+            vec!["--key", k, "--operator", "operator1"],
+            "--operator needs the roster",
+        ),
+        (
+            vec!["--key", k, "--slave", "slave1", "--field", s(&open_ring)],
+            "--field is the operators' field map: it needs --operator",
+        ),
+        (
+            vec![
+                "--key",
+                k,
+                "--slave",
+                "slave1",
+                "--operator",
+                "operator1",
+                "--field",
+                s(&not_json),
+            ],
+            "not JSON",
+        ),
+        (
+            vec![
+                "--key",
+                k,
+                "--slave",
+                "slave1",
+                "--operator",
+                "operator1",
+                "--field",
+                s(&open_ring),
+            ],
+            "the ring is not closed",
+        ),
+        (
+            vec!["--key", k, "--slave", "slave1", "--operator", "slave1"],
+            "--operator",
+        ),
+        (
+            vec!["--key", k, "--slave", "slave1", "--operator", "master1"],
+            "--operator",
+        ),
+        (
+            vec!["--key", k, "--slave", "slave1", "--operator", "bad id!"],
+            "--operator",
+        ),
+    ];
+    for (args, want) in cases {
+        let mut all = vec!["--pose", "sim", "--duration", "5"];
+        all.extend(&args);
+        let out = hostile_files::run(MASTER, &all);
+        assert_eq!(out.code, Some(1), "{args:?}: {}", out.stderr);
+        assert!(out.stderr.contains(want), "{args:?}: {}", out.stderr);
+        assert!(!out.stderr.contains("panicked"), "{args:?}: {}", out.stderr);
+    }
+}

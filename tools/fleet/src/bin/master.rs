@@ -178,6 +178,8 @@ enum Input {
     CanError(String),
     /// An operator request (zenoh), received at `t`.
     Operator(Vec<u8>, f64),
+    /// A datagram on the master's UDP socket (a slave's status), received at `t`.
+    Status(Vec<u8>, f64),
 }
 
 /// Warns about refused inputs and failures at most every [`WARN_EVERY_S`] with the count since.
@@ -349,6 +351,19 @@ fn run(args: &Args) -> Result<(), MasterError> {
         }
         _ => None,
     };
+    // The slaves' statuses: a reader thread hands each datagram to the main loop as it comes
+    // (the loop wakes for it; no polling delay between a status and its acknowledgement).
+    if !slaves.is_empty() {
+        udp.set_read_timeout(Some(Duration::from_millis(100)))
+            .map_err(MasterError::Udp)?;
+        let sock = udp.try_clone().map_err(MasterError::Udp)?;
+        let tx = tx.clone();
+        let stop = Arc::clone(&stop);
+        std::thread::Builder::new()
+            .name("statuses".into())
+            .spawn(move || status_reader(&sock, clock, &tx, &stop))
+            .map_err(setup)?;
+    }
     let mut source = match &args.pose {
         PoseSpec::Sim => {
             let sc = tools::scenario::Scenario::load(&args.scenario).map_err(setup)?;
@@ -399,11 +414,7 @@ fn run(args: &Args) -> Result<(), MasterError> {
     let mut heading_source = None;
     let mut outbox: Vec<(NodeId, LinkMessage)> = Vec::new();
     let mut events: Vec<RosterEvent> = Vec::new();
-    let mut reply_buf = [0u8; 512];
     let mut refused_replies = 0u64;
-    if !slaves.is_empty() {
-        udp.set_nonblocking(true).map_err(MasterError::Udp)?;
-    }
     loop {
         let now = clock.now();
         if stop.load(Ordering::Relaxed) || args.duration.is_some_and(|d| now >= d) {
@@ -458,6 +469,26 @@ fn run(args: &Args) -> Result<(), MasterError> {
                     .flatten(),
                 (Input::CanError(why), _) => {
                     warn_source.refused(clock.now(), "CAN receive", &why);
+                    None
+                }
+                (Input::Status(bytes, t), _) => {
+                    let got = match &mut replies {
+                        Some(v) => v.verify(&bytes).ok().map(|ok| (ok.sender, ok.message)),
+                        None => None,
+                    };
+                    match got {
+                        Some((from, msg)) if roster.has(&from) => {
+                            events.extend(roster.on_status(&from, &msg, t));
+                        }
+                        _ => {
+                            refused_replies += 1;
+                            warn_input.refused(
+                                t,
+                                "status refused",
+                                &"not authentic, or not from a roster slave",
+                            );
+                        }
+                    }
                     None
                 }
                 (Input::Operator(bytes, t), _) => {
@@ -577,30 +608,6 @@ fn run(args: &Args) -> Result<(), MasterError> {
             }
         }
         if !slaves.is_empty() {
-            // Statuses back from the slaves (bounded: what one pass finds waiting).
-            for _ in 0..64 {
-                let Ok((n, _)) = udp.recv_from(&mut reply_buf) else {
-                    break;
-                };
-                let bytes = reply_buf.get(..n).unwrap_or(&[]);
-                let got = match &mut replies {
-                    Some(v) => v.verify(bytes).ok().map(|ok| (ok.sender, ok.message)),
-                    None => None,
-                };
-                match got {
-                    Some((from, msg)) if roster.has(&from) => {
-                        events.extend(roster.on_status(&from, &msg, now));
-                    }
-                    _ => {
-                        refused_replies += 1;
-                        warn_input.refused(
-                            now,
-                            "status refused",
-                            &"not authentic, or not from a roster slave",
-                        );
-                    }
-                }
-            }
             // A slave engages FOLLOW or GOTO only with a fresh master state: the commands go
             // out once an M has (after it, in the same pass, on the same socket).
             outbox.clear();
@@ -938,6 +945,31 @@ fn gpsd_connect(host: &str, port: u16) -> Result<TcpStream, String> {
         .and_then(|()| s.write_all(WATCH_REQUEST.as_bytes()))
         .map_err(|e| format!("gpsd {addr}: {e}"))?;
     Ok(s)
+}
+
+/// Reads datagrams from the master's socket until `stop` and passes them on with their receipt
+/// time (at most 512 bytes each: a status is at most 256).
+fn status_reader(udp: &UdpSocket, clock: Clock, tx: &Sender<Input>, stop: &AtomicBool) {
+    let mut buf = [0u8; 512];
+    while !stop.load(Ordering::Relaxed) {
+        match udp.recv_from(&mut buf) {
+            Ok((n, _)) => {
+                let bytes = buf.get(..n).unwrap_or(&[]).to_vec();
+                if tx.send(Input::Status(bytes, clock.now())).is_err() {
+                    return;
+                }
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                        | std::io::ErrorKind::ConnectionRefused
+                ) => {}
+            Err(_) => std::thread::sleep(Duration::from_millis(100)),
+        }
+    }
 }
 
 /// Reads frames until `stop` and passes them on with their receipt time.
