@@ -478,7 +478,17 @@ fn run_realtime(cli: &Cli, iface: &str, mut ecus: PlantEcus) -> Result<(), Plant
     let mut skipped: u64 = 0;
     let mut next_status = STATUS_EVERY_S;
     let mut batch: Vec<Frame> = Vec::new();
-    tracing::info!(iface, period_s = dt, "plant running in realtime");
+    // Truth time 0 on the wall clock, so that two plants' truths can be put on one time line.
+    let start_unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+        - origin.elapsed().as_secs_f64();
+    tracing::info!(
+        iface,
+        period_s = dt,
+        start_unix = format!("{start_unix:.6}"),
+        "plant running in realtime"
+    );
     loop {
         let now = Instant::now();
         let deadline = schedule.next_deadline();

@@ -386,7 +386,8 @@ fn the_page_commands_a_real_slave_through_the_master_and_every_action_is_audited
     wait_gate(&addr, "engaged");
 
     // The master ends: its summary counts what it took and refused.
-    let _ = master.0.kill();
+    let pid = nix::unistd::Pid::from_raw(master.0.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).unwrap();
     let _ = master.0.wait();
     let mut err = String::new();
     master
@@ -442,7 +443,14 @@ fn the_page_commands_a_real_slave_through_the_master_and_every_action_is_audited
         assert!(what.starts_with(w), "{what} vs {w}: {text}");
         assert!(outcome.starts_with(o), "{outcome} vs {o}: {text}");
     }
-    assert!(err.is_empty() || !err.contains("panicked"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    // Taken: FOLLOW, STOP, FOLLOW, RE-ENGAGE; refused by the master: the GOTO 2.5 km away (the
+    // supervisor refused d = 150 m and slave9 itself: they never reached the master).
+    assert!(
+        err.contains("operator requests: accepted 4, refused 1 (link 0:")
+            && err.contains("target outside the field 1)"),
+        "{err}"
+    );
 }
 
 /// A master asked to take operator requests it could not judge refuses to start, by name.
