@@ -34,6 +34,8 @@ pub enum FileKind {
     Token,
     /// A field map: the boundary and no-go zones (GeoJSON).
     FieldMap,
+    /// A scripted driver's schedule (plant-vcan --drive).
+    Drive,
     /// A candump log (data, streamed line by line: no size limit, a regular file only).
     Log,
 }
@@ -60,6 +62,7 @@ impl fmt::Display for FileKind {
             Self::Key => "key",
             Self::Token => "token",
             Self::FieldMap => "field map",
+            Self::Drive => "drive schedule",
             Self::Log => "candump log",
         })
     }

@@ -235,9 +235,24 @@ impl PlantEcus {
         self.tractor.set_pose(x, y, heading)
     }
 
+    /// The driver's hands (`--drive`): wish engine speed, gear and curvature at `t` as the
+    /// commands on the bus would, through the same actuator models; each wish is held for its
+    /// command's staleness period, so a driver calls this every step.
+    pub fn drive(&mut self, t: f64, rpm: f64, gear: i32, curvature_per_m: f64) {
+        self.holding = false;
+        self.rpm.set(Some(rpm), t);
+        self.gear.set(Some(gear), t);
+        self.curvature.set(Some(curvature_per_m), t);
+    }
+
     /// Start moving already (scenario initial speed): engine rpm and gear.
     pub fn set_drive(&mut self, rpm: f64, gear: i32) -> Result<(), PlantError> {
         self.tractor.set_drive(rpm, gear)
+    }
+
+    /// The drivetrain table (engine speed and gear for a ground speed).
+    pub fn drivetrain(&self) -> &dbc::drivetrain::DrivetrainTable {
+        self.tractor.drivetrain()
     }
 
     /// The model's state (ground truth).

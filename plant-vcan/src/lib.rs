@@ -14,6 +14,7 @@ pub mod vehicle;
 
 pub use error::PlantError;
 pub use tractor::{PlantCommands, Tractor, TractorState};
+pub mod drive;
 pub mod ecus;
 pub mod faults;
 

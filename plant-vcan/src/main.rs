@@ -167,6 +167,14 @@ struct Cli {
     #[arg(long, value_name = "ECU")]
     stop_ecu: Option<EcuRole>,
 
+    /// A scripted driver, the human stand-in of a master vehicle (realtime only): one row per
+    /// line, `T SPEED CURVATURE` (s since the start, wished ground speed m/s, curvature 1/m as
+    /// AGSC signs it); from each row's time the driver holds that speed (through the engine
+    /// governor and one gear shift at a time) and curvature (through the steering actuator).
+    /// With it, commands from the bus are overridden every step.
+    #[arg(long, value_name = "FILE")]
+    drive: Option<PathBuf>,
+
     /// Fault: when the --stop-ecu ECU stops, s.
     #[arg(long, value_name = "S", default_value_t = 0.0)]
     stop_ecu_at: f64,
@@ -250,6 +258,11 @@ fn build_plant(cli: &Cli) -> Result<PlantEcus, PlantError> {
         return Err(PlantError::Config(format!(
             "--duration {d} s must be finite and > 0"
         )));
+    }
+    if cli.drive.is_some() && matches!(cli.clock, Clock::Lockstep) {
+        return Err(PlantError::Config(
+            "--drive is for realtime runs (a lockstep plant is driven by its gateway)".into(),
+        ));
     }
     if !(cli.start_speed.is_finite() && cli.start_speed >= 0.0) {
         return Err(PlantError::Config(format!(
@@ -468,6 +481,17 @@ fn run_realtime(cli: &Cli, iface: &str, mut ecus: PlantEcus) -> Result<(), Plant
         _ => tracing::info!("{rt}"),
     }
     let mut truth = cli.truth.as_deref().map(TruthFile::create).transpose()?;
+    let drive = match &cli.drive {
+        Some(p) => {
+            let text = dbc::side_file::read_to_string(p, dbc::side_file::FileKind::Drive)
+                .map_err(|e| PlantError::Config(e.to_string()))?;
+            let d = plant_vcan::drive::DriveSchedule::parse(&text)
+                .map_err(|e| PlantError::Config(format!("--drive {}: {e}", p.display())))?;
+            tracing::info!(rows = d.rows().len(), "scripted driver: {}", p.display());
+            Some(d)
+        }
+        None => None,
+    };
     let mut link = Link::new(iface);
     let origin = Instant::now();
     let elapsed = |now: Instant| now.duration_since(origin).as_secs_f64();
@@ -537,6 +561,13 @@ fn run_realtime(cli: &Cli, iface: &str, mut ecus: PlantEcus) -> Result<(), Plant
         for _ in 0..steps {
             let t = k as f64 * dt;
             if k > 0 {
+                if let Some(d) = &drive {
+                    // The driver's hands: the wish of the schedule's row, one shift at a time.
+                    let w = d.at(t);
+                    let gear = ecus.state().gear_current;
+                    let s = ecus.drivetrain().nearest_reachable(w.speed_mps, gear);
+                    ecus.drive(t, s.rpm, s.gear, w.curvature_per_m);
+                }
                 batch.extend(ecus.step(t, dt)?);
             }
             if let Some(tf) = truth.as_mut() {
