@@ -7,6 +7,7 @@
 //! - `operator`: the manager's requests to the master (the operator role), judged; the
 //!   master's answer and its command board. `field_map`: the field's boundary and no-go zones.
 //! - `roster`: the master's slaves and the life of each one's command.
+//! - `record`: the supervisor's recording of a run in MCAP (`supervisor --record FILE.mcap`).
 //! - `master_link`: the link options and `M` that `master` and `master-sim` share.
 //! - `bin/master-sim.rs`: the bench's simulated master (scenario files, UDP or zenoh link);
 //!   `bin/master.rs`: the master node of a real vehicle (docs/master.md).
@@ -18,5 +19,6 @@ pub mod field_map;
 pub mod master_link;
 pub mod operator;
 pub mod pose;
+pub mod record;
 pub mod roster;
 pub mod supervisor;
