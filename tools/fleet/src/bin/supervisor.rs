@@ -13,6 +13,13 @@
 //! (who, what, which vehicles) is committed before it is sent, each vehicle's outcome after,
 //! and every release a vehicle reports with its reason; the page shows it (`/api/audit`) and
 //! `supervisor --audit FILE --export csv` writes it out.
+//!
+//! `--record FILE.mcap` records every state and signals sample accepted, as received, in MCAP
+//! (`fleet::record`; a channel per vehicle and topic), for Foxglove. The file is created before
+//! any socket opens and never overwritten. A write error stops the recording, never the page.
+//! SIGINT or SIGTERM ends the page's event streams, then the server, and finishes the file
+//! (summary and footer); a SIGKILL leaves it without them (docs/supervisor.md says what a
+//! reader recovers).
 
 use axum::Json;
 use axum::Router;
@@ -25,6 +32,7 @@ use axum::routing::{get, post};
 use clap::Parser;
 use fleet::audit::{AuditStore, Entry, Kind};
 use fleet::operator::{CommandBoard, OperatorReply};
+use fleet::record::{RecordError, RecordStats, Recorder};
 use fleet::roster::CommandSpec;
 use fleet::supervisor::{FleetView, Token, parse_key};
 use gateway::io::telemetry_zenoh::ZenohOptions;
@@ -33,12 +41,13 @@ use gateway::telemetry::{self, SignalSample, VehicleState};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-use tokio::sync::broadcast;
+use tokio::signal::unix::{SignalKind, signal};
+use tokio::sync::{broadcast, watch};
 use zenoh::Wait;
 
 const INDEX_HTML: &str = include_str!("../../../assets/supervisor/index.html");
@@ -67,6 +76,10 @@ struct Args {
     /// this SQLite file (created if missing; WAL, each row synced before the action goes out).
     #[arg(long, value_name = "FILE")]
     audit: Option<PathBuf>,
+    /// Record every state and signals sample in this MCAP file (a new file: an existing one
+    /// is refused; finished on SIGINT or SIGTERM). Open it in Foxglove.
+    #[arg(long, value_name = "FILE.mcap", conflicts_with = "export")]
+    record: Option<PathBuf>,
     /// Write the --audit trail to standard output in this format and exit.
     #[arg(long, value_enum, requires = "audit")]
     export: Option<ExportFormat>,
@@ -101,6 +114,17 @@ fn unix_now() -> f64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// Our clock now: Unix s, and the same in ns (a recording's log time).
+fn receive_time() -> (f64, u64) {
+    let d = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default();
+    (
+        d.as_secs_f64(),
+        u64::try_from(d.as_nanos()).unwrap_or(u64::MAX),
+    )
 }
 
 /// One event for the page.
@@ -159,6 +183,33 @@ struct Shared {
     audit: Option<Mutex<AuditStore>>,
     identity: String,
     audit_failures: AtomicU64,
+    /// The MCAP recording (`--record`).
+    recording: Option<Recording>,
+    /// Set on SIGINT / SIGTERM: the page's event streams end, so the server can stop.
+    shutdown: watch::Sender<bool>,
+}
+
+/// `--record`: the file, and its writer (taken out when finished).
+struct Recording {
+    path: PathBuf,
+    recorder: Mutex<Option<Recorder<std::io::BufWriter<std::fs::File>>>>,
+}
+
+/// Removes the recording file this run created when the page never started: it holds the
+/// header alone, and the next run would be refused because of it.
+struct RemoveUnlessStarted<'a> {
+    path: Option<&'a Path>,
+    started: &'a AtomicBool,
+}
+
+impl Drop for RemoveUnlessStarted<'_> {
+    fn drop(&mut self) {
+        if let Some(p) = self.path
+            && !self.started.load(Ordering::Relaxed)
+        {
+            let _ = std::fs::remove_file(p);
+        }
+    }
 }
 
 impl Shared {
@@ -255,6 +306,28 @@ fn run(args: &Args) -> Result<(), String> {
         gateway::link::first_seq_now(),
     )
     .map_err(|e| format!("--operator-id: {e}"))?;
+    // The recording's file before any socket opens: a path that exists, or whose directory
+    // does not, is refused by name here.
+    let started = AtomicBool::new(false);
+    let mut remove_unless_started = RemoveUnlessStarted {
+        path: None,
+        started: &started,
+    };
+    let recording = match &args.record {
+        Some(p) => {
+            let file = fleet::record::create_file(p).map_err(|e| e.to_string())?;
+            // Created by this run: removed if the page never starts.
+            remove_unless_started.path = Some(p);
+            let rec = Recorder::new(std::io::BufWriter::new(file))
+                .map_err(|e| format!("{}: {e}", p.display()))?;
+            tracing::info!("recording to {}", p.display());
+            Some(Recording {
+                path: p.clone(),
+                recorder: Mutex::new(Some(rec)),
+            })
+        }
+        None => None,
+    };
     let session = gateway::io::telemetry_zenoh::open_session(&ZenohOptions {
         mode: args.zenoh.mode.clone(),
         connect: args.zenoh.connect.clone(),
@@ -284,6 +357,8 @@ fn run(args: &Args) -> Result<(), String> {
         audit,
         identity,
         audit_failures: AtomicU64::new(0),
+        recording,
+        shutdown: watch::Sender::new(false),
     });
     // SS replies: verified with the link key; only a vehicle's own id counts for it.
     let reply_verifier = Arc::new(Mutex::new(Verifier::new(key)));
@@ -350,20 +425,41 @@ fn run(args: &Args) -> Result<(), String> {
         .enable_all()
         .build()
         .map_err(|e| e.to_string())?;
-    rt.block_on(async move {
+    let served = rt.block_on(async {
+        // Before the address is printed: a signal from then on is ours, never the default
+        // (which would kill us with the recording unfinished).
+        let mut sigint = signal(SignalKind::interrupt()).map_err(|e| format!("SIGINT: {e}"))?;
+        let mut sigterm = signal(SignalKind::terminate()).map_err(|e| format!("SIGTERM: {e}"))?;
         let listener = tokio::net::TcpListener::bind(args.http)
             .await
             .map_err(|e| format!("HTTP {}: {e}", args.http))?;
         let addr = listener.local_addr().map_err(|e| e.to_string())?;
+        started.store(true, Ordering::Relaxed);
+        if shared.recording.is_some() {
+            tokio::spawn(flush_recording_every(Arc::clone(&shared)));
+        }
         println!("supervisor: open http://{addr}/");
         tracing::info!("serving the page on http://{addr}/ (subscribed to tractor/**)");
+        let sh = Arc::clone(&shared);
         axum::serve(listener, app)
-            .with_graceful_shutdown(async {
-                let _ = tokio::signal::ctrl_c().await;
+            .with_graceful_shutdown(async move {
+                let which = tokio::select! {
+                    _ = sigint.recv() => "SIGINT",
+                    _ = sigterm.recv() => "SIGTERM",
+                };
+                tracing::info!("{which}: stopping");
+                // The page's event streams end; the server then stops once no request is open.
+                sh.shutdown.send_replace(true);
             })
             .await
             .map_err(|e| e.to_string())
-    })?;
+    });
+    let recorded = if started.load(Ordering::Relaxed) {
+        finish_recording(&shared)
+    } else {
+        Ok(())
+    };
+    served?;
     tracing::info!(
         samples = shared.received.load(Ordering::Relaxed),
         rejected = lock(&shared.fleet).rejected,
@@ -371,7 +467,89 @@ fn run(args: &Args) -> Result<(), String> {
         audit_failures = shared.audit_failures.load(Ordering::Relaxed),
         "supervisor stopped"
     );
-    Ok(())
+    recorded
+}
+
+/// Close the recording's open chunk every [`fleet::record::FLUSH_PERIOD`]: a kill loses at
+/// most that much.
+async fn flush_recording_every(shared: Arc<Shared>) {
+    let mut tick = tokio::time::interval(fleet::record::FLUSH_PERIOD);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tick.tick().await;
+        let Some(r) = &shared.recording else { return };
+        let mut slot = lock(&r.recorder);
+        let Some(rec) = slot.as_mut() else { return };
+        if let Err(e) = rec.flush() {
+            tracing::error!(file = %r.path.display(), "{e}; the page goes on without it");
+        }
+    }
+}
+
+/// Write an accepted sample to the recording (`--record`). A full channel table drops the
+/// sample (logged at 1, 2, 4, … drops); a write error stops the recording, never the page.
+fn record(shared: &Shared, sample: fleet::record::Sample<'_>, bytes: &[u8], rx_ns: u64) {
+    let Some(r) = &shared.recording else { return };
+    let mut slot = lock(&r.recorder);
+    // None: finished at shutdown.
+    let Some(rec) = slot.as_mut() else { return };
+    match rec.write(sample, bytes, rx_ns) {
+        Ok(()) | Err(RecordError::Stopped) => {}
+        Err(e @ RecordError::ChannelsFull { .. }) => {
+            let n = rec.stats().dropped;
+            if n.is_power_of_two() {
+                tracing::warn!(dropped = n, "{e}");
+            }
+        }
+        Err(e) => tracing::error!(file = %r.path.display(), "{e}; the page goes on without it"),
+    }
+}
+
+/// At shutdown: the summary and the footer, the file synced, and a line on stderr with what
+/// was written. An error when the recording had stopped or cannot be finished (exit status 1).
+fn finish_recording(shared: &Shared) -> Result<(), String> {
+    let Some(r) = &shared.recording else {
+        return Ok(());
+    };
+    let Some(rec) = lock(&r.recorder).take() else {
+        return Ok(());
+    };
+    let path = r.path.display();
+    let st = rec.stats();
+    let dropped = if st.dropped > 0 {
+        format!(
+            "; {} samples dropped (more than {} channels)",
+            st.dropped,
+            fleet::record::MAX_CHANNELS
+        )
+    } else {
+        String::new()
+    };
+    if st.stopped {
+        return Err(format!(
+            "recording {path} stopped at a write error after {} messages on {} channels \
+             ({} samples not written{dropped}); it has no footer: `mcap recover` reads it",
+            st.messages, st.channels, st.not_written
+        ));
+    }
+    let synced = rec
+        .finish()
+        .map_err(|e| e.to_string())
+        .and_then(|(_, w)| w.into_inner().map_err(|e| e.error().to_string()))
+        .and_then(|f| f.sync_all().map_err(|e| e.to_string()));
+    match synced {
+        Ok(()) => {
+            eprintln!(
+                "supervisor: recorded {} messages on {} channels to {path}{dropped}",
+                st.messages, st.channels
+            );
+            Ok(())
+        }
+        Err(e) => Err(format!(
+            "recording {path}: {e} (after {} messages on {} channels)",
+            st.messages, st.channels
+        )),
+    }
 }
 
 fn token_mode_warning(meta: &std::fs::Metadata) -> Option<String> {
@@ -393,7 +571,7 @@ fn on_sample(shared: &Shared, key: &str, bytes: &[u8]) {
     let Some(topic) = parse_key(key) else {
         return;
     };
-    let rx = unix_now();
+    let (rx, rx_ns) = receive_time();
     let ev = match topic.topic.as_str() {
         "state" => match telemetry::decode::<VehicleState>(bytes) {
             Ok(s) => {
@@ -406,6 +584,8 @@ fn on_sample(shared: &Shared, key: &str, bytes: &[u8]) {
                     }
                     before == Some(telemetry::Gate::Engaged)
                 };
+                // Accepted: recorded as received.
+                record(shared, fleet::record::Sample::State(&s), bytes, rx_ns);
                 if was_engaged && s.gate == telemetry::Gate::Disengaged {
                     let reason = s.disengage_reason.as_deref().unwrap_or("no reason given");
                     let _ = shared.audit(&Entry {
@@ -462,6 +642,7 @@ fn on_sample(shared: &Shared, key: &str, bytes: &[u8]) {
                 if !lock(&shared.fleet).on_signals(&topic, s.clone()) {
                     return;
                 }
+                record(shared, fleet::record::Sample::Signals(&s), bytes, rx_ns);
                 PageEvent::Signals {
                     key: format!("{}/{}", topic.fleet, topic.vehicle),
                     sample: Box::new(s),
@@ -489,10 +670,23 @@ async fn events_stream(
     State(shared): State<Arc<Shared>>,
 ) -> Sse<impl futures_util::Stream<Item = Result<Event, std::convert::Infallible>>> {
     let rx = shared.events.subscribe();
-    let stream = futures_util::stream::unfold(rx, |mut rx| async move {
+    let stop = shared.shutdown.subscribe();
+    // Each stream ends at shutdown: the server waits for open responses before it stops.
+    let stream = futures_util::stream::unfold((rx, stop), |(mut rx, mut stop)| async move {
         loop {
-            match rx.recv().await {
-                Ok(text) => return Some((Ok(Event::default().data(text)), rx)),
+            if *stop.borrow_and_update() {
+                return None;
+            }
+            let got = tokio::select! {
+                got = rx.recv() => got,
+                changed = stop.changed() => match changed {
+                    Ok(()) => continue,
+                    // The sender is gone: so is the server.
+                    Err(_) => return None,
+                },
+            };
+            match got {
+                Ok(text) => return Some((Ok(Event::default().data(text)), (rx, stop))),
                 // A slow page missed some samples: carry on with the newest.
                 Err(broadcast::error::RecvError::Lagged(_)) => continue,
                 Err(broadcast::error::RecvError::Closed) => return None,
@@ -507,6 +701,9 @@ struct Snapshot {
     now_unix: f64,
     rejected: u64,
     vehicles: Vec<SnapshotVehicle>,
+    /// What `--record` has written so far (absent without it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    recording: Option<RecordStats>,
 }
 
 #[derive(Debug, Serialize)]
@@ -519,10 +716,15 @@ struct SnapshotVehicle {
 
 async fn fleet_snapshot(State(shared): State<Arc<Shared>>) -> Json<Snapshot> {
     let now = unix_now();
+    let recording = shared
+        .recording
+        .as_ref()
+        .and_then(|r| lock(&r.recorder).as_ref().map(Recorder::stats));
     let f = lock(&shared.fleet);
     Json(Snapshot {
         now_unix: now,
         rejected: f.rejected,
+        recording,
         vehicles: f
             .vehicles()
             .iter()
