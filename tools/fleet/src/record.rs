@@ -20,20 +20,23 @@
 //! # Bounds
 //!
 //! At most [`MAX_CHANNELS`] channels: a sample for another is dropped and counted
-//! ([`RecordError::ChannelsFull`]), and no table grows. The chunks are uncompressed (the crate
-//! without its zstd and lz4 C code); [`Recorder::flush`] closes the open one, and the supervisor
-//! calls it every [`FLUSH_PERIOD`]. The writer keeps one chunk index per chunk (about 100 bytes)
-//! for the summary, so its memory grows by that much a second while samples come.
+//! ([`RecordError::ChannelsFull`]), and no table grows. A chunk is uncompressed (the crate
+//! without its zstd and lz4 C code) and built in memory, then written whole when
+//! [`Recorder::flush`] closes it (the supervisor calls it every [`FLUSH_PERIOD`]): the file on
+//! disk is always whole records, never a chunk whose length is still to be filled in. So memory
+//! holds one period's samples, and the writer one chunk index per chunk (about 100 bytes) for the
+//! summary, which grows by that much a period while samples come.
 //!
 //! # Failures and kills
 //!
 //! The first write error stops the recording: the writer is dropped without writing another
-//! byte, and every later sample is counted as not written ([`RecordError::Stopped`]). Such a
-//! file, like one whose writer was killed (SIGKILL, power loss), has no summary and no footer:
-//! `mcap recover` (or the crate's `MessageReader` with `skip_end_magic`) reads every message up
-//! to the last chunk closed, i.e. all but at most the last [`FLUSH_PERIOD`]; a reader that wants
-//! the footer (Foxglove opening the file, `mcap info`) refuses it until it is recovered.
-//! [`Recorder::finish`] writes the summary and the footer.
+//! byte; the samples of the chunk that failed and every later one are counted as not written
+//! ([`RecordError::Stopped`]). Such a file, like one whose writer was killed (SIGKILL, power
+//! loss), has no summary and no footer, and holds every message up to the last chunk written,
+//! i.e. all but at most the last [`FLUSH_PERIOD`]: readers that go through the file from its
+//! start read them (`mcap recover`, which writes an indexed copy; the crate's readers with
+//! `IgnoreEndMagic` / `skip_end_magic`), a reader that wants the footer (`mcap info`, the crate's
+//! `Summary::read`) refuses the file. [`Recorder::finish`] writes the summary and the footer.
 
 use gateway::telemetry::{SignalSample, VehicleState};
 use mcap::records::MessageHeader;
@@ -45,7 +48,7 @@ use std::time::Duration;
 
 /// Most channels a recording holds (vehicles × 2 topics).
 pub const MAX_CHANNELS: usize = 256;
-/// How often the supervisor closes the open chunk (what a kill may lose).
+/// How often the supervisor writes the open chunk to the file (what a kill may lose).
 pub const FLUSH_PERIOD: Duration = Duration::from_secs(1);
 /// Schema name of the state channels.
 pub const STATE_SCHEMA: &str = "tractor.VehicleState";
@@ -170,7 +173,7 @@ pub fn unix_s_to_ns(t: f64) -> u64 {
 /// What has been recorded so far.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RecordStats {
-    /// Messages written.
+    /// Messages written (the open chunk's included: on disk at the next flush).
     pub messages: u64,
     /// Channels opened.
     pub channels: usize,
@@ -178,7 +181,7 @@ pub struct RecordStats {
     pub dropped: u64,
     /// Write errors (the first one stops the recording).
     pub write_errors: u64,
-    /// Samples not written because of a write error (the failing one and every later one).
+    /// Samples not written because of a write error (the failed chunk's, and every later one).
     pub not_written: u64,
     /// Whether a write error stopped the recording.
     pub stopped: bool,
@@ -199,8 +202,8 @@ pub struct Recorder<W: Write + Seek> {
     channels: HashMap<String, Channel>,
     stats: RecordStats,
     last_log_time: u64,
-    /// Messages written since the open chunk was closed.
-    unflushed: bool,
+    /// Messages in the open chunk (in memory until [`Recorder::flush`]).
+    in_open_chunk: u64,
 }
 
 impl<W: Write + Seek> std::fmt::Debug for Recorder<W> {
@@ -258,8 +261,12 @@ pub fn create_file(path: &Path) -> Result<std::fs::File, RecordError> {
 impl<W: Write + Seek> Recorder<W> {
     /// Start a recording: the MCAP header and the two schemas.
     pub fn new(w: W) -> Result<Self, RecordError> {
+        // No seeking: each chunk is built in memory and written whole (never a placeholder
+        // length on disk); no size limit: a chunk ends at flush() alone.
         let opts = mcap::WriteOptions::new()
             .compression(None)
+            .disable_seeking(true)
+            .chunk_size(None)
             .profile("")
             .library(concat!("fleet supervisor ", env!("CARGO_PKG_VERSION")));
         let mut writer = opts.create(w).map_err(RecordError::Start)?;
@@ -283,7 +290,7 @@ impl<W: Write + Seek> Recorder<W> {
             channels: HashMap::new(),
             stats: RecordStats::default(),
             last_log_time: 0,
-            unflushed: false,
+            in_open_chunk: 0,
         })
     }
 
@@ -348,15 +355,15 @@ impl<W: Write + Seek> Recorder<W> {
         }
         self.last_log_time = log_time;
         self.stats.messages += 1;
-        self.unflushed = true;
+        self.in_open_chunk += 1;
         Ok(())
     }
 
-    /// Close the open chunk and flush the file, so that a reader of a file without a footer
+    /// Write the open chunk and flush the file, so that a reader of a file without a footer
     /// (after a kill) sees every message up to here. Nothing to do when nothing was written
     /// since the last call, or when the recording has stopped.
     pub fn flush(&mut self) -> Result<(), RecordError> {
-        if !self.unflushed {
+        if self.in_open_chunk == 0 {
             return Ok(());
         }
         let Some(writer) = self.writer.as_mut() else {
@@ -364,7 +371,7 @@ impl<W: Write + Seek> Recorder<W> {
         };
         match writer.flush() {
             Ok(()) => {
-                self.unflushed = false;
+                self.in_open_chunk = 0;
                 Ok(())
             }
             Err(source) => Err(self.stop(None, source)),
@@ -372,13 +379,16 @@ impl<W: Write + Seek> Recorder<W> {
     }
 
     /// Stop at a write error: the writer goes without another byte (its own drop would write
-    /// the summary after a half-written message).
+    /// the summary after whatever failed). The open chunk's messages are lost with it.
     fn stop(&mut self, topic: Option<String>, source: mcap::McapError) -> RecordError {
         if let Some(w) = self.writer.take() {
             drop(w.into_inner());
         }
         self.stats.write_errors += 1;
         self.stats.stopped = true;
+        self.stats.messages = self.stats.messages.saturating_sub(self.in_open_chunk);
+        self.stats.not_written += self.in_open_chunk;
+        self.in_open_chunk = 0;
         match topic {
             Some(topic) => {
                 self.stats.not_written += 1;

@@ -2,8 +2,8 @@
 //! of two vehicles on zenoh (and two samples the supervisor refuses), waits until `/api/fleet`
 //! shows them, stops the supervisor with SIGINT while a page's event stream is open, and reads
 //! the file back with the mcap crate: the four channels, one message per sample accepted with
-//! its bytes and times, the summary and footer. A SIGKILL leaves a file without a footer whose
-//! messages up to the last chunk closed (at most 1 s old) a recovering reader still reads; a
+//! its bytes and times, the summary and footer. A SIGKILL leaves a file without a footer, whole
+//! records up to the last chunk written (at most 1 s old), which a reader from the start reads; a
 //! path that exists, or whose directory does not, is refused by name before any socket opens.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -411,21 +411,23 @@ fn every_sample_accepted_is_recorded_and_the_file_finished_on_sigint() {
 }
 
 #[test]
-fn a_sigkill_leaves_no_footer_and_every_message_up_to_the_last_flush() {
+fn a_sigkill_leaves_no_footer_and_whole_records_up_to_the_last_chunk() {
     let dir = temp("sigkill");
     let file = dir.join("run.mcap");
     let mut run = start(&dir, &file);
     let sent = publish(&run);
-    // What `mcap recover` reads: no end magic needed, up to the first record cut short.
+    // What a reader from the file's start (`mcap recover`) reads without a footer: whole
+    // records, never an error; the chunk being built is in memory, not on disk.
     let recovered = |bytes: &[u8]| -> Vec<mcap::Message<'static>> {
         mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
-            .map(|m| m.map_while(Result::ok).collect())
-            .unwrap_or_default()
+            .unwrap()
+            .map(|m| m.unwrap())
+            .collect()
     };
-    // The open chunk is closed every second: wait until it has been.
+    // The chunk being built is written every second: wait until it has been.
     let t0 = Instant::now();
     while (recovered(&std::fs::read(&file).unwrap()).len() as u64) < ACCEPTED {
-        assert!(t0.elapsed() < BOUND, "the chunk never closed");
+        assert!(t0.elapsed() < BOUND, "the chunk never written");
         std::thread::sleep(Duration::from_millis(50));
     }
     run.child.kill().unwrap();

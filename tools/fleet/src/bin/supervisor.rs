@@ -470,7 +470,7 @@ fn run(args: &Args) -> Result<(), String> {
     recorded
 }
 
-/// Close the recording's open chunk every [`fleet::record::FLUSH_PERIOD`]: a kill loses at
+/// Write the recording's open chunk every [`fleet::record::FLUSH_PERIOD`]: a kill loses at
 /// most that much.
 async fn flush_recording_every(shared: Arc<Shared>) {
     let mut tick = tokio::time::interval(fleet::record::FLUSH_PERIOD);

@@ -231,26 +231,17 @@ impl Seek for Shared {
 
 #[test]
 fn a_write_error_stops_the_recording_and_nothing_is_written_after_it() {
-    // The header and the schemas (about 7 kB) fit; a few samples more do not.
+    // The header and the schemas (about 7 kB) fit; the next chunk does not.
     let out = Shared::new(16 * 1024);
     let mut r = Recorder::new(out.clone()).unwrap();
     let s = state("slave1", 0);
     let bytes = encode(&s);
-    let mut first_error = None;
-    for i in 0..100 {
-        match r.write(Sample::State(&s), &bytes, RX0 + i) {
-            Ok(()) => {}
-            Err(e) => {
-                first_error = Some((i, e));
-                break;
-            }
-        }
+    // In memory until the chunk is written.
+    for i in 0..20 {
+        r.write(Sample::State(&s), &bytes, RX0 + i).unwrap();
     }
-    let (at, e) = first_error.expect("16 kB are full after a few samples");
-    assert!(
-        matches!(&e, RecordError::Write { topic, .. } if topic == "/tractor/fleet1/slave1/state"),
-        "{e}"
-    );
+    let e = r.flush().unwrap_err();
+    assert!(matches!(e, RecordError::Flush(_)), "{e}");
     assert!(e.to_string().contains("disk full (test)"), "{e}");
     let written = *out.written.lock().unwrap();
     for i in 0..3 {
@@ -263,7 +254,8 @@ fn a_write_error_stops_the_recording_and_nothing_is_written_after_it() {
     let st = r.stats();
     assert_eq!(
         (st.messages, st.write_errors, st.not_written, st.stopped),
-        (at, 1, 4, true)
+        (0, 1, 23, true),
+        "the failed chunk's samples and the later ones"
     );
     assert!(matches!(r.finish(), Err(RecordError::Stopped)));
     assert_eq!(
@@ -271,17 +263,25 @@ fn a_write_error_stops_the_recording_and_nothing_is_written_after_it() {
         written,
         "not a byte after the error, not even at finish"
     );
+    // What is on disk is the header and the schemas, whole.
+    let bytes = out.bytes();
+    assert!(mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into()).is_ok());
 }
 
 #[test]
 fn a_flushed_recording_without_a_footer_reads_up_to_the_last_flush() {
     let out = Shared::new(usize::MAX);
     let mut r = Recorder::new(out.clone()).unwrap();
+    // What a reader from the start sees of a file without a footer (`mcap recover`): whole
+    // records at every moment, never an error, however many messages.
     let readable = |out: &Shared| -> usize {
         let bytes = out.bytes();
-        // What `mcap recover` does: no end magic needed; stop at the first record cut short.
-        mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())
-            .map_or(0, |m| m.take_while(Result::is_ok).count())
+        let all: Vec<_> =
+            mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic.into())
+                .unwrap()
+                .collect();
+        assert!(all.iter().all(Result::is_ok), "{all:?}");
+        all.len()
     };
     for i in 0..5 {
         let s = state("slave1", i);
