@@ -1,5 +1,5 @@
 //! The supervisor's recording of a run in MCAP (`supervisor --record FILE.mcap`, issue #23 item
-//! 3): every state and signals sample it accepts, as received, in a file Foxglove opens.
+//! 3): every state and signals sample it accepts, as received, in a file for Foxglove.
 //!
 //! # Layout
 //!
@@ -23,7 +23,8 @@
 //! ([`RecordError::ChannelsFull`]), and no table grows. A chunk is uncompressed (the crate
 //! without its zstd and lz4 C code) and built in memory, then written whole when
 //! [`Recorder::flush`] closes it (the supervisor calls it every [`FLUSH_PERIOD`]): the file on
-//! disk is always whole records, never a chunk whose length is still to be filled in. So memory
+//! disk is whole records, never a chunk whose length is still to be filled in (only a kill in
+//! the middle of a chunk's own write leaves that chunk cut short). So memory
 //! holds one period's samples, and the writer one chunk index per chunk (about 100 bytes) for the
 //! summary, which grows by that much a period while samples come.
 //!
