@@ -264,3 +264,52 @@ fn dead_reckoning_uses_heading_from_north_clockwise() {
         }
     }
 }
+
+fn mss(speed: f64, direction: Sig) -> dbc::Frame {
+    use dbc::messages::Mss;
+    Mss {
+        machine_selected_speed: Sig::Value(speed),
+        machine_selected_distance: Sig::Value(0.0),
+        exit_reason_code: Sig::Value(0.0),
+        direction,
+        speed_source: Mss::SPEED_SOURCE_WHEEL_BASED,
+        limit_status: Mss::LIMIT_STATUS_NOT_LIMITED,
+    }
+    .to_frame(0xF0, 0xFF)
+    .unwrap()
+}
+
+/// Machine Selected Speed (PGN 61474, isobus-tecu): SPN 4309 gives the sign, SPN 4305 the
+/// magnitude; taken only when the profile uses the tractor ECU (survivors of the mutation run
+/// of 2026-12-22 in `Feedback::apply` and `Feedback::intake`).
+#[test]
+fn machine_selected_speed_is_signed_by_its_direction_and_taken_only_from_a_tecu_profile() {
+    use dbc::messages::Mss;
+    let (cfg, ltp) = setup();
+    let mut fb = Feedback::new(true);
+    // (speed, direction, expected signed speed)
+    let cases = [
+        (1.25, Mss::DIRECTION_FORWARD, 1.25),
+        (1.25, Mss::DIRECTION_REVERSE, -1.25),
+        (0.5, Mss::DIRECTION_REVERSE, -0.5),
+    ];
+    for (k, (v, dir, want)) in cases.into_iter().enumerate() {
+        let t = k as f64 * 0.1;
+        let r = fb.intake(&mss(v, dir), t, &cfg.ecus, &ltp, 5.0);
+        assert_eq!(
+            r,
+            Intake::Applied(FeedbackKind::MachineSpeed),
+            "{v} {dir:?}"
+        );
+        let got = fb.machine_speed_mps.unwrap();
+        assert!(
+            (got - want).abs() < 1e-9,
+            "{v} dir {dir:?}: {got}, want {want}"
+        );
+    }
+    // The direct profile takes no MSS at all: it is other traffic there.
+    let mut direct = Feedback::new(false);
+    let r = direct.intake(&mss(1.0, Mss::DIRECTION_FORWARD), 0.0, &cfg.ecus, &ltp, 5.0);
+    assert_eq!(r, Intake::NotFeedback);
+    assert_eq!(direct.machine_speed_mps, None);
+}

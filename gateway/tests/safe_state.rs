@@ -120,6 +120,9 @@ fn stale(role: EcuRole, pgns: &[(u32, u32, &'static str)]) {
         "{r}"
     );
     assert!(age_s > limit_s, "{r}");
+    // Released in the period it went stale: the age it names is the true one (not over a
+    // period past the limit).
+    assert!(*age_s <= limit_s + DT + 1e-9, "{r}");
     assert_logged(&rig, r);
 }
 
