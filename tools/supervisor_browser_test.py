@@ -331,7 +331,12 @@ def operator_checks(a, work, spawn, check, key, token, base, zep):
     wd.click(card("fleet1/slave1") + " button.goto")
     l1 = wait_for("the boundary refusal", lambda: (lambda l: l if l and l.get("phase") in ("refused", "failed") else None)(
         life("fleet1/slave1")), 10)
-    shown = wd.text(card("fleet1/slave1") + " .life")
+    # The card is redrawn every 100 ms: wait for it to show the refusal.
+    try:
+        shown = wait_for("the refusal on the card", lambda: (lambda t: t if "outside the field boundary" in t else None)(
+            wd.text(card("fleet1/slave1") + " .life")), 5)
+    except AssertionError:
+        shown = wd.text(card("fleet1/slave1") + " .life")
     check(l1.get("phase") == "refused" and "outside the field boundary" in (l1.get("reason") or "")
           and "outside the field boundary" in shown, f"GOTO outside the boundary refused: {shown!r}")
 
