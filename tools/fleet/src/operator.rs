@@ -324,47 +324,31 @@ pub fn apply(
     now_unix: f64,
     master: Option<(f64, f64)>,
 ) -> (Option<OperatorReply>, Result<Request, Refusal>) {
-    match intake.judged(datagram, now_unix, roster, master) {
-        Ok(req) => match roster.command(&req.slave, req.spec) {
-            Ok(()) => (
-                Some(OperatorReply {
-                    v: OPERATOR_JSON_VERSION,
-                    operator: req.operator.to_string(),
-                    seq: req.seq,
-                    slave: Some(req.slave.to_string()),
-                    accepted: true,
-                    reason: None,
-                }),
-                Ok(req),
-            ),
-            // judged() found it in the roster: not reached, but never a silent success.
-            Err(e) => {
-                let why = Refusal::UnknownSlave(e.to_string());
-                (
-                    Some(OperatorReply {
-                        v: OPERATOR_JSON_VERSION,
-                        operator: req.operator.to_string(),
-                        seq: req.seq,
-                        slave: Some(req.slave.to_string()),
-                        accepted: false,
-                        reason: Some(why.to_string()),
-                    }),
-                    Err(why),
-                )
-            }
-        },
-        Err((why, from)) => (
-            from.map(|a| OperatorReply {
-                v: OPERATOR_JSON_VERSION,
-                operator: a.operator.to_string(),
-                seq: a.seq,
-                slave: a.slave.map(|s| s.to_string()),
-                accepted: false,
-                reason: Some(why.to_string()),
+    let (from, result) = match intake.judged(datagram, now_unix, roster, master) {
+        // judged() found the slave in the roster, so `command` cannot refuse it; were it to,
+        // the refusal is answered, never a silent success.
+        Ok(req) => (
+            Some(Authentic {
+                operator: req.operator,
+                seq: req.seq,
+                slave: Some(req.slave),
             }),
-            Err(why),
+            roster
+                .command(&req.slave, req.spec)
+                .map(|()| req)
+                .map_err(|e| Refusal::UnknownSlave(e.to_string())),
         ),
-    }
+        Err((why, from)) => (from, Err(why)),
+    };
+    let reply = from.map(|a| OperatorReply {
+        v: OPERATOR_JSON_VERSION,
+        operator: a.operator.to_string(),
+        seq: a.seq,
+        slave: a.slave.map(|s| s.to_string()),
+        accepted: result.is_ok(),
+        reason: result.as_ref().err().map(ToString::to_string),
+    });
+    (reply, result)
 }
 
 /// The master's answer to an authentic request (`operator-reply`). A datagram the link refused

@@ -5,29 +5,16 @@
 //! before the answer leaves, whatever the outcome.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
-use std::os::unix::fs::PermissionsExt;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
 const N: usize = 25;
 const TOKEN: &str = "audit-test-token-0123456789";
-
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("audit-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn secret(dir: &Path, name: &str, text: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
-    p
-}
 
 /// POST `body` to `path` with the token; the status code.
 fn post(addr: &str, path: &str, body: &str) -> u16 {
@@ -48,24 +35,16 @@ fn post(addr: &str, path: &str, body: &str) -> u16 {
         .unwrap_or_else(|| panic!("no status in {reply:?}"))
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 fn every_action_answered_survives_a_sigkill_in_order() {
     let bin = env!("CARGO_BIN_EXE_supervisor");
-    let dir = temp("sigkill");
-    let key = secret(
+    let dir = common::temp("audit", "sigkill");
+    let key = common::secret(
         &dir,
         "link.key",
         &format!("tractor-link-key-v1 {}\n", "5a".repeat(32)),
     );
-    let token = secret(&dir, "token", &format!("{TOKEN}\n"));
+    let token = common::secret(&dir, "token", &format!("{TOKEN}\n"));
     let db = dir.join("audit.db");
     let mut child = Command::new(bin)
         .args(["--http", "127.0.0.1:0", "--bind", "127.0.0.1:0"])
@@ -78,7 +57,7 @@ fn every_action_answered_survives_a_sigkill_in_order() {
         .args([
             "--zenoh-no-multicast",
             "--zenoh-listen",
-            &format!("tcp/127.0.0.1:{}", free_port()),
+            &format!("tcp/127.0.0.1:{}", common::free_port()),
         ])
         .env_remove("RUST_LOG")
         .stdin(Stdio::null())
@@ -134,7 +113,7 @@ fn every_action_answered_survives_a_sigkill_in_order() {
 #[test]
 fn export_refuses_a_missing_or_foreign_file_by_name() {
     let bin = env!("CARGO_BIN_EXE_supervisor");
-    let dir = temp("export");
+    let dir = common::temp("audit", "export");
     std::fs::create_dir_all(&dir).unwrap();
     let missing = dir.join("nope.db");
     let garbage = dir.join("garbage.db");

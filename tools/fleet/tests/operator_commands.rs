@@ -9,41 +9,20 @@
 //! every action with its outcome, in order.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 #[path = "../../../gateway/tests/common/hostile_files.rs"]
 mod hostile_files;
 use hostile_files::s;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpStream, UdpSocket};
-use std::os::unix::fs::PermissionsExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 const MASTER: &str = env!("CARGO_BIN_EXE_master");
 const SUPERVISOR: &str = env!("CARGO_BIN_EXE_supervisor");
 const TOKEN: &str = "operator-test-token-0123456789";
-
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("operator-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn secret(dir: &Path, name: &str, text: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
-    p
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 fn free_udp_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0")
@@ -178,13 +157,13 @@ impl Drop for Kill {
 fn the_page_commands_a_real_slave_through_the_master_and_every_action_is_audited() {
     let gw_bin = Path::new(MASTER).with_file_name("gateway");
     assert!(gw_bin.is_file(), "{} missing", gw_bin.display());
-    let d = temp("e2e");
-    let key = secret(
+    let d = common::temp("operator", "e2e");
+    let key = common::secret(
         &d,
         "link.key",
         &format!("tractor-link-key-v1 {}\n", "3c".repeat(32)),
     );
-    let token = secret(&d, "token", &format!("{TOKEN}\n"));
+    let token = common::secret(&d, "token", &format!("{TOKEN}\n"));
     let cfg = d.join("gw.toml");
     std::fs::write(
         &cfg,
@@ -193,7 +172,7 @@ fn the_page_commands_a_real_slave_through_the_master_and_every_action_is_audited
     .unwrap();
     let db = d.join("audit.db");
     let gw_port = free_udp_port();
-    let zenoh_port = free_port();
+    let zenoh_port = common::free_port();
     let mut sup = Kill(
         Command::new(SUPERVISOR)
             .args(["--http", "127.0.0.1:0", "--bind", "127.0.0.1:0"])
@@ -456,8 +435,8 @@ fn the_page_commands_a_real_slave_through_the_master_and_every_action_is_audited
 /// A master asked to take operator requests it could not judge refuses to start, by name.
 #[test]
 fn master_refuses_an_operator_setup_it_cannot_keep() {
-    let d = temp("setup");
-    let key = secret(
+    let d = common::temp("operator", "setup");
+    let key = common::secret(
         &d,
         "link.key",
         &format!("tractor-link-key-v1 {}\n", "3c".repeat(32)),

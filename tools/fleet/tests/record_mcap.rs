@@ -7,6 +7,8 @@
 //! path that exists, or whose directory does not, is refused by name before any socket opens.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod common;
+
 use gateway::telemetry::{
     Gate, PlanePose, Role, SignalSample, SignalValue, TELEMETRY_VERSION, TelemetryCounters,
     VehicleState, encode,
@@ -16,8 +18,7 @@ use nix::unistd::Pid;
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
-use std::os::unix::fs::PermissionsExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -31,36 +32,14 @@ const STATES: u64 = 3;
 const SIGNALS: u64 = 2;
 const ACCEPTED: u64 = VEHICLES.len() as u64 * (STATES + SIGNALS);
 
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("record-mcap-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn secret(dir: &Path, name: &str, text: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
-    p
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// The supervisor's command line, with the key and token files in `dir`.
 fn supervisor(dir: &Path, zenoh_listen: &str) -> Command {
-    let key = secret(
+    let key = common::secret(
         dir,
         "link.key",
         &format!("tractor-link-key-v1 {}\n", "5a".repeat(32)),
     );
-    let token = secret(dir, "token", &format!("{TOKEN}\n"));
+    let token = common::secret(dir, "token", &format!("{TOKEN}\n"));
     let mut c = Command::new(env!("CARGO_BIN_EXE_supervisor"));
     c.args(["--http", "127.0.0.1:0", "--bind", "127.0.0.1:0"])
         .arg("--key")
@@ -206,7 +185,7 @@ struct Run {
 }
 
 fn start(dir: &Path, file: &Path) -> Run {
-    let zep = format!("tcp/127.0.0.1:{}", free_port());
+    let zep = format!("tcp/127.0.0.1:{}", common::free_port());
     let mut child = supervisor(dir, &zep)
         .arg("--record")
         .arg(file)
@@ -341,7 +320,7 @@ fn check_messages(msgs: &[mcap::Message<'_>], sent: &Published) {
 
 #[test]
 fn every_sample_accepted_is_recorded_and_the_file_finished_on_sigint() {
-    let dir = temp("sigint");
+    let dir = common::temp("record-mcap", "sigint");
     let file = dir.join("run.mcap");
     let mut run = start(&dir, &file);
     let before = std::time::SystemTime::now()
@@ -412,7 +391,7 @@ fn every_sample_accepted_is_recorded_and_the_file_finished_on_sigint() {
 
 #[test]
 fn a_sigkill_leaves_no_footer_and_whole_records_up_to_the_last_chunk() {
-    let dir = temp("sigkill");
+    let dir = common::temp("record-mcap", "sigkill");
     let file = dir.join("run.mcap");
     let mut run = start(&dir, &file);
     let sent = publish(&run);
@@ -444,7 +423,7 @@ fn a_sigkill_leaves_no_footer_and_whole_records_up_to_the_last_chunk() {
 
 #[test]
 fn an_existing_path_or_a_missing_directory_is_refused_by_name_before_any_socket() {
-    let dir = temp("refused");
+    let dir = common::temp("record-mcap", "refused");
     let taken = dir.join("taken.mcap");
     std::fs::write(&taken, b"an earlier run").unwrap();
     let missing = dir.join("no-such-dir").join("run.mcap");
